@@ -1,0 +1,192 @@
+"""The backend API every backend implements: prepare once, infer many, close.
+
+Third-party backends subclass :class:`Backend` and register the class under
+the entry-point group ``dsqn_sdk.backends`` (see :mod:`dsqn_sdk.registry`).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Collection
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import numpy as np
+
+from .energy import EnergyEstimate
+from .format.model import QSNNModel
+from .spikes import InputLike
+
+RECORDABLE = frozenset({"spikes", "output_trace"})
+
+
+class BackendError(RuntimeError):
+    """A backend cannot run (unavailable dependency, unsupported model, bad input)."""
+
+
+class BackendUnavailable(BackendError):
+    """The backend's optional dependency or hardware is missing."""
+
+
+class UnsupportedModel(BackendError):
+    """The model uses a feature (timing mode, encoding, size) the backend lacks."""
+
+
+@dataclass(frozen=True)
+class Capabilities:
+    """What a backend can do; checked against a model before anything runs."""
+
+    timing_modes: frozenset[str]
+    generators: frozenset[str]
+    """encodings it accepts: 'poisson', 'regular' (spikes), 'current' (analog)"""
+    resets: frozenset[str] = frozenset({"subtract", "zero", "none"})
+    batch: bool = False
+    probes: frozenset[str] = frozenset({"latency"})
+    max_neurons_per_layer: int | None = None
+    max_layers: int | None = None
+    weight_range: tuple[int, int] = (-128, 127)
+    deterministic: bool = True
+
+    def problems(self, model: QSNNModel) -> list[str]:
+        """Reasons this backend cannot run ``model`` (empty when it can)."""
+        out = []
+        mode = model.metadata.timing.mode
+        if mode not in self.timing_modes:
+            out.append(f"timing mode '{mode}' not supported (supports: {', '.join(sorted(self.timing_modes))})")
+        gen = model.metadata.encoding.generator
+        if gen not in self.generators:
+            out.append(f"encoding generator '{gen}' not supported (supports: {', '.join(sorted(self.generators))})")
+        for i, layer in enumerate(model.layers):
+            if layer.meta.reset not in self.resets:
+                out.append(f"layer {i}: reset '{layer.meta.reset}' not supported")
+            if self.max_neurons_per_layer is not None and layer.n_out > self.max_neurons_per_layer:
+                out.append(f"layer {i}: {layer.n_out} neurons exceed the limit of {self.max_neurons_per_layer}")
+            lo, hi = self.weight_range
+            w = layer.weight
+            if w.size and (int(w.min()) < lo or int(w.max()) > hi):
+                out.append(f"layer {i}: weights outside [{lo}, {hi}]")
+        if self.max_layers is not None and len(model.layers) > self.max_layers:
+            out.append(f"{len(model.layers)} layers exceed the limit of {self.max_layers}")
+        return out
+
+
+@dataclass
+class OpCounts:
+    """Operation counts of one inference (for energy models)."""
+
+    synaptic_events: int
+    """spikes x fan-out, plus dense MACs of analog input"""
+    neuron_updates: int
+    """neuron state updates (non-input neurons x ticks simulated)"""
+    spikes_per_layer: list[int]
+    """spikes emitted by the input and by each spiking layer"""
+
+
+@dataclass
+class InferResult:
+    """What one inference returns.
+
+    ``output`` holds the readout potentials at the final tick (integer-weight
+    domain), ``action`` their argmax. ``spikes`` (per layer, input first, each
+    (ticks, n) uint8) and ``output_trace`` (ticks, n_actions) are present only
+    when recorded.
+    """
+
+    output: np.ndarray
+    action: int
+    counts: OpCounts
+    latency_s: float
+    energy: list[EnergyEstimate] = field(default_factory=list)
+    spikes: list[np.ndarray] | None = None
+    output_trace: np.ndarray | None = None
+
+
+@dataclass
+class BatchInferResult:
+    """Batched inference: ``output`` (B, n_actions), ``actions`` (B,)."""
+
+    output: np.ndarray
+    actions: np.ndarray
+    counts: list[OpCounts]
+    latency_s: float
+    energy: list[EnergyEstimate] = field(default_factory=list)
+    spikes: list[np.ndarray] | None = None
+    """per layer, (B, ticks, n) uint8, when recorded"""
+    output_trace: np.ndarray | None = None
+    """(B, ticks, n_actions), when recorded"""
+
+
+class Backend(ABC):
+    """Base class of every backend.
+
+    Lifecycle: ``prepare(model)`` once (checks capabilities, compiles or maps),
+    then any number of ``infer``/``infer_batch`` calls, then ``close()``.
+    """
+
+    name: ClassVar[str]
+    description: ClassVar[str] = ""
+
+    @classmethod
+    def availability(cls) -> tuple[bool, str]:
+        """(True, '') when usable here, else (False, reason). Must not raise."""
+        return True, ""
+
+    @property
+    @abstractmethod
+    def capabilities(self) -> Capabilities:
+        """What this backend supports."""
+
+    def check(self, model: QSNNModel) -> list[str]:
+        """Reasons this backend cannot run ``model`` (empty when it can)."""
+        return self.capabilities.problems(model)
+
+    def prepare(self, model: QSNNModel) -> None:
+        """Check ``model`` and get ready to run it; raise :class:`UnsupportedModel` if it cannot."""
+        ok, reason = self.availability()
+        if not ok:
+            raise BackendUnavailable(f"backend '{self.name}' is unavailable: {reason}")
+        problems = self.check(model)
+        if problems:
+            raise UnsupportedModel(f"backend '{self.name}' cannot run this model: " + "; ".join(problems))
+        self.model = model
+        self._prepare(model)
+
+    @abstractmethod
+    def _prepare(self, model: QSNNModel) -> None:
+        """Backend-specific preparation, after the capability check passed."""
+
+    @abstractmethod
+    def infer(self, spikes: InputLike, *, record: Collection[str] = ()) -> InferResult:
+        """Run one inference on spike lists (or a raster of shape (T_sim, n_inputs))."""
+
+    def infer_batch(self, rasters: np.ndarray, *, record: Collection[str] = ()) -> BatchInferResult:
+        """Run many inferences; rasters has shape (B, T_sim, n_inputs). Default: a loop over infer."""
+        results = [self.infer(r, record=record) for r in np.asarray(rasters)]
+        return BatchInferResult(
+            output=np.stack([r.output for r in results]),
+            actions=np.array([r.action for r in results], dtype=np.int64),
+            counts=[r.counts for r in results],
+            latency_s=sum(r.latency_s for r in results),
+            spikes=[np.stack([r.spikes[k] for r in results]) for k in range(len(results[0].spikes))]
+            if results and results[0].spikes is not None else None,
+            output_trace=np.stack([r.output_trace for r in results])
+            if results and results[0].output_trace is not None else None,
+        )
+
+    def close(self) -> None:
+        """Release hardware or device resources."""
+
+    def __enter__(self) -> "Backend":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def check_record(record: Collection[str]) -> frozenset[str]:
+    """Validate a ``record=`` argument."""
+    rec = frozenset(record)
+    unknown = rec - RECORDABLE
+    if unknown:
+        raise ValueError(f"cannot record {sorted(unknown)}; recordable: {sorted(RECORDABLE)}")
+    return rec

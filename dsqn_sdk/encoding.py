@@ -1,0 +1,86 @@
+"""Host-side input encoding, shared by every backend (spec: 'Encoding').
+
+observation x (n features) -> signed two-neuron split (2n channels: channel
+2i = max(x_i, 0), channel 2i+1 = max(-x_i, 0)) -> divide by the feature's
+scale and clip to [0, clip_max] -> a generator turns the rate p into a raster:
+
+* ``poisson``: Bernoulli per tick, spike iff u < p with u ~ U[0, 1) drawn as
+  ``rng.random((T_sim, 2n))`` (tick-major) from the key's generator;
+* ``regular``: deterministic, spike at tick t iff floor((t+1)p) > floor(t p);
+* ``current``: the value p itself injected at every tick.
+
+The generator of a key (seed, episode, step) is
+``numpy.random.Generator(numpy.random.PCG64(numpy.random.SeedSequence([seed, episode, step])))``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .format.model import QSNNModel
+from .spikes import raster_to_spike_lists
+
+
+def signed_split(obs: np.ndarray) -> np.ndarray:
+    """(..., n) -> (..., 2n) with interleaved positive/negative channels."""
+    x = np.asarray(obs, dtype=np.float64)
+    out = np.empty(x.shape[:-1] + (2 * x.shape[-1],), dtype=np.float64)
+    out[..., 0::2] = np.maximum(x, 0.0)
+    out[..., 1::2] = np.maximum(-x, 0.0)
+    return out
+
+
+def key_rng(seed: int, episode: int, step: int) -> np.random.Generator:
+    """The documented generator for one (seed, episode, step)."""
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(seed), int(episode), int(step)])))
+
+
+@dataclass(frozen=True)
+class Encoder:
+    """Encodes observations for one model exactly as its file says."""
+
+    generator: str
+    feature_scale: np.ndarray
+    clip_max: float
+    T_sim: int
+
+    @classmethod
+    def for_model(cls, model: QSNNModel) -> "Encoder":
+        enc = model.metadata.encoding
+        return cls(generator=enc.generator, feature_scale=np.asarray(model.feature_scale, dtype=np.float64),
+                   clip_max=float(enc.clip_max), T_sim=model.T_sim)
+
+    @property
+    def n_inputs(self) -> int:
+        return 2 * int(self.feature_scale.shape[0])
+
+    def rates(self, obs: np.ndarray) -> np.ndarray:
+        """Per-channel rate p in [0, clip_max], shape (..., 2n), float64."""
+        obs = np.asarray(obs, dtype=np.float64)
+        if obs.shape[-1] != self.feature_scale.shape[0]:
+            raise ValueError(f"observation has {obs.shape[-1]} features, the model expects "
+                             f"{self.feature_scale.shape[0]}")
+        scaled = signed_split(obs / self.feature_scale)
+        return np.clip(scaled, 0.0, self.clip_max)
+
+    def raster(self, obs: np.ndarray, seed: int = 0, episode: int = 0, step: int = 0) -> np.ndarray:
+        """float32 raster (T_sim, 2n) for one observation and key."""
+        p = self.rates(obs)
+        T = self.T_sim
+        if self.generator == "poisson":
+            u = key_rng(seed, episode, step).random((T, p.shape[-1]))
+            return (u < p).astype(np.float32)
+        if self.generator == "regular":
+            t = np.arange(T, dtype=np.float64)[:, None]
+            return (np.floor((t + 1) * p) > np.floor(t * p)).astype(np.float32)
+        if self.generator == "current":
+            return np.broadcast_to(p.astype(np.float32), (T, p.shape[-1])).copy()
+        raise ValueError(f"unknown generator {self.generator!r}")
+
+    def spike_lists(self, obs: np.ndarray, seed: int = 0, episode: int = 0, step: int = 0) -> dict[int, list[int]]:
+        """py-spinnaker2 style spike lists for one observation and key (not for ``current``)."""
+        if self.generator == "current":
+            raise ValueError("the 'current' generator injects analog values and has no spike-list form")
+        return raster_to_spike_lists(self.raster(obs, seed, episode, step))

@@ -1,0 +1,27 @@
+"""The .qsnn v1 format core: models, reader, writer, checks. Imports no backend, torch or gymnasium."""
+
+from .errors import ERROR_CODES, FormatIssue, QSNNFormatError
+from .io import content_sha256, read_qsnn, write_qsnn
+from .model import (
+    FORMAT_VERSION,
+    SUPPORTED_MAJOR,
+    Decoding,
+    Encoding,
+    Layer,
+    LayerMeta,
+    Metadata,
+    Provenance,
+    QSNNModel,
+    Quantization,
+    RootMeta,
+    Task,
+    Timing,
+    TuningRecord,
+    utc_now,
+)
+
+__all__ = [
+    "ERROR_CODES", "FORMAT_VERSION", "SUPPORTED_MAJOR", "Decoding", "Encoding", "FormatIssue", "Layer",
+    "LayerMeta", "Metadata", "Provenance", "QSNNFormatError", "QSNNModel", "Quantization", "RootMeta", "Task",
+    "Timing", "TuningRecord", "content_sha256", "read_qsnn", "utc_now", "write_qsnn",
+]

@@ -1,0 +1,201 @@
+"""In-memory form of a .qsnn file: pydantic models for metadata, numpy for arrays.
+
+The pydantic models are the single source of the JSON Schema in
+spec/schema/ (see :mod:`dsqn_sdk.format.schema`). Field descriptions here are
+short; spec/qsnn-format.md is normative.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+FORMAT_VERSION = "1.0"
+"""The format version this library writes (MAJOR.MINOR); never the package version."""
+SUPPORTED_MAJOR = 1
+"""Readers accept every file of this MAJOR version."""
+
+TimingMode = Literal["snntorch", "spinnaker2"]
+ResetKind = Literal["subtract", "zero", "none"]
+Generator = Literal["poisson", "regular", "current"]
+
+
+class _Meta(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=False, populate_by_name=True)
+
+
+class RootMeta(_Meta):
+    """Attributes of the file's root group."""
+
+    qsnn_format_version: str = Field(FORMAT_VERSION, pattern=r"^\d+\.\d+$",
+                                     description="format version MAJOR.MINOR")
+    producer_name: str = Field(description="software that wrote the file")
+    producer_version: str = Field(description="version of that software")
+    created_utc: str = Field(description="ISO 8601 creation time in UTC, e.g. 2026-12-14T17:00:00Z")
+    model_name: str | None = Field(None, description="optional human name of the model")
+    model_version: str | None = Field(None, description="optional model version (SemVer recommended)")
+    content_sha256: str | None = Field(None, pattern=r"^[0-9a-f]{64}$",
+                                       description="optional sha256 over the canonical array bytes")
+
+
+class LayerMeta(_Meta):
+    """Attributes of /network/layers/<i>; arrays live in :class:`Layer`."""
+
+    op: Literal["lif"] = Field("lif", description="operator name")
+    op_version: int = Field(1, ge=1, description="operator semantics version")
+    spiking: bool = Field(description="false only for the non-spiking readout layer")
+    reset: ResetKind = Field(description="reset after a spike: subtract | zero | none")
+    threshold_domain: Literal["integer"] = Field(
+        "integer", description="threshold and bias are in the integer-weight domain")
+    name: str | None = Field(None, description="optional layer name")
+
+
+class Quantization(_Meta):
+    """Attributes of /quantization. Per-layer lists have one entry per layer."""
+
+    lam: list[float] = Field(alias="lambda", description="spread factor lambda per layer")
+    max_mode: Literal["per-layer", "global"] = Field(description="where max|w| was taken")
+    rounding: Literal["floor", "nearest"] = Field(description="rounding of w*scale")
+    clip_min: int = Field(-128, description="lowest integer weight")
+    clip_max: int = Field(127, description="highest integer weight")
+    scale: list[float] = Field(description="scale applied per layer: lambda*127/max|w|")
+    max_abs_weight: list[float] = Field(description="max|w| used per layer (float domain)")
+    clipped_fraction: list[float] = Field(description="fraction of weights clipped per layer")
+    zero_fraction: list[float] = Field(description="fraction of weights quantised to 0 per layer")
+
+
+class Timing(_Meta):
+    """Attributes of /timing."""
+
+    T_sim: int = Field(description="ticks per environment step (>= 1)")
+    tick_s: float = Field(1e-3, description="duration of one tick in seconds")
+    mode: TimingMode = Field(description="neuron timing mode the thresholds were set for")
+    reset_delay: bool = Field(True, description="snntorch mode: subtraction one tick after the spike")
+
+
+class Encoding(_Meta):
+    """Attributes of /encoding; the per-feature arrays are datasets."""
+
+    scheme: Literal["signed-split-rate"] = Field("signed-split-rate",
+                                                  description="signed two-neuron split, then rate code")
+    generator: Generator = Field(description="poisson | regular | current")
+    clip_max: float = Field(1.0, gt=0, le=1, description="upper clip of the scaled feature (spike probability)")
+    seed_rule: Literal["pcg64-seedsequence-v1"] = Field(
+        "pcg64-seedsequence-v1", description="how (seed, episode, step) seeds the generator")
+
+
+class Decoding(_Meta):
+    """Attributes of /decoding."""
+
+    rule: Literal["argmax-final-membrane"] = "argmax-final-membrane"
+    tie: Literal["lowest-index"] = "lowest-index"
+
+
+class Task(_Meta):
+    """Attributes of /task."""
+
+    env_id: str = Field(description="gymnasium environment id")
+    observation_size: int = Field(ge=1)
+    n_actions: int = Field(ge=1)
+    action_labels: list[str] | None = Field(None, description="meaning of each env action")
+    control_interval_s: float | None = Field(None, description="env control interval in seconds")
+
+
+class TuningRecord(_Meta):
+    """One entry of the optional tuning history."""
+
+    parameter: str
+    values: list[float]
+    backend: str
+    metric: str
+    results: list[float]
+    chosen: float | None = None
+    created_utc: str | None = None
+    note: str | None = None
+
+
+class Provenance(_Meta):
+    """Attributes of /provenance."""
+
+    source_file: str | None = None
+    source_sha256: str | None = Field(None, pattern=r"^[0-9a-f]{64}$")
+    converter_name: str | None = None
+    converter_version: str | None = None
+    tuning: list[TuningRecord] = Field(default_factory=list)
+
+
+class Metadata(_Meta):
+    """Every metadata group of a .qsnn file."""
+
+    root: RootMeta
+    quantization: Quantization
+    timing: Timing
+    encoding: Encoding
+    decoding: Decoding = Field(default_factory=Decoding)
+    task: Task
+    provenance: Provenance = Field(default_factory=Provenance)
+
+
+@dataclass
+class Layer:
+    """One dense LIF layer in the integer-weight domain.
+
+    ``weight`` is int8 with shape (n_out, n_in): row j holds the incoming
+    weights of neuron j (torch.nn.Linear orientation). ``threshold`` and
+    ``beta`` are float32 of shape () or (n_out,); ``bias`` is float32 (n_out,)
+    or None.
+    """
+
+    meta: LayerMeta
+    weight: np.ndarray
+    threshold: np.ndarray
+    beta: np.ndarray
+    bias: np.ndarray | None = None
+
+    @property
+    def n_in(self) -> int:
+        return int(self.weight.shape[1])
+
+    @property
+    def n_out(self) -> int:
+        return int(self.weight.shape[0])
+
+    def threshold_float(self, scale: float) -> np.ndarray:
+        """Threshold in the float (trained) domain: theta_q / scale."""
+        return self.threshold / np.float32(scale)
+
+
+@dataclass
+class QSNNModel:
+    """A whole .qsnn model. ``extras`` keeps unknown optional items for rewrite."""
+
+    metadata: Metadata
+    layers: list[Layer]
+    feature_scale: np.ndarray
+    """float32 (observation_size,): feature i is divided by this before clipping."""
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def input_size(self) -> int:
+        return self.layers[0].n_in
+
+    @property
+    def output_size(self) -> int:
+        return self.layers[-1].n_out
+
+    @property
+    def T_sim(self) -> int:
+        return self.metadata.timing.T_sim
+
+    @property
+    def layer_sizes(self) -> list[int]:
+        return [self.input_size] + [layer.n_out for layer in self.layers]
+
+
+def utc_now() -> str:
+    """Current UTC time in the spec's ISO 8601 form."""
+    return datetime.now(timezone.utc).replace(microsecond=0).isoformat().replace("+00:00", "Z")

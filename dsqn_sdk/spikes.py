@@ -1,0 +1,75 @@
+"""Spike lists: py-spinnaker2's ``spike_list`` input form, and dense rasters.
+
+A spike list maps an input-neuron index to a sorted list of integer ticks in
+[0, T_sim). A raster is an array of shape (T_sim, n_inputs) whose entry
+[t, i] is what input i delivers at tick t (0/1 for spikes, an analog value
+for current injection).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Union
+
+import numpy as np
+
+SpikeLists = Mapping[int, Sequence[int]]
+InputLike = Union[SpikeLists, np.ndarray]
+
+
+class SpikeInputError(ValueError):
+    """Spike lists or a raster that do not fit the model's input window."""
+
+
+def validate_spike_lists(spikes: SpikeLists, n_inputs: int, T_sim: int) -> None:
+    """Raise :class:`SpikeInputError` naming the first problem found."""
+    if not isinstance(spikes, Mapping):
+        raise SpikeInputError(f"spike lists must be a mapping index -> ticks, got {type(spikes).__name__}")
+    for key, ticks in spikes.items():
+        if isinstance(key, bool) or not isinstance(key, (int, np.integer)):
+            raise SpikeInputError(f"input index {key!r} is not an integer")
+        if not 0 <= int(key) < n_inputs:
+            raise SpikeInputError(f"input index {key} is out of range [0, {n_inputs})")
+        if isinstance(ticks, (str, bytes)) or not isinstance(ticks, (Sequence, np.ndarray)):
+            raise SpikeInputError(f"ticks of input {key} must be a list of integers")
+        prev = -1
+        for t in ticks:
+            if isinstance(t, bool) or not isinstance(t, (int, np.integer)):
+                raise SpikeInputError(f"tick {t!r} of input {key} is not an integer")
+            if not 0 <= int(t) < T_sim:
+                raise SpikeInputError(f"tick {t} of input {key} is outside the window [0, {T_sim})")
+            if int(t) <= prev:
+                raise SpikeInputError(f"ticks of input {key} are not strictly increasing at {t} "
+                                      "(unsorted or duplicate)")
+            prev = int(t)
+
+
+def spike_lists_to_raster(spikes: SpikeLists, n_inputs: int, T_sim: int) -> np.ndarray:
+    """Validate ``spikes`` and return a float32 raster of shape (T_sim, n_inputs)."""
+    validate_spike_lists(spikes, n_inputs, T_sim)
+    raster = np.zeros((T_sim, n_inputs), dtype=np.float32)
+    for key, ticks in spikes.items():
+        if len(ticks):
+            raster[np.asarray(ticks, dtype=np.int64), int(key)] = 1.0
+    return raster
+
+
+def raster_to_spike_lists(raster: np.ndarray) -> dict[int, list[int]]:
+    """Spike lists of a 0/1 raster (T_sim, n_inputs); every input index is a key."""
+    r = np.asarray(raster)
+    if r.ndim != 2:
+        raise SpikeInputError(f"raster must be 2-D (T_sim, n_inputs), got shape {r.shape}")
+    if not np.all((r == 0) | (r == 1)):
+        raise SpikeInputError("raster holds values other than 0 and 1; analog input has no spike-list form")
+    return {i: np.flatnonzero(r[:, i]).tolist() for i in range(r.shape[1])}
+
+
+def as_raster(inputs: InputLike, n_inputs: int, T_sim: int) -> np.ndarray:
+    """Spike lists or a raster, checked, as a float32 raster (T_sim, n_inputs)."""
+    if isinstance(inputs, np.ndarray):
+        if inputs.shape != (T_sim, n_inputs):
+            raise SpikeInputError(f"raster has shape {inputs.shape}, expected ({T_sim}, {n_inputs})")
+        if not np.all(np.isfinite(inputs)):
+            raise SpikeInputError("raster holds NaN or infinite values")
+        return np.ascontiguousarray(inputs, dtype=np.float32)
+    return spike_lists_to_raster(inputs, n_inputs, T_sim)
