@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, model_validator
@@ -72,3 +76,242 @@ def spinnaker2_model_energy(synaptic_events: int, neuron_updates: int, chip_time
             source=f"P_dyn={P_DYN_PAPER_W} W from Arfa, Vogginger, Mayr 2025 (SpiNNaker2 DSQN table)",
             uncertainty=0.15),
     ]
+
+
+# ----------------------------------------------------------------------------- measured counters
+# A measured figure is the difference of a cumulative hardware energy counter read at the two
+# edges of a window. Counters update on a coarse period, so a window shorter than
+# max(MIN_WINDOW_S, 10 x update period) is refused as 'unavailable' rather than reported as a
+# number that is mostly quantisation (or a bare 0).
+MIN_WINDOW_S = 1.0
+"""Shortest window any measured probe accepts, in seconds."""
+WINDOW_PERIODS = 10
+"""A window must also span at least this many counter update periods."""
+
+
+def minimum_window_s(update_period_s: float | None, floor_s: float = MIN_WINDOW_S) -> float:
+    """The shortest window a counter with this update period may measure."""
+    return max(floor_s, WINDOW_PERIODS * (update_period_s or 0.0))
+
+
+def counter_delta(start: int, end: int, max_range: int) -> int:
+    """Difference of a wrapping counter read twice (at most one wrap between the reads)."""
+    delta = end - start
+    if delta < 0:
+        delta += max_range
+    return delta
+
+
+class EnergyCounter:
+    """A cumulative energy counter. Subclasses read one hardware source.
+
+    ``availability()`` never raises; ``read_j()`` returns the cumulative energy
+    in joules, ``joules_between(a, b)`` the wrap-corrected difference of two
+    reads.
+    """
+
+    name: str = "counter"
+    method: str = "counter"
+    update_period_s: float | None = None
+
+    def availability(self) -> tuple[bool, str]:
+        raise NotImplementedError
+
+    def read(self) -> object:
+        """One raw read of the counter (opaque; pass two of them to :meth:`joules_between`)."""
+        raise NotImplementedError
+
+    def joules_between(self, start: object, end: object) -> float:
+        raise NotImplementedError
+
+    @property
+    def source(self) -> str:
+        return self.name
+
+
+class EnergyWindow:
+    """Measure energy between :meth:`start` and :meth:`stop` with one counter.
+
+    ``clock_ns`` (default ``time.perf_counter_ns``) times the window; tests
+    pass a fake clock. ``stop()`` returns an :class:`EnergyEstimate`: measured
+    when the counter is available and the window is long enough, otherwise
+    unavailable with the reason.
+    """
+
+    def __init__(self, counter: EnergyCounter, *, min_window_s: float | None = None,
+                 clock_ns: Callable[[], int] | None = None) -> None:
+        self.counter = counter
+        self.min_window_s = minimum_window_s(counter.update_period_s) if min_window_s is None else min_window_s
+        self._clock = clock_ns or time.perf_counter_ns
+        self._t0: int | None = None
+        self._r0: object = None
+        self._reason = ""
+        self.result: EnergyEstimate | None = None
+
+    def start(self) -> "EnergyWindow":
+        ok, reason = self.counter.availability()
+        self._reason = "" if ok else reason
+        if ok:
+            try:
+                self._r0 = self.counter.read()
+            except OSError as exc:
+                self._reason = f"cannot read {self.counter.source}: {exc}"
+        self._t0 = self._clock()
+        return self
+
+    def stop(self) -> EnergyEstimate:
+        if self._t0 is None:
+            raise RuntimeError("EnergyWindow.stop() called before start()")
+        window_s = (self._clock() - self._t0) / 1e9
+        if not self._reason:
+            try:
+                r1 = self.counter.read()
+            except OSError as exc:
+                self._reason = f"cannot read {self.counter.source}: {exc}"
+        if self._reason:
+            self.result = EnergyEstimate.unavailable(self.counter.method, self._reason)
+        elif window_s < self.min_window_s:
+            self.result = EnergyEstimate.unavailable(
+                self.counter.method,
+                f"window of {window_s:.3g} s is shorter than the {self.min_window_s:g} s minimum for "
+                f"{self.counter.source} (measure a sustained loop instead)")
+        else:
+            joules = self.counter.joules_between(self._r0, r1)
+            self.result = EnergyEstimate(
+                value=joules, kind="measured", method=self.counter.method,
+                source=f"{self.counter.source}; window {window_s:.3f} s; total (idle not subtracted)")
+        return self.result
+
+    def __enter__(self) -> "EnergyWindow":
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+RAPL_ROOT = "/sys/class/powercap"
+RAPL_UPDATE_PERIOD_S = 1e-3
+"""RAPL's counter update period, about 1 ms (Intel SDM time unit 976 us; recalled, not measured here)."""
+
+
+class RaplCounter(EnergyCounter):
+    """Host CPU energy from Intel/AMD RAPL through ``/sys/class/powercap``.
+
+    Reads the top-level ``intel-rapl:N`` zones named ``package-*`` (disjoint
+    sockets, summed); sub-zones (core, uncore, dram) and psys are not added
+    because they overlap the package. Each zone's 32-bit counter wraps at
+    ``max_energy_range_uj``; one wrap per window is corrected, two are not
+    detectable, so keep windows shorter than a wrap period (minutes at full load).
+    """
+
+    name = "rapl"
+    method = "rapl-package-energy"
+    update_period_s = RAPL_UPDATE_PERIOD_S
+
+    def __init__(self, root: str | os.PathLike[str] = RAPL_ROOT) -> None:
+        self.root = Path(root)
+
+    def zones(self) -> list[Path]:
+        """Top-level package zones, in name order."""
+        if not self.root.is_dir():
+            return []
+        zones = []
+        for zone in sorted(self.root.glob("intel-rapl:*")):
+            if zone.name.count(":") != 1:  # intel-rapl:0:1 is a sub-zone of package 0
+                continue
+            try:
+                label = (zone / "name").read_text().strip()
+            except OSError:
+                continue
+            if label.startswith("package"):
+                zones.append(zone)
+        return zones
+
+    @property
+    def source(self) -> str:
+        names = ",".join(z.name for z in self.zones()) or "none"
+        return f"rapl:{self.root} ({names})"
+
+    def availability(self) -> tuple[bool, str]:
+        if not self.root.is_dir():
+            return False, f"no {self.root} (RAPL powercap interface absent: container, VM or non-x86 host)"
+        zones = self.zones()
+        if not zones:
+            return False, f"no intel-rapl package zone under {self.root}"
+        for zone in zones:
+            try:
+                (zone / "energy_uj").read_text()
+            except PermissionError:
+                return False, (f"{zone / 'energy_uj'} is readable only by root (since CVE-2020-8694); "
+                               "grant read access, e.g. chmod a+r on it")
+            except OSError as exc:
+                return False, f"cannot read {zone / 'energy_uj'}: {exc}"
+        return True, ""
+
+    def read(self) -> list[tuple[int, int]]:
+        """(energy_uj, max_energy_range_uj) per package zone."""
+        out = []
+        for zone in self.zones():
+            energy = int((zone / "energy_uj").read_text())
+            max_range = int((zone / "max_energy_range_uj").read_text())
+            out.append((energy, max_range))
+        return out
+
+    def joules_between(self, start: object, end: object) -> float:
+        a, b = list(start), list(end)  # type: ignore[call-overload]
+        if len(a) != len(b):
+            raise ValueError("RAPL zones changed during the window")
+        return sum(counter_delta(e0, e1, rng) for (e0, rng), (e1, _) in zip(a, b)) * 1e-6
+
+
+NVML_UPDATE_PERIOD_S = 0.1
+"""NVML's total-energy counter updates every ~10-100 ms (pynvml PR, PETSc and Zeus docs); 100 ms assumed."""
+
+
+class NvmlCounter(EnergyCounter):
+    """GPU energy from NVML's ``nvmlDeviceGetTotalEnergyConsumption`` (mJ since driver load).
+
+    Needs ``nvidia-ml-py`` (optional: ``pip install dsqn-sdk[gpu]``) and a Volta
+    or newer GPU; anything else makes it unavailable with the reason.
+    """
+
+    name = "nvml"
+    method = "nvml-total-energy"
+    update_period_s = NVML_UPDATE_PERIOD_S
+
+    def __init__(self, device_index: int = 0) -> None:
+        self.device_index = device_index
+        self._handle: object = None
+        self._reason: str | None = None
+
+    @property
+    def source(self) -> str:
+        return f"nvml:gpu{self.device_index} nvmlDeviceGetTotalEnergyConsumption"
+
+    def _init(self) -> None:
+        if self._handle is not None or self._reason is not None:
+            return
+        try:
+            import pynvml
+        except ImportError:
+            self._reason = "nvidia-ml-py is not installed (pip install dsqn-sdk[gpu])"
+            return
+        try:
+            pynvml.nvmlInit()
+            handle = pynvml.nvmlDeviceGetHandleByIndex(self.device_index)
+            pynvml.nvmlDeviceGetTotalEnergyConsumption(handle)
+        except Exception as exc:  # NVMLError_LibraryNotFound, NotSupported (pre-Volta, vGPU), ...
+            self._reason = f"NVML energy counter unavailable: {type(exc).__name__}: {exc}"
+            return
+        self._handle = handle
+
+    def availability(self) -> tuple[bool, str]:
+        self._init()
+        return (True, "") if self._reason is None else (False, self._reason)
+
+    def read(self) -> int:
+        import pynvml
+        return int(pynvml.nvmlDeviceGetTotalEnergyConsumption(self._handle))
+
+    def joules_between(self, start: object, end: object) -> float:
+        return (int(end) - int(start)) * 1e-3  # type: ignore[call-overload]
