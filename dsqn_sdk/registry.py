@@ -2,12 +2,14 @@
 
 Nothing is imported until a backend is listed or asked for. Built-in backends
 are registered in this project's pyproject.toml exactly as a third party's are.
-Set ``DSQN_SDK_NO_PLUGINS=1`` to see only this distribution's own backends.
+Set ``DSQN_SDK_NO_PLUGINS=1`` to see only this distribution's own backends
+(entry points of any other distribution are skipped without being imported).
 """
 
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
 
@@ -37,18 +39,38 @@ class BackendInfo:
                 "available": self.available, "reason": self.reason, "description": self.description}
 
 
-def _entry_points() -> dict[str, EntryPoint]:
+def plugins_disabled() -> bool:
+    """True when ``DSQN_SDK_NO_PLUGINS`` is set to anything but '', '0' or 'false'."""
+    return os.environ.get("DSQN_SDK_NO_PLUGINS", "").strip().lower() not in ("", "0", "false", "no")
+
+
+def _dist_name(ep: EntryPoint) -> str:
+    dist = getattr(ep, "dist", None)
+    return dist.name if dist is not None else "?"
+
+
+def _scan() -> tuple[dict[str, EntryPoint], dict[str, list[str]]]:
+    """Registered entry points by name, and the names claimed by more than one target."""
     found: dict[str, EntryPoint] = {}
-    no_plugins = os.environ.get("DSQN_SDK_NO_PLUGINS") == "1"
+    clashes: dict[str, list[str]] = {}
+    no_plugins = plugins_disabled()
     for ep in entry_points(group=GROUP):
-        dist = ep.dist.name if ep.dist is not None else "?"
-        if no_plugins and dist != _OWN_DISTRIBUTION:
+        dist = _dist_name(ep)
+        if no_plugins and re.sub(r"[-_.]+", "-", dist).lower() != _OWN_DISTRIBUTION:
             continue
-        if ep.name in found and found[ep.name].value != ep.value:
-            raise BackendError(f"backend name '{ep.name}' is registered twice: {found[ep.name].value} and "
-                               f"{ep.value}; uninstall one of the distributions")
+        if ep.name in found:
+            if found[ep.name].value != ep.value:  # the same target seen twice (e.g. on sys.path twice) is fine
+                first = found[ep.name]
+                clashes.setdefault(ep.name, [f"{first.value} ({_dist_name(first)})"])
+                clashes[ep.name].append(f"{ep.value} ({dist})")
+            continue
         found[ep.name] = ep
-    return found
+    return found, clashes
+
+
+def _duplicate_reason(name: str, targets: list[str]) -> str:
+    return (f"backend name '{name}' is registered more than once: {', '.join(targets)}; "
+            "uninstall all but one of these distributions")
 
 
 def _load(ep: EntryPoint) -> type[Backend]:
@@ -62,38 +84,63 @@ def _load(ep: EntryPoint) -> type[Backend]:
     return cls
 
 
+def _availability(name: str, cls: type[Backend]) -> tuple[bool, str]:
+    """``cls.availability()``, with a plugin that raises isolated as unavailable."""
+    try:
+        ok, reason = cls.availability()
+    except Exception as exc:
+        return False, f"backend '{name}' availability check raised {type(exc).__name__}: {exc}"
+    return bool(ok), str(reason)
+
+
 def list_backends() -> list[BackendInfo]:
-    """Every registered backend with its availability (imports each backend module)."""
+    """Every registered backend with its availability (imports each backend module).
+
+    A plugin that fails to import, is not a Backend, or clashes by name with
+    another is listed as unavailable with the reason; it never raises.
+    """
+    eps, clashes = _scan()
     infos = []
-    for name, ep in sorted(_entry_points().items()):
-        dist = ep.dist.name if ep.dist is not None else "?"
+    for name, ep in sorted(eps.items()):
+        dist = _dist_name(ep)
+        if name in clashes:
+            infos.append(BackendInfo(name, " | ".join(t.split(" (")[0] for t in clashes[name]), dist, False,
+                                     _duplicate_reason(name, clashes[name]), ""))
+            continue
         try:
             cls = _load(ep)
-            available, reason = cls.availability()
-            description = cls.description
         except BackendUnavailable as exc:
-            available, reason, description = False, str(exc), ""
-        infos.append(BackendInfo(name, ep.value, dist, available, reason, description))
+            infos.append(BackendInfo(name, ep.value, dist, False, str(exc), ""))
+            continue
+        available, reason = _availability(name, cls)
+        infos.append(BackendInfo(name, ep.value, dist, available, reason, cls.description))
     return infos
 
 
 def backend_names() -> list[str]:
     """Names of every registered backend (imports nothing)."""
-    return sorted(_entry_points())
+    return sorted(_scan()[0])
 
 
 def get_backend_class(name: str) -> type[Backend]:
-    """The class registered as ``name``; :class:`UnknownBackend` lists the known names."""
-    eps = _entry_points()
+    """The class registered as ``name``.
+
+    Raises :class:`UnknownBackend` (listing the registered names) or
+    :class:`BackendUnavailable` (import failure, name clash) with the reason.
+    """
+    eps, clashes = _scan()
     if name not in eps:
         raise UnknownBackend(f"unknown backend '{name}'; registered: {', '.join(sorted(eps)) or 'none'}")
+    if name in clashes:
+        raise BackendUnavailable(_duplicate_reason(name, clashes[name]))
     return _load(eps[name])
 
 
 def get_backend(name: str, **options: object) -> Backend:
-    """A new, unprepared instance of backend ``name``; raises if it is unavailable here."""
+    """A new, unprepared instance of backend ``name``; raises :class:`BackendUnavailable` with the
+    reason if it cannot run here."""
     cls = get_backend_class(name)
-    available, reason = cls.availability()
+    available, reason = _availability(name, cls)
     if not available:
         raise BackendUnavailable(f"backend '{name}' is unavailable: {reason}")
     return cls(**options)

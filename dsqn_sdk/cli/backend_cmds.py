@@ -1,0 +1,87 @@
+"""``qsnn backends`` and ``qsnn conformance``: thin shells over the registry and conformance runner."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import click
+
+from ..backend import BackendError
+from ..conformance import ConformanceError, ConformanceReport, run_conformance
+from ..registry import UnknownBackend, get_backend, list_backends
+
+
+def _table(rows: list[list[str]], headers: list[str]) -> str:
+    widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(headers)]
+    line = "  ".join(h.ljust(w) for h, w in zip(headers, widths)).rstrip()
+    out = [line, "  ".join("-" * w for w in widths)]
+    out += ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
+    return "\n".join(out)
+
+
+@click.command("backends")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON list instead of a table.")
+def backends_cmd(as_json: bool) -> None:
+    """List registered backends: name, available, reason, distribution, target."""
+    infos = list_backends()
+    if as_json:
+        click.echo(json.dumps([i.to_dict() for i in infos], indent=2))
+        return
+    if not infos:
+        click.echo("no backends registered under the 'dsqn_sdk.backends' entry-point group")
+        return
+    rows = [[i.name, "yes" if i.available else "no", i.reason or "-", i.distribution, i.target] for i in infos]
+    click.echo(_table(rows, ["name", "available", "reason", "distribution", "target"]))
+
+
+def _print_report(report: ConformanceReport) -> None:
+    rows = []
+    for r in report.results:
+        err = "-" if r.max_abs_error is None else f"{r.max_abs_error:.3g}"
+        rows.append([r.name, r.status.upper(), err, str(r.spike_mismatches) if r.status != "skip" else "-",
+                     r.detail or "-"])
+    click.echo(_table(rows, ["case", "result", "max_error", "spike_diff", "detail"]))
+    c = report.counts
+    verdict = "PASS" if report.passed else "FAIL"
+    click.echo(f"\n{verdict}: backend '{report.backend}' ({report.tolerance_class}): {c['pass']} passed, "
+               f"{c['fail']} failed, {c['error']} errors, {c['skip']} skipped, of {len(report.results)} cases "
+               f"in {report.vectors_dir}")
+
+
+@click.command("conformance")
+@click.option("--backend", "backend_name", required=True, help="Registered backend name (see `qsnn backends`).")
+@click.option("--vectors", "vectors_dir", type=click.Path(file_okay=False), default=None,
+              help="Vectors directory (default: the spec's spec/conformance).")
+@click.option("--include", multiple=True, help="Only cases whose name matches this glob (repeatable).")
+@click.option("--exclude", multiple=True, help="Skip cases whose name matches this glob (repeatable).")
+@click.option("--tolerance", "tolerance_class", type=click.Choice(["exact", "float_tol"]), default=None,
+              help="Tolerance class (default: the backend's own, else float_tol).")
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
+def conformance_cmd(backend_name: str, vectors_dir: str | None, include: tuple[str, ...], exclude: tuple[str, ...],
+                    tolerance_class: str | None, as_json: bool) -> None:
+    """Run the conformance vectors against an installed backend.
+
+    Exit status: 0 every case that ran passed, 1 a case failed (or none ran),
+    2 usage error (unknown or unavailable backend, bad vectors directory).
+    """
+    try:
+        backend = get_backend(backend_name)
+    except UnknownBackend:
+        names = [i.name for i in list_backends() if i.available]
+        click.echo(f"error: unknown backend '{backend_name}'; available: {', '.join(names) or 'none'}", err=True)
+        sys.exit(2)
+    except BackendError as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    try:
+        report = run_conformance(backend, vectors_dir, include=include, exclude=exclude,
+                                 tolerance_class=tolerance_class)
+    except ConformanceError as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    if as_json:
+        click.echo(json.dumps(report.to_dict(), indent=2))
+    else:
+        _print_report(report)
+    sys.exit(0 if report.passed else 1)
