@@ -17,7 +17,7 @@ ERROR_CODES: dict[str, str] = {
     "QSNN-E003": "qsnn_format_version missing or malformed",
     "QSNN-E004": "file has a newer MAJOR format version than this reader",
     "QSNN-E005": "HDF5 external link",
-    "QSNN-E006": "HDF5 soft link that leaves the file or dangles",
+    "QSNN-E006": "HDF5 soft link (not allowed), dangling link, or a group reached twice",
     "QSNN-E007": "dataset with external storage",
     "QSNN-E008": "virtual dataset",
     "QSNN-E009": "object, variable-length or non-numeric dtype in a numeric array",
@@ -29,7 +29,7 @@ ERROR_CODES: dict[str, str] = {
     "QSNN-E015": "layer dimensions do not chain",
     "QSNN-E016": "threshold not finite or not > 0 on a spiking layer",
     "QSNN-E017": "beta not finite or outside [0, 1]",
-    "QSNN-E018": "T_sim < 1 or tick duration not > 0",
+    "QSNN-E018": "T_sim outside [1, 100000] or tick duration not > 0",
     "QSNN-E019": "input size is not 2 x observation size (signed two-neuron split)",
     "QSNN-E020": "action count does not match the output layer size",
     "QSNN-E021": "array has the wrong shape",
@@ -37,7 +37,7 @@ ERROR_CODES: dict[str, str] = {
     "QSNN-E023": "content hash does not match the file's arrays",
     "QSNN-E024": "array holds NaN or infinite values",
     "QSNN-E025": "readout layer must be the last layer, non-spiking, with reset 'none'",
-    "QSNN-E026": "per-layer list has the wrong length",
+    "QSNN-E026": "per-layer (or per-action) list has the wrong length",
 }
 
 

@@ -1,8 +1,9 @@
 """Read and write .qsnn files (HDF5).
 
 Reading runs the container safety scan before any data is read, then parses
-metadata with pydantic and arrays with numpy, then checks consistency. Every
-failure is a :class:`QSNNFormatError`. Writing is atomic.
+metadata with pydantic (strict types) and arrays with numpy, then checks
+consistency. Every failure is a :class:`QSNNFormatError`; nothing else
+escapes :func:`read_qsnn`. Writing is atomic and stamps :data:`FORMAT_VERSION`.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from .model import (
     Task,
     Timing,
 )
-from .safety import scan_container
+from .safety import HDF5_SIGNATURE, MAX_FILE_BYTES, scan_container
 from .validate import validate_model
 
 # group path -> pydantic model of its attributes
@@ -49,6 +50,11 @@ _GROUPS: dict[str, type[BaseModel]] = {
 _REQUIRED_GROUPS = ("/network", "/network/layers", "/quantization", "/timing", "/encoding", "/task")
 _LAYER_DATASETS = ("weight", "threshold", "beta", "bias")
 _JSON_ATTRS = {"tuning": "tuning_json"}  # list-of-records fields stored as one JSON string
+#: exceptions that h5py/numpy raise on damaged or odd files; mapped to QSNN-E002
+_HDF5_ERRORS = (OSError, RuntimeError, KeyError, ValueError, TypeError, IndexError, AttributeError,
+                OverflowError, MemoryError, RecursionError, NotImplementedError)
+INTERNAL_ERROR_PREFIX = "internal reader error"
+"""Message prefix of the last-resort QSNN-E002 issue: its presence means a reader bug (fuzzing counts it)."""
 
 
 # ----------------------------------------------------------------------------- attributes
@@ -98,33 +104,66 @@ def _known_attr_names(model_cls: type[BaseModel]) -> set[str]:
     return names
 
 
-def _parse_group(obj: h5py.Group | h5py.Dataset, model_cls: type[BaseModel], path: str,
+def _attr_name(model_cls: type[BaseModel], loc_head: str) -> str:
+    """HDF5 attribute name of a pydantic error location's first element."""
+    info = model_cls.model_fields.get(loc_head)
+    if info is None:
+        return loc_head  # already an alias, e.g. 'lambda'
+    return _JSON_ATTRS.get(loc_head, info.alias or loc_head)
+
+
+def _short(text: str, limit: int = 160) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _parse_group(obj: h5py.HLObject, model_cls: type[BaseModel], path: str,
                  extras: dict[str, Any], issues: list[FormatIssue]) -> BaseModel | None:
+    """Validate the attributes of one group/dataset against ``model_cls``; unknown ones go to extras."""
     known = _known_attr_names(model_cls)
     raw: dict[str, Any] = {}
     for key in obj.attrs:
-        value = _attr_to_py(obj.attrs[key])
+        value = obj.attrs[key]
         if key in known:
-            raw[key] = value
+            raw[key] = _attr_to_py(value)
         else:
-            extras[f"{path}@{key}"] = obj.attrs[key]
+            extras[_attr_key(path, key)] = value
     for name, jkey in _JSON_ATTRS.items():
         if jkey in raw:
+            text = raw.pop(jkey)
             try:
-                raw[name] = json.loads(raw.pop(jkey))
-            except (TypeError, ValueError):
-                issues.append(FormatIssue("QSNN-E013", f"{path}@{jkey}", "attribute is not valid JSON",
-                                          "rewrite the tuning history as a JSON list of records"))
+                if not isinstance(text, str):
+                    raise TypeError("not a string")
+                raw[name] = json.loads(text)
+            except (TypeError, ValueError, RecursionError):
+                issues.append(FormatIssue("QSNN-E013", f"{path.rstrip('/') or ''}@{jkey}",
+                                          "attribute is not a JSON string",
+                                          "store the tuning history as a JSON list of records"))
                 return None
     try:
-        return model_cls.model_validate(raw)
+        return model_cls.model_validate(raw, strict=True)
     except ValidationError as exc:
         for err in exc.errors():
-            loc = ".".join(str(p) for p in err["loc"]) or "?"
-            code = "QSNN-E012" if err["type"] == "missing" else "QSNN-E013"
-            issues.append(FormatIssue(code, f"{path}@{loc}", err["msg"],
-                                      f"set attribute '{loc}' as spec/qsnn-format.md defines it"))
+            head = str(err["loc"][0]) if err["loc"] else "?"
+            attr = _attr_name(model_cls, head)
+            rest = ".".join(str(p) for p in err["loc"][1:])
+            if err["type"] == "missing" and not rest:
+                code = "QSNN-E012"
+            elif model_cls is LayerMeta and head in ("op", "op_version"):
+                code = "QSNN-E022"
+            else:
+                code = "QSNN-E013"
+            msg = _short(f"{rest}: {err['msg']}" if rest else err["msg"])
+            if err["type"] != "missing":
+                msg = _short(f"{msg} (found {err.get('input')!r})")
+            issues.append(FormatIssue(code, _attr_key(path, attr), msg,
+                                      f"set attribute '{attr}' as spec/qsnn-format.md defines it"))
         return None
+
+
+def _attr_key(path: str, attr: str) -> str:
+    """Spec notation of an attribute: '/timing@T_sim', root '/@qsnn_format_version'."""
+    return f"{path if path == '/' else path.rstrip('/')}@{attr}"
 
 
 # ----------------------------------------------------------------------------- reading
@@ -133,21 +172,27 @@ def _check_version(root: h5py.Group, issues: list[FormatIssue]) -> None:
     version = _attr_to_py(raw) if raw is not None else None
     if not isinstance(version, str) or not _is_version(version):
         issues.append(FormatIssue("QSNN-E003", "/@qsnn_format_version",
-                                  f"format version is {version!r}, expected 'MAJOR.MINOR'",
-                                  "this is probably not a .qsnn file; write it with dsqn_sdk.write_qsnn"))
+                                  _short(f"format version is {version!r}, expected 'MAJOR.MINOR'"),
+                                  "this is probably not a .qsnn file; write it with dsqn_sdk.format.write_qsnn"))
         raise QSNNFormatError(issues)
     major = int(version.split(".")[0])
     if major > SUPPORTED_MAJOR:
         issues.append(FormatIssue("QSNN-E004", "/@qsnn_format_version",
                                   f"file is qsnn format {version}; this reader supports {SUPPORTED_MAJOR}.x "
-                                  f"(writes {FORMAT_VERSION})",
-                                  "upgrade dsqn-sdk to a release that reads this major version"))
+                                  f"(it writes {FORMAT_VERSION})",
+                                  f"upgrade dsqn-sdk to a release that reads format {major}.x, or ask the "
+                                  f"producer for a {SUPPORTED_MAJOR}.x file"))
+        raise QSNNFormatError(issues)
+    if major < SUPPORTED_MAJOR:
+        issues.append(FormatIssue("QSNN-E003", "/@qsnn_format_version",
+                                  f"file is qsnn format {version}; MAJOR {major} was never released",
+                                  f"rewrite the file as format {FORMAT_VERSION}"))
         raise QSNNFormatError(issues)
 
 
 def _is_version(text: str) -> bool:
     parts = text.split(".")
-    return len(parts) == 2 and all(p.isdigit() for p in parts)
+    return len(parts) == 2 and all(p.isascii() and p.isdigit() and len(p) <= 6 for p in parts)
 
 
 def _read_array(group: h5py.Group, name: str, path: str, issues: list[FormatIssue]) -> np.ndarray | None:
@@ -160,14 +205,20 @@ def _read_array(group: h5py.Group, name: str, path: str, issues: list[FormatIssu
         return None
     try:
         return np.asarray(obj[()])
-    except (OSError, ValueError, TypeError) as exc:
-        issues.append(FormatIssue("QSNN-E002", f"{path}/{name}", f"dataset cannot be read: {exc}",
+    except _HDF5_ERRORS as exc:
+        issues.append(FormatIssue("QSNN-E002", f"{path}/{name}", _short(f"dataset cannot be read: {exc}"),
                                   "the file is damaged; rewrite it from its source"))
         return None
 
 
+def _collect_attrs(obj: h5py.HLObject, path: str, extras: dict[str, Any], skip: set[str] = frozenset()) -> None:
+    for akey in obj.attrs:
+        if akey not in skip:
+            extras[_attr_key(path, akey)] = obj.attrs[akey]
+
+
 def _collect_unknown(group: h5py.Group, path: str, known_children: set[str], extras: dict[str, Any]) -> None:
-    """Store unknown child items (datasets, groups with their attributes) for rewrite."""
+    """Store unknown child items (datasets, groups, with their attributes) for rewrite."""
     for key in group:
         if key in known_children:
             continue
@@ -178,17 +229,33 @@ def _collect_unknown(group: h5py.Group, path: str, known_children: set[str], ext
         else:
             extras[child_path] = None  # a group; its content follows
             _collect_unknown(obj, child_path, set(), extras)
-        for akey in obj.attrs:
-            extras[f"{child_path}@{akey}"] = obj.attrs[akey]
+        _collect_attrs(obj, child_path, extras)
+
+
+def _layer_order(names: list[str]) -> list[str] | None:
+    """Layer group names in order, or None if they are not exactly 0..n-1."""
+    if not names or len(names) > 10_000:
+        return None
+    expected = [str(i) for i in range(len(names))]
+    return expected if sorted(names) == sorted(expected) else None
 
 
 def _read_open(f: h5py.File, issues: list[FormatIssue]) -> QSNNModel:
     _check_version(f, issues)
     extras: dict[str, Any] = {}
     for gpath in _REQUIRED_GROUPS:
-        if not isinstance(f.get(gpath), h5py.Group):
+        obj = f.get(gpath)
+        if obj is None:
             issues.append(FormatIssue("QSNN-E012", gpath, "required group missing",
                                       f"add the group {gpath} (spec/qsnn-format.md)"))
+        elif not isinstance(obj, h5py.Group):
+            issues.append(FormatIssue("QSNN-E013", gpath, "expected a group, found a dataset",
+                                      f"store {gpath} as a group"))
+    for gpath in ("/decoding", "/provenance"):
+        obj = f.get(gpath)
+        if obj is not None and not isinstance(obj, h5py.Group):
+            issues.append(FormatIssue("QSNN-E013", gpath, "expected a group, found a dataset",
+                                      f"store {gpath} as a group"))
     if issues:
         raise QSNNFormatError(issues)
 
@@ -196,24 +263,27 @@ def _read_open(f: h5py.File, issues: list[FormatIssue]) -> QSNNModel:
     groups: dict[str, BaseModel | None] = {}
     for gpath, model_cls in _GROUPS.items():
         obj = f.get(gpath)
-        if obj is None:  # optional group: decoding, provenance
+        if obj is None:  # optional group (decoding, provenance): every attribute has a spec default
             groups[gpath] = model_cls()
             continue
         groups[gpath] = _parse_group(obj, model_cls, gpath, extras, issues)
 
     layers_group = f["/network/layers"]
-    names = sorted(layers_group.keys(), key=lambda k: (not k.isdigit(), int(k) if k.isdigit() else 0, k))
-    if not names or [n for n in names] != [str(i) for i in range(len(names))]:
+    names = _layer_order(list(layers_group.keys()))
+    if names is None:
         issues.append(FormatIssue("QSNN-E012", "/network/layers",
-                                  f"layers must be named 0..n-1, found {names}",
+                                  _short(f"layers must be groups named 0..n-1 (n >= 1), found "
+                                         f"{sorted(layers_group.keys())}"),
                                   "name the layer groups 0, 1, 2, ... in order"))
         raise QSNNFormatError(issues)
+    _collect_attrs(layers_group, "/network/layers", extras)
     layers: list[Layer] = []
     for name in names:
         lpath = f"/network/layers/{name}"
         lgroup = layers_group[name]
         if not isinstance(lgroup, h5py.Group):
-            issues.append(FormatIssue("QSNN-E012", lpath, "layer must be a group", "store each layer as a group"))
+            issues.append(FormatIssue("QSNN-E013", lpath, "layer must be a group, found a dataset",
+                                      "store each layer as a group"))
             continue
         meta = _parse_group(lgroup, LayerMeta, lpath, extras, issues)
         arrays = {n: _read_array(lgroup, n, lpath, issues) for n in _LAYER_DATASETS}
@@ -221,6 +291,9 @@ def _read_open(f: h5py.File, issues: list[FormatIssue]) -> QSNNModel:
             if arrays[required] is None and not any(i.path == f"{lpath}/{required}" for i in issues):
                 issues.append(FormatIssue("QSNN-E012", f"{lpath}/{required}", "required dataset missing",
                                           f"add the dataset {required}"))
+        for dname in _LAYER_DATASETS:
+            if isinstance(lgroup.get(dname), h5py.Dataset):
+                _collect_attrs(lgroup[dname], f"{lpath}/{dname}", extras)
         _collect_unknown(lgroup, lpath, set(_LAYER_DATASETS), extras)
         if meta is not None and all(arrays[r] is not None for r in ("weight", "threshold", "beta")):
             layers.append(Layer(meta=meta, weight=arrays["weight"], threshold=arrays["threshold"],
@@ -229,22 +302,18 @@ def _read_open(f: h5py.File, issues: list[FormatIssue]) -> QSNNModel:
     if feature_scale is None and not any(i.path == "/encoding/feature_scale" for i in issues):
         issues.append(FormatIssue("QSNN-E012", "/encoding/feature_scale", "required dataset missing",
                                   "add the per-feature scale dataset (float32, observation_size)"))
-    for gpath in ("/", "/network", "/network/layers", *_GROUPS):
-        obj = f.get(gpath)
-        if obj is None:
-            continue
-        known = {"network", *(g.strip("/") for g in _GROUPS)} if gpath == "/" else set()
-        if gpath == "/network":
-            known = {"layers"}
-            for akey in obj.attrs:
-                extras[f"/network@{akey}"] = obj.attrs[akey]
-        elif gpath == "/network/layers":
-            continue
-        elif gpath == "/encoding":
-            known = {"feature_scale"}
-        _collect_unknown(obj, gpath, known, extras)
+    if isinstance(f["/encoding"].get("feature_scale"), h5py.Dataset):
+        _collect_attrs(f["/encoding/feature_scale"], "/encoding/feature_scale", extras)
+    # unknown children of the known groups (their attributes were collected by _parse_group)
+    _collect_unknown(f, "/", {"network", *(g.strip("/") for g in _GROUPS)}, extras)
+    _collect_attrs(f["/network"], "/network", extras)
+    _collect_unknown(f["/network"], "/network", {"layers"}, extras)
+    for gpath in _GROUPS:
+        if gpath in f:
+            _collect_unknown(f[gpath], gpath, {"feature_scale"} if gpath == "/encoding" else set(), extras)
     if issues or root is None or any(v is None for v in groups.values()):
-        raise QSNNFormatError(issues or [FormatIssue("QSNN-E013", "/", "metadata invalid", "see above")])
+        raise QSNNFormatError(issues or [FormatIssue("QSNN-E013", "/", "metadata invalid",
+                                                     "run `qsnn check` for details")])
 
     metadata = Metadata(root=root, quantization=groups["/quantization"], timing=groups["/timing"],
                         encoding=groups["/encoding"], decoding=groups["/decoding"], task=groups["/task"],
@@ -252,39 +321,58 @@ def _read_open(f: h5py.File, issues: list[FormatIssue]) -> QSNNModel:
     return QSNNModel(metadata=metadata, layers=layers, feature_scale=feature_scale, extras=extras)
 
 
+def _open_problem(path: Path) -> FormatIssue | None:
+    """Checks on the path itself, before HDF5 opens it (QSNN-E001, E002, E011)."""
+    if not path.exists():
+        return FormatIssue("QSNN-E001", "/", "file does not exist", "check the path")
+    if not path.is_file():
+        return FormatIssue("QSNN-E001", "/", "path is not a regular file", "pass a .qsnn file, not a directory")
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as fh:
+            signature = fh.read(len(HDF5_SIGNATURE))
+    except OSError as exc:
+        return FormatIssue("QSNN-E001", "/", f"cannot read file: {exc.strerror}", "check the file's permissions")
+    if size == 0:
+        return FormatIssue("QSNN-E002", "/", "file is empty", "the write was interrupted; rewrite the file")
+    if signature != HDF5_SIGNATURE:
+        return FormatIssue("QSNN-E002", "/", "not an HDF5 file (bad signature at byte 0)",
+                           "pass a .qsnn file written by dsqn-sdk")
+    if size > MAX_FILE_BYTES:
+        return FormatIssue("QSNN-E011", "/", f"file is {size} bytes, over the reader's cap of {MAX_FILE_BYTES}",
+                           "a .qsnn model is at most a few MB; check that this is the right file")
+    return None
+
+
 def read_qsnn(path: str | os.PathLike[str], *, verify_hash: bool = True) -> QSNNModel:
-    """Read and validate a .qsnn file; raise :class:`QSNNFormatError` on any problem."""
+    """Read and validate a .qsnn file; raise :class:`QSNNFormatError` on any problem.
+
+    The file is opened read-only and never modified.
+    """
     path = Path(path)
     fname = str(path)
-    if not path.exists():
-        raise QSNNFormatError(FormatIssue("QSNN-E001", "/", "file does not exist", "check the path"), fname)
-    if not path.is_file():
-        raise QSNNFormatError(FormatIssue("QSNN-E001", "/", "path is not a regular file",
-                                          "pass a .qsnn file, not a directory"), fname)
-    try:
-        with open(path, "rb") as fh:
-            signature = fh.read(8)
-    except OSError as exc:
-        raise QSNNFormatError(FormatIssue("QSNN-E001", "/", f"cannot read file: {exc.strerror}",
-                                          "check the file's permissions"), fname) from None
-    if signature != b"\x89HDF\r\n\x1a\n":
-        raise QSNNFormatError(FormatIssue("QSNN-E002", "/", "not an HDF5 file (bad signature)",
-                                          "pass a .qsnn file written by dsqn-sdk"), fname)
+    problem = _open_problem(path)
+    if problem is not None:
+        raise QSNNFormatError(problem, fname)
     issues: list[FormatIssue] = []
     try:
-        with h5py.File(path, "r") as f:
-            issues.extend(scan_container(f))
-            if issues:
-                raise QSNNFormatError(issues, fname)
-            model = _read_open(f, issues)
+        try:
+            with h5py.File(path, "r", locking=False) as f:
+                issues.extend(scan_container(f))
+                if issues:
+                    raise QSNNFormatError(issues, fname)
+                model = _read_open(f, issues)
+        except _HDF5_ERRORS as exc:
+            raise QSNNFormatError(FormatIssue(
+                "QSNN-E002", "/", _short(f"HDF5 error: {type(exc).__name__}: {exc}"),
+                "the file is truncated or corrupt; rewrite it from its source"), fname) from None
+        problems = validate_model(model, verify_hash=verify_hash)
     except QSNNFormatError as exc:
-        exc.file = fname
         raise QSNNFormatError(exc.issues, fname) from None
-    except (OSError, RuntimeError, KeyError, ValueError, TypeError) as exc:
-        raise QSNNFormatError(FormatIssue("QSNN-E002", "/", f"HDF5 error: {exc}",
-                                          "the file is truncated or corrupt; rewrite it from its source"),
-                              fname) from None
-    problems = validate_model(model, verify_hash=verify_hash)
+    except Exception as exc:  # last resort: the contract is "QSNNFormatError or a model"
+        raise QSNNFormatError(FormatIssue(
+            "QSNN-E002", "/", _short(f"{INTERNAL_ERROR_PREFIX}: {type(exc).__name__}: {exc}"),
+            "the file is probably damaged; please report this message to dsqn-sdk"), fname) from None
     if problems:
         raise QSNNFormatError(problems, fname)
     return model
@@ -310,7 +398,7 @@ def content_sha256(model: QSNNModel) -> str:
     return h.hexdigest()
 
 
-def _write_attrs(obj: h5py.Group, attrs: dict[str, Any]) -> None:
+def _write_attrs(obj: h5py.HLObject, attrs: dict[str, Any]) -> None:
     for key, value in attrs.items():
         obj.attrs[key] = value
 
@@ -328,11 +416,11 @@ def _write_open(f: h5py.File, model: QSNNModel) -> None:
         g.create_dataset("beta", data=np.asarray(layer.beta, dtype=np.float32))
         if layer.bias is not None:
             g.create_dataset("bias", data=np.asarray(layer.bias, dtype=np.float32))
-    for gpath, model_cls in _GROUPS.items():
-        group_model = {"/quantization": md.quantization, "/timing": md.timing, "/encoding": md.encoding,
-                       "/decoding": md.decoding, "/task": md.task, "/provenance": md.provenance}[gpath]
+    group_models = {"/quantization": md.quantization, "/timing": md.timing, "/encoding": md.encoding,
+                    "/decoding": md.decoding, "/task": md.task, "/provenance": md.provenance}
+    for gpath in _GROUPS:
         g = f.create_group(gpath)
-        _write_attrs(g, _model_attrs(group_model))
+        _write_attrs(g, _model_attrs(group_models[gpath]))
     f["/encoding"].create_dataset("feature_scale", data=np.asarray(model.feature_scale, dtype=np.float32))
     # unknown optional items, preserved verbatim: groups first, then datasets, then attributes
     for key in sorted(k for k in model.extras if "@" not in k):
@@ -341,23 +429,51 @@ def _write_open(f: h5py.File, model: QSNNModel) -> None:
             f.require_group(key)
         elif key not in f:
             f.create_dataset(key, data=value)
+    known_attrs = {"/": _known_attr_names(RootMeta)}
     for key, value in model.extras.items():
         if "@" in key:
             opath, akey = key.split("@", 1)
-            f.require_group(opath) if opath not in f else None
-            f[opath or "/"].attrs[akey] = value
+            opath = opath or "/"
+            if akey in known_attrs.get(opath, ()):
+                continue  # never let an extra shadow a known attribute (e.g. the version stamp)
+            if opath not in f:
+                f.require_group(opath)
+            f[opath].attrs[akey] = value
+
+
+def _as_float32(arr: np.ndarray | None) -> np.ndarray | None:
+    """Float arrays of any width become float32 (the spec's dtype); anything else is left for validation."""
+    if arr is None:
+        return None
+    a = np.asarray(arr)
+    return a.astype(np.float32) if a.dtype.kind == "f" else a
+
+
+def _normalised(model: QSNNModel) -> QSNNModel:
+    """The model with the float arrays in the dtype the file stores; weights are never cast."""
+    layers = [Layer(meta=layer.meta, weight=np.asarray(layer.weight), threshold=_as_float32(layer.threshold),
+                    beta=_as_float32(layer.beta), bias=_as_float32(layer.bias)) for layer in model.layers]
+    return QSNNModel(metadata=model.metadata, layers=layers, feature_scale=_as_float32(model.feature_scale),
+                     extras=model.extras)
 
 
 def write_qsnn(model: QSNNModel, path: str | os.PathLike[str], *, with_hash: bool = True) -> Path:
     """Validate ``model`` and write it atomically to ``path``.
+
+    The writer stamps ``qsnn_format_version`` = :data:`FORMAT_VERSION` (the
+    version whose required items it writes) and, with ``with_hash``, the
+    content hash (else no hash); both are also set on ``model.metadata.root``.
+    Float arrays of another width are stored as float32; weights must already
+    be int8. Unknown optional items in ``model.extras`` are written back verbatim.
 
     The file is written to a temporary file in the same folder, flushed and
     fsynced, then renamed over ``path``: a crash leaves either the old file or
     the new one, never a half-written one.
     """
     path = Path(path)
-    if with_hash:
-        model.metadata.root.content_sha256 = content_sha256(model)
+    model.metadata.root.qsnn_format_version = FORMAT_VERSION
+    model = _normalised(model)
+    model.metadata.root.content_sha256 = content_sha256(model) if with_hash else None
     problems = validate_model(model, verify_hash=False)
     if problems:
         raise QSNNFormatError(problems, str(path))
@@ -365,7 +481,7 @@ def write_qsnn(model: QSNNModel, path: str | os.PathLike[str], *, with_hash: boo
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
     os.close(fd)
     try:
-        with h5py.File(tmp, "w") as f:
+        with h5py.File(tmp, "w", libver=("v110", "v110")) as f:
             _write_open(f, model)
         with open(tmp, "rb+") as fh:
             fh.flush()
