@@ -1,0 +1,256 @@
+"""Torch baseline backend: the .qsnn neuron dynamics as batched torch tensor operations.
+
+The GPU baseline of the design card. It runs on CUDA when available, else on
+the CPU, and implements both timing modes of spec/qsnn-format.md ("Neuron
+dynamics") with its own code (it does not import the emulator):
+
+* ``snntorch``: T_sim ticks; every layer updates in the same tick with
+  snnTorch ``Leaky`` arithmetic (reset flag from the stored membrane,
+  ``reset_delay`` True or False);
+* ``spinnaker2``: py-spinnaker2 ``lif_no_delay``: each projection (the input's
+  included) delays a spike by one tick, reset is immediate, T_sim + n_layers
+  ticks are run.
+
+Int8 weights are held as float32 tensors (integer-valued, so spike sums are
+exact); membranes are float32. Results agree with the reference emulator
+within the conformance suite's ``float_tol`` class (a GPU may reorder float32
+sums of analog input).
+
+Probes: latency is ``perf_counter_ns`` from the input tensor's creation to
+the output on the host, with ``torch.cuda.synchronize()`` before the clock
+stops on CUDA. Energy is measured with NVML's total-energy counter on CUDA
+(RAPL on the CPU) only over windows long enough for the counter (see
+:class:`dsqn_sdk.energy.EnergyWindow`); a single inference is far shorter,
+so it is labelled unavailable with that reason. No modelled figure is given:
+this backend models no particular chip.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Collection
+
+import numpy as np
+
+from dsqn_sdk.backend import (
+    Backend,
+    BackendUnavailable,
+    BatchInferResult,
+    Capabilities,
+    InferResult,
+    OpCounts,
+    check_record,
+)
+from dsqn_sdk.decoding import decode_action
+from dsqn_sdk.energy import EnergyCounter, EnergyEstimate, EnergyWindow, NvmlCounter, RaplCounter
+from dsqn_sdk.format.model import QSNNModel
+from dsqn_sdk.spikes import InputLike, SpikeInputError, as_raster
+
+MAX_NEURONS_PER_LAYER = 4096
+"""Keeps integer weight sums (<= 127 x 4096 < 2**24) exact in float32."""
+
+
+class TorchBackend(Backend):
+    """Batched torch implementation of both timing modes; CUDA when available, else CPU."""
+
+    name = "torch"
+    description = "torch baseline (CUDA when available, else CPU), snntorch and spinnaker2 timing modes"
+    conformance_tolerance = "float_tol"
+
+    def __init__(self, device: str | None = None) -> None:
+        import torch
+        self._torch = torch
+        if device is None:
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        if device.startswith("cuda") and not torch.cuda.is_available():
+            raise BackendUnavailable("torch backend: CUDA requested but torch.cuda.is_available() is False")
+        self.device = torch.device(device)
+        self.counter: EnergyCounter = NvmlCounter(self.device.index or 0) if self.device.type == "cuda" \
+            else RaplCounter()
+        self._layers: list[dict[str, object]] = []
+
+    @classmethod
+    def availability(cls) -> tuple[bool, str]:
+        try:
+            import torch  # noqa: F401
+        except Exception as exc:
+            return False, f"torch is not importable: {type(exc).__name__}: {exc}"
+        return True, ""
+
+    @property
+    def capabilities(self) -> Capabilities:
+        return Capabilities(
+            timing_modes=frozenset({"snntorch", "spinnaker2"}),
+            generators=frozenset({"poisson", "regular", "current"}),
+            batch=True, probes=frozenset({"latency", "energy-measured"}),
+            max_neurons_per_layer=MAX_NEURONS_PER_LAYER, deterministic=self.device.type == "cpu")
+
+    def check(self, model: QSNNModel) -> list[str]:
+        problems = super().check(model)
+        n = len(model.layers)
+        for k, layer in enumerate(model.layers):
+            if (k == n - 1) == layer.meta.spiking:
+                problems.append(f"layer {k}: only the last layer is the non-spiking readout")
+        return problems
+
+    def _prepare(self, model: QSNNModel) -> None:
+        torch = self._torch
+        timing = model.metadata.timing
+
+        def vec(a: np.ndarray, n: int) -> "torch.Tensor":
+            return torch.as_tensor(np.broadcast_to(np.asarray(a, np.float32), (n,)).copy(), device=self.device)
+
+        self._layers = []
+        for k, layer in enumerate(model.layers):
+            n = layer.n_out
+            self._layers.append({
+                "wt": torch.as_tensor(np.ascontiguousarray(layer.weight.T, dtype=np.float32), device=self.device),
+                "thr": vec(layer.threshold, n), "beta": vec(layer.beta, n),
+                "bias": None if layer.bias is None else vec(layer.bias, n),
+                "reset": "none" if k == len(model.layers) - 1 else layer.meta.reset,
+            })
+        self._mode = timing.mode
+        self._reset_delay = bool(timing.reset_delay)
+        self._T = timing.T_sim
+        self._ticks = self._T if self._mode == "snntorch" else self._T + len(self._layers)
+        self._sizes = model.layer_sizes
+        self._analog = model.metadata.encoding.generator == "current"
+
+    # ---------------------------------------------------------------- inputs
+    def _check_values(self, rasters: np.ndarray) -> None:
+        if not np.all(np.isfinite(rasters)):
+            raise SpikeInputError("raster holds NaN or infinite values")
+        if not self._analog and not np.all((rasters == 0) | (rasters == 1)):
+            raise SpikeInputError("raster holds values other than 0 and 1, but the model's encoding is a spike "
+                                  "generator (only 'current' models take analog input)")
+
+    def _require_prepared(self) -> None:
+        if not self._layers:
+            raise RuntimeError("call prepare(model) before infer")
+
+    # ---------------------------------------------------------------- dynamics
+    def _current(self, k: int, x: "torch.Tensor") -> "torch.Tensor":
+        layer = self._layers[k]
+        cur = x @ layer["wt"]
+        return cur + layer["bias"] if layer["bias"] is not None else cur
+
+    def _run(self, x: "torch.Tensor", record: frozenset[str]) -> tuple:
+        """x: (B, T_sim, n_in) float32 on the device. Returns final output, counts, spikes, trace."""
+        torch = self._torch
+        B, L, T, ticks = x.shape[0], len(self._layers), self._T, self._ticks
+        sizes = self._sizes
+        v = [torch.zeros((B, n), device=self.device) for n in sizes[1:]]
+        held = [torch.zeros((B, n), device=self.device) for n in sizes[1:-1]]
+        zeros_in = torch.zeros((B, sizes[0]), device=self.device)
+        spikes = [torch.zeros((B, ticks, n), dtype=torch.uint8, device=self.device) for n in sizes[:-1]] \
+            if "spikes" in record else None
+        trace = torch.zeros((B, ticks, sizes[-1]), device=self.device) if "output_trace" in record else None
+        events = torch.zeros(B, dtype=torch.int64, device=self.device)
+        n_spk = torch.zeros((B, L - 1), dtype=torch.int64, device=self.device)
+        if spikes is not None:
+            spikes[0][:, :T] = (x != 0).to(torch.uint8)
+        for t in range(ticks):
+            if self._mode == "snntorch":
+                layer_in = [x[:, t]]
+            else:
+                layer_in = [x[:, t - 1] if 1 <= t <= T else zeros_in] + held
+            new_held = []
+            s = layer_in[0]
+            for k in range(L):
+                inp = s if self._mode == "snntorch" else layer_in[k]
+                events += torch.count_nonzero(inp, dim=1) * sizes[k + 1]
+                cur = self._current(k, inp)
+                p = self._layers[k]
+                if k == L - 1:
+                    v[k] = p["beta"] * v[k] + cur
+                    break
+                if self._mode == "snntorch":
+                    v[k], spk = self._leaky_snntorch(v[k], cur, p)
+                else:
+                    v[k], spk = self._lif_no_delay(v[k], cur, p)
+                s = spk.to(torch.float32)
+                new_held.append(s)
+                n_spk[:, k] += torch.count_nonzero(spk, dim=1)
+                if spikes is not None:
+                    spikes[k + 1][:, t] = spk.to(torch.uint8)
+            if self._mode == "spinnaker2":
+                held = new_held
+            if trace is not None:
+                trace[:, t] = v[-1]
+        return v[-1], events, n_spk, spikes, trace
+
+    def _leaky_snntorch(self, v, cur, p):
+        """snnTorch Leaky: reset flag from the stored membrane; optional immediate reset (reset_delay=False)."""
+        torch = self._torch
+        thr, beta, reset = p["thr"], p["beta"], p["reset"]
+        r = (v > thr).to(torch.float32)
+        if reset == "subtract":
+            u = beta * v + cur - r * thr
+        elif reset == "zero":
+            u = beta * ((1.0 - r) * v) + cur
+        else:
+            u = beta * v + cur
+        spk = u > thr
+        if not self._reset_delay and reset != "none":
+            d = spk.to(torch.float32) - r
+            u = u - d * thr if reset == "subtract" else u - d * u
+        return u, spk
+
+    def _lif_no_delay(self, v, cur, p):
+        """py-spinnaker2 lif_no_delay: decay and integrate, strict threshold, immediate reset."""
+        torch = self._torch
+        u = p["beta"] * v + cur
+        spk = u > p["thr"]
+        if p["reset"] == "subtract":
+            u = u - spk.to(torch.float32) * p["thr"]
+        elif p["reset"] == "zero":
+            u = torch.where(spk, torch.zeros_like(u), u)
+        return u, spk
+
+    # ---------------------------------------------------------------- API
+    def _execute(self, rasters: np.ndarray, record: frozenset[str]):
+        torch = self._torch
+        window = EnergyWindow(self.counter).start()
+        t0 = time.perf_counter_ns()
+        with torch.inference_mode():
+            x = torch.as_tensor(rasters, device=self.device)
+            out, events, n_spk, spikes, trace = self._run(x, record)
+            out_h = out.cpu().numpy()
+            events_h, n_spk_h = events.cpu().numpy(), n_spk.cpu().numpy()
+            spikes_h = [s.cpu().numpy() for s in spikes] if spikes is not None else None
+            trace_h = trace.cpu().numpy() if trace is not None else None
+            if self.device.type == "cuda":
+                torch.cuda.synchronize(self.device)
+        latency = (time.perf_counter_ns() - t0) * 1e-9
+        energy = window.stop()
+        n_in_spk = np.count_nonzero(rasters, axis=(1, 2))
+        updates = sum(self._sizes[1:]) * self._ticks
+        counts = [OpCounts(int(events_h[b]), updates, [int(n_in_spk[b])] + n_spk_h[b].tolist())
+                  for b in range(rasters.shape[0])]
+        return out_h, counts, latency, energy, spikes_h, trace_h
+
+    def infer(self, spikes: InputLike, *, record: Collection[str] = ()) -> InferResult:
+        rec = check_record(record)
+        self._require_prepared()
+        raster = as_raster(spikes, self._sizes[0], self._T)
+        self._check_values(raster)
+        out, counts, latency, energy, spk, trace = self._execute(raster[None], rec)
+        return InferResult(output=out[0], action=decode_action(out[0]), counts=counts[0], latency_s=latency,
+                           energy=[energy], spikes=[s[0] for s in spk] if spk is not None else None,
+                           output_trace=trace[0] if trace is not None else None)
+
+    def infer_batch(self, rasters: np.ndarray, *, record: Collection[str] = ()) -> BatchInferResult:
+        rec = check_record(record)
+        self._require_prepared()
+        arr = np.asarray(rasters)
+        if arr.ndim != 3 or arr.shape[1:] != (self._T, self._sizes[0]):
+            raise SpikeInputError(f"batched rasters have shape {arr.shape}, expected (B, {self._T}, "
+                                  f"{self._sizes[0]})")
+        arr = np.ascontiguousarray(arr, dtype=np.float32)
+        self._check_values(arr)
+        out, counts, latency, energy, spk, trace = self._execute(arr, rec)
+        return BatchInferResult(output=out, actions=np.asarray(decode_action(out), dtype=np.int64), counts=counts,
+                                latency_s=latency, energy=[energy], spikes=spk, output_trace=trace)
+
+    def close(self) -> None:
+        self._layers = []
