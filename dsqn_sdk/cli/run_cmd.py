@@ -1,0 +1,173 @@
+"""``qsnn run``: a thin shell over :func:`dsqn_sdk.runner.run_model` (table or JSON, progress bar, plots)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+from ..energy import EnergyEstimate
+
+EXIT_INVALID = 1
+EXIT_USAGE = 2
+
+
+def _si(value: float, unit: str) -> str:
+    """A value with an SI prefix, e.g. 0.00075 J -> '750 uJ'."""
+    if value == 0:
+        return f"0 {unit}"
+    for factor, prefix in ((1.0, ""), (1e-3, "m"), (1e-6, "u"), (1e-9, "n"), (1e-12, "p")):
+        if abs(value) >= factor:
+            return f"{value / factor:.3g} {prefix}{unit}"
+    return f"{value:.3g} {unit}"
+
+
+def _energy_cell(est: EnergyEstimate) -> str:
+    return "unavailable" if est.value is None else _si(est.value, est.unit)
+
+
+def _energy_line(est: EnergyEstimate) -> str:
+    if est.value is None:
+        return f"unavailable ({est.method}: {est.source})"
+    unc = f", +-{est.uncertainty:.0%}" if est.uncertainty is not None else ""
+    return f"{_si(est.value, est.unit)} [{est.kind}{unc}; {est.method}]"
+
+
+def format_report(report) -> str:
+    """The per-episode table and the summary as plain text."""
+    m, s = report.model, report.summary
+    lines = [f"model {m.path or '(in memory)'}: {m.env_id}, layers {'-'.join(map(str, m.layer_sizes))}, "
+             f"T_sim {m.T_sim} x {_si(m.tick_s, 's')}, {m.generator} input",
+             f"env {report.env_id}, backend {report.backend}, seed {report.seed}, num_envs {report.num_envs}"
+             f"{', real-time' if report.realtime else ''}"]
+    primary = s.energy_per_inference
+    e_head = f"E/inf ({primary.kind})"
+    header = ["episode", "env seed", "reward", "steps", "lat med", "lat p95", e_head, f"E/episode ({primary.kind})",
+              "spikes/inf"]
+    if report.realtime:
+        header.append("missed")
+    rows = []
+    for ep in report.episodes:
+        row = [str(ep.index), str(ep.env_seed), f"{ep.reward:g}", str(ep.steps), _si(ep.latency_s.median, "s"),
+               _si(ep.latency_s.p95, "s"), _energy_cell(ep.energy_per_inference[0]),
+               _energy_cell(ep.energy_per_episode[0]), f"{ep.spikes_per_inference.total:.1f}"]
+        if report.realtime and ep.deadline is not None:
+            row.append(f"{ep.deadline.missed}/{ep.deadline.steps}")
+        rows.append(row)
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)]
+    lines.append("")
+    lines.append("  ".join(h.rjust(w) for h, w in zip(header, widths)))
+    lines.extend("  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in rows)
+    lines.append("")
+    lines.append(f"summary over {s.episodes} episodes: reward {s.mean_reward:.2f} +- {s.std_reward:.2f} "
+                 f"(min {s.min_reward:g}, max {s.max_reward:g}), {s.total_steps} steps")
+    lines.append(f"latency per inference ({report.latency_basis}, backend-reported): median "
+                 f"{_si(s.latency_s.median, 's')}, p95 {_si(s.latency_s.p95, 's')}")
+    lines.append("energy per inference: " + "; ".join(_energy_line(e) for e in s.energy_per_inference_all))
+    lines.append(f"energy per episode: {_energy_line(s.energy_per_episode)}")
+    sp = s.spikes_per_inference
+    lines.append(f"spikes per inference: {sp.total:.1f} (" + ", ".join(
+        f"{name} {v:.1f}" for name, v in zip(["input"] + [f"hidden_{k}" for k in range(1, len(sp.per_layer))],
+                                             sp.per_layer)) + ")")
+    if s.deadline is not None:
+        d = s.deadline
+        lines.append(f"real-time: T_ctrl {_si(d.control_interval_s, 's')}, {d.missed}/{d.steps} steps missed the "
+                     f"deadline (max overrun {_si(d.max_overrun_s, 's')}, mean overrun {_si(d.mean_overrun_s, 's')}),"
+                     f" mean delay {_si(d.mean_delay_s, 's')}")
+    lines.append(f"throughput: {s.total_steps} env steps in {s.wall_time_s:.2f} s "
+                 f"({s.env_steps_per_s:,.0f} steps/s)")
+    if report.record:
+        lines.append(f"traces written to {report.record}")
+    return "\n".join(lines)
+
+
+def _fail(message: str, code: int) -> None:
+    click.echo(f"error: {message}", err=True)
+    sys.exit(code)
+
+
+def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bool, num_envs: int,
+             record: Path | None, plot: Path | None, env_id: str | None, as_json: bool):
+    from ..backend import BackendError, BackendUnavailable, UnsupportedModel
+    from ..format import QSNNFormatError
+    from ..registry import UnknownBackend, list_backends
+    from ..runner import EnvMismatch, plot_run, run_model
+
+    bar = None
+    if not as_json and sys.stderr.isatty():
+        from tqdm import tqdm
+        bar = tqdm(total=episodes, desc=f"{Path(model).stem} on {backend}", unit="episode", file=sys.stderr)
+
+    def progress(ep) -> None:
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(reward=f"{ep.reward:g}")
+
+    try:
+        report = run_model(model, backend, episodes=episodes, seed=seed, realtime=realtime, num_envs=num_envs,
+                           record=record, keep_traces=plot is not None, env_id=env_id, progress=progress)
+    except QSNNFormatError as exc:
+        _fail(str(exc), EXIT_INVALID)
+    except UnknownBackend as exc:
+        usable = [b.name for b in list_backends() if b.available]
+        _fail(f"{exc}; available here: {', '.join(usable) or 'none'} (see 'qsnn backends')", EXIT_USAGE)
+    except (UnsupportedModel, BackendUnavailable) as exc:
+        _fail(str(exc), EXIT_INVALID)
+    except EnvMismatch as exc:
+        _fail(str(exc), EXIT_USAGE)
+    except (BackendError, ValueError, OSError) as exc:
+        _fail(f"{type(exc).__name__}: {exc}", EXIT_INVALID)
+    finally:
+        if bar is not None:
+            bar.close()
+    for w in report.warnings:
+        click.echo(f"warning: {w}", err=True)
+    if plot is not None:
+        paths = plot_run(report.traces, plot)
+        if not as_json:
+            click.echo("plots: " + ", ".join(str(p) for p in paths), err=True)
+    return report
+
+
+@click.command(name="run")
+@click.argument("model", required=False)
+@click.option("--backend", "backend", default="emulator", show_default=True, help="registered backend name")
+@click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True)
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="episode i uses env seed S+i and encoding keys (S, i, step)")
+@click.option("--realtime", is_flag=True, help="pace each step to T_ctrl = T_sim x tick (from the file)")
+@click.option("--num-envs", type=click.IntRange(min=1), default=1, show_default=True,
+              help="environments stepped at once (gymnasium SyncVectorEnv + infer_batch)")
+@click.option("--record", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="write per-step traces (membranes, actions, spikes) to this HDF5 file")
+@click.option("--plot", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="write PNG figures of the first episode into this folder")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON document instead of the table")
+@click.option("--env", "env_id", default=None, help="force another gymnasium env id than the file's (warns)")
+def run_cmd(model, backend, episodes, seed, realtime, num_envs, record, plot, as_json, env_id):
+    """Run MODEL (a .qsnn file or a shipped name: cartpole, acrobot) in closed loop on its gymnasium task.
+
+    With no MODEL, every shipped example model runs in turn.
+    """
+    from ..models import SHIPPED
+
+    if record is not None and not record.parent.resolve().is_dir():
+        _fail(f"--record: folder {record.parent} does not exist", EXIT_USAGE)
+    models = [model] if model is not None else list(SHIPPED)
+    if model is None and (record is not None or env_id is not None):
+        _fail("--record and --env need an explicit MODEL", EXIT_USAGE)
+    reports = []
+    for name in models:
+        sub_plot = plot / name if plot is not None and model is None else plot
+        report = _run_one(name, backend=backend, episodes=episodes, seed=seed, realtime=realtime,
+                          num_envs=num_envs, record=record, plot=sub_plot, env_id=env_id, as_json=as_json)
+        reports.append(report)
+        if not as_json:
+            click.echo(format_report(report))
+            if len(models) > 1:
+                click.echo("")
+    if as_json:
+        doc = reports[0].to_json_dict() if model is not None else {"runs": [r.to_json_dict() for r in reports]}
+        click.echo(json.dumps(doc, indent=2))

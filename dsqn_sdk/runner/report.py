@@ -1,0 +1,223 @@
+"""What a closed-loop run reports: per-episode rows and a summary (pydantic, JSON-stable keys).
+
+The JSON form (``RunReport.model_dump(mode="json")``) is what ``qsnn run --json`` prints; its keys
+are stable: ``episodes[].reward``, ``episodes[].steps``, ``summary.mean_reward``,
+``summary.latency_s.median``, ``summary.latency_s.p95`` and ``summary.energy_per_inference``
+(``value``/``unit``/``kind``) among them.
+
+Energy figures are the backend's own :class:`~dsqn_sdk.energy.EnergyEstimate` objects, aggregated
+per method: a figure is *measured*, *modelled* or *unavailable* (value ``None``), never a bare 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..energy import EnergyEstimate
+
+_KIND_RANK = {"measured": 0, "modelled": 1, "unavailable": 2}
+
+
+class _Report(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class LatencyStats(_Report):
+    """Latency of one inference as the backend reports it, in seconds."""
+
+    median: float
+    p95: float
+    mean: float
+    max: float
+
+
+class SpikeStats(_Report):
+    """Spikes per inference: mean total, and mean per layer (input first, then each spiking layer)."""
+
+    total: float
+    per_layer: list[float]
+
+
+class DeadlineStats(_Report):
+    """Real-time pacing: how many control steps missed T_ctrl and by how much."""
+
+    control_interval_s: float
+    steps: int
+    missed: int
+    max_overrun_s: float
+    """largest T_inf - T_ctrl over missed steps (0 when none missed)"""
+    mean_overrun_s: float
+    """mean T_inf - T_ctrl over the missed steps (0 when none missed)"""
+    mean_delay_s: float
+    """mean artificial delay T_delay = max(0, T_ctrl - T_inf) actually waited"""
+
+
+class EpisodeReport(_Report):
+    """One episode: episode i ran with env seed ``seed + i`` and encoding keys (seed, i, step)."""
+
+    index: int
+    env_seed: int
+    reward: float
+    steps: int
+    latency_s: LatencyStats
+    energy_per_inference: list[EnergyEstimate]
+    """one figure per energy method the backend reports, in the backend's order"""
+    energy_per_episode: list[EnergyEstimate]
+    spikes_per_inference: SpikeStats
+    deadline: DeadlineStats | None = None
+
+
+class Summary(_Report):
+    """Aggregates over every episode."""
+
+    episodes: int
+    mean_reward: float
+    std_reward: float
+    """population standard deviation (ddof=0) over episodes"""
+    min_reward: float
+    max_reward: float
+    total_steps: int
+    latency_s: LatencyStats
+    energy_per_inference: EnergyEstimate
+    """the backend's first (primary) energy figure, averaged over all inferences"""
+    energy_per_episode: EnergyEstimate
+    energy_per_inference_all: list[EnergyEstimate]
+    spikes_per_inference: SpikeStats
+    deadline: DeadlineStats | None = None
+    wall_time_s: float
+    env_steps_per_s: float
+
+
+class ModelInfo(_Report):
+    """Which model ran."""
+
+    path: str | None
+    model_name: str | None
+    content_sha256: str | None
+    env_id: str
+    """the task named in the file"""
+    T_sim: int
+    tick_s: float
+    generator: str
+    layer_sizes: list[int]
+
+
+class RunReport(_Report):
+    """Everything ``run_model`` measured; ``qsnn run --json`` prints exactly this."""
+
+    model: ModelInfo
+    env_id: str
+    """the environment actually run (differs from model.env_id only when forced)"""
+    backend: str
+    seed: int
+    num_envs: int
+    realtime: bool
+    latency_basis: str = Field(description="'per-inference' (infer) or 'batch-amortised' (infer_batch / B)")
+    record: str | None = None
+    warnings: list[str] = Field(default_factory=list)
+    episodes: list[EpisodeReport]
+    summary: Summary
+
+    def to_json_dict(self) -> dict:
+        """The JSON document, with stable keys."""
+        return self.model_dump(mode="json")
+
+
+# ----------------------------------------------------------------------------- aggregation helpers
+
+
+def latency_stats(latencies: Sequence[float]) -> LatencyStats:
+    """Median / p95 / mean / max of per-inference latencies."""
+    a = np.asarray(latencies, dtype=np.float64)
+    if a.size == 0:
+        return LatencyStats(median=0.0, p95=0.0, mean=0.0, max=0.0)
+    return LatencyStats(median=float(np.median(a)), p95=float(np.percentile(a, 95)), mean=float(a.mean()),
+                        max=float(a.max()))
+
+
+def spike_stats(spikes_per_layer: Sequence[Sequence[int]]) -> SpikeStats:
+    """Mean spikes per inference from one ``OpCounts.spikes_per_layer`` list per inference."""
+    if not spikes_per_layer:
+        return SpikeStats(total=0.0, per_layer=[])
+    a = np.asarray(spikes_per_layer, dtype=np.float64)
+    per_layer = a.mean(axis=0)
+    return SpikeStats(total=float(per_layer.sum()), per_layer=[float(v) for v in per_layer])
+
+
+def _weakest_kind(kinds: Sequence[str]) -> str:
+    return max(kinds, key=lambda k: _KIND_RANK[k])
+
+
+def aggregate_energy(per_step: Sequence[Sequence[EnergyEstimate]], backend: str) -> tuple[
+        list[EnergyEstimate], list[EnergyEstimate]]:
+    """(per-inference means, totals) for each energy method, from one estimate list per inference.
+
+    A method missing a value at any step is reported as unavailable, with the reason; if the
+    backend reports no estimate at all, one unavailable figure says so.
+    """
+    methods: dict[str, list[EnergyEstimate]] = {}
+    for estimates in per_step:
+        for est in estimates:
+            methods.setdefault(est.method, []).append(est)
+    n = len(per_step)
+    if not methods:
+        reason = f"backend '{backend}' reports no energy estimate"
+        none = EnergyEstimate.unavailable("none", reason)
+        return [none], [none]
+    means, totals = [], []
+    for method, ests in methods.items():
+        first = ests[0]
+        values = [e.value for e in ests]
+        if len(ests) != n or any(v is None for v in values):
+            reason = next((e.source for e in ests if e.value is None),
+                          "not reported for every inference")
+            un = EnergyEstimate.unavailable(method, reason)
+            means.append(un)
+            totals.append(un)
+            continue
+        kind = _weakest_kind([e.kind for e in ests])
+        total = float(np.sum(values))
+        common = dict(unit=first.unit, kind=kind, method=method, source=first.source,
+                      uncertainty=first.uncertainty)
+        means.append(EnergyEstimate(value=total / n if n else 0.0, **common))
+        totals.append(EnergyEstimate(value=total, **common))
+    return means, totals
+
+
+def deadline_stats(control_interval_s: float, inference_times: Sequence[float],
+                   delays: Sequence[float]) -> DeadlineStats:
+    """Deadline figures from each step's measured T_inf and the delay waited after it."""
+    t = np.asarray(inference_times, dtype=np.float64)
+    over = t - control_interval_s
+    missed = over[over > 0]
+    return DeadlineStats(
+        control_interval_s=control_interval_s, steps=int(t.size), missed=int(missed.size),
+        max_overrun_s=float(missed.max()) if missed.size else 0.0,
+        mean_overrun_s=float(missed.mean()) if missed.size else 0.0,
+        mean_delay_s=float(np.mean(delays)) if len(delays) else 0.0)
+
+
+def summarise(episodes: Sequence[EpisodeReport], *, latencies: Sequence[float],
+              energy_per_step: Sequence[Sequence[EnergyEstimate]], spikes: Sequence[Sequence[int]],
+              deadline: DeadlineStats | None, backend: str, wall_time_s: float) -> Summary:
+    """The summary over every episode (latency and energy over every inference of the run)."""
+    rewards = np.asarray([e.reward for e in episodes], dtype=np.float64)
+    total_steps = int(sum(e.steps for e in episodes))
+    per_inf, totals = aggregate_energy(energy_per_step, backend)
+    primary, primary_total = per_inf[0], totals[0]
+    if primary_total.value is not None and episodes:
+        per_episode = primary_total.model_copy(update={"value": primary_total.value / len(episodes)})
+    else:
+        per_episode = primary_total
+    return Summary(
+        episodes=len(episodes), mean_reward=float(rewards.mean()) if rewards.size else 0.0,
+        std_reward=float(rewards.std()) if rewards.size else 0.0,
+        min_reward=float(rewards.min()) if rewards.size else 0.0,
+        max_reward=float(rewards.max()) if rewards.size else 0.0,
+        total_steps=total_steps, latency_s=latency_stats(latencies), energy_per_inference=primary,
+        energy_per_episode=per_episode, energy_per_inference_all=per_inf, spikes_per_inference=spike_stats(spikes),
+        deadline=deadline, wall_time_s=wall_time_s,
+        env_steps_per_s=total_steps / wall_time_s if wall_time_s > 0 else 0.0)

@@ -1,0 +1,159 @@
+"""Per-step traces of a closed-loop run, and their HDF5 file (``qsnn run --record traces.h5``).
+
+File layout (format ``dsqn-trace`` version 1.0; every array is per environment step)::
+
+    /                         attrs: trace_format="dsqn-trace", trace_format_version="1.0",
+                                     env_id, backend, seed, T_sim, tick_s (s), layer_sizes (int64),
+                                     layer_names (input, hidden_1, ..., output), action_labels,
+                                     model_path, model_sha256, n_episodes
+    /episodes/<i:06d>         one group per episode i; attrs: episode, env_seed, reward, steps
+        observation   float64 (steps, n_obs)             observation given to the encoder
+        action        int64   (steps,)                   action decoded and applied
+        reward        float64 (steps,)                   reward the environment returned for it
+        output        float32 (steps, n_actions)         readout potentials at the final tick
+        output_trace  float32 (steps, ticks, n_actions)  readout membrane at every tick
+        spikes/input     (steps, ticks, n_in)            input spike trains (uint8; float32 for
+                                                         analog 'current' input)
+        spikes/hidden_k  uint8 (steps, ticks, n_k)       spikes of spiking layer k (k = 1, 2, ...)
+
+Spike arrays are gzip-compressed. The file is written to a temporary file in the target folder and
+renamed over the target, so a crash never leaves a half-written file.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+TRACE_FORMAT = "dsqn-trace"
+TRACE_FORMAT_VERSION = "1.0"
+
+
+def layer_names(n_spiking: int) -> list[str]:
+    """Names of the recorded spike layers: input, hidden_1, ..., hidden_n."""
+    return ["input"] + [f"hidden_{k}" for k in range(1, n_spiking + 1)]
+
+
+@dataclass
+class EpisodeTrace:
+    """Everything recorded over one episode; arrays are stacked over steps."""
+
+    index: int
+    env_seed: int
+    observation: list[np.ndarray] = field(default_factory=list)
+    action: list[int] = field(default_factory=list)
+    reward: list[float] = field(default_factory=list)
+    output: list[np.ndarray] = field(default_factory=list)
+    output_trace: list[np.ndarray] = field(default_factory=list)
+    spikes: list[list[np.ndarray]] = field(default_factory=list)
+    """per step, one array per layer (input first)"""
+
+    def add_step(self, observation: np.ndarray, action: int, output: np.ndarray,
+                 output_trace: np.ndarray | None, spikes: list[np.ndarray] | None) -> None:
+        """Record one inference (the reward follows with :meth:`add_reward`)."""
+        if output_trace is None or spikes is None:
+            raise ValueError("the backend returned no output_trace/spikes although they were requested")
+        self.observation.append(np.array(observation, dtype=np.float64))
+        self.action.append(int(action))
+        self.output.append(np.asarray(output, dtype=np.float32))
+        self.output_trace.append(np.asarray(output_trace, dtype=np.float32))
+        self.spikes.append([np.asarray(s) for s in spikes])
+
+    def add_reward(self, reward: float) -> None:
+        self.reward.append(float(reward))
+
+    @property
+    def steps(self) -> int:
+        return len(self.action)
+
+    @property
+    def total_reward(self) -> float:
+        return float(np.sum(self.reward))
+
+    def stacked_spikes(self) -> list[np.ndarray]:
+        """One (steps, ticks, n) array per layer."""
+        if not self.spikes:
+            return []
+        return [np.stack([step[k] for step in self.spikes]) for k in range(len(self.spikes[0]))]
+
+
+@dataclass
+class RunTraces:
+    """The traces of a run: file-level attributes and one :class:`EpisodeTrace` per episode."""
+
+    attrs: dict
+    episodes: list[EpisodeTrace]
+
+    @property
+    def tick_s(self) -> float:
+        return float(self.attrs["tick_s"])
+
+    @property
+    def layer_names(self) -> list[str]:
+        return list(self.attrs["layer_names"])
+
+
+def _spike_dtype(a: np.ndarray) -> np.dtype:
+    return np.dtype(np.uint8) if np.all((a == 0) | (a == 1)) else np.dtype(np.float32)
+
+
+def write_traces(traces: RunTraces, path: str | os.PathLike[str]) -> Path:
+    """Write ``traces`` atomically to ``path`` (layout in the module docstring)."""
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    os.close(fd)
+    try:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["trace_format"] = TRACE_FORMAT
+            f.attrs["trace_format_version"] = TRACE_FORMAT_VERSION
+            for key, value in traces.attrs.items():
+                f.attrs[key] = "" if value is None else value
+            f.attrs["n_episodes"] = len(traces.episodes)
+            eps = f.create_group("episodes")
+            names = list(traces.attrs["layer_names"])
+            for ep in traces.episodes:
+                g = eps.create_group(f"{ep.index:06d}")
+                g.attrs.update(episode=ep.index, env_seed=ep.env_seed, reward=ep.total_reward, steps=ep.steps)
+                g.create_dataset("observation", data=np.asarray(ep.observation, dtype=np.float64))
+                g.create_dataset("action", data=np.asarray(ep.action, dtype=np.int64))
+                g.create_dataset("reward", data=np.asarray(ep.reward, dtype=np.float64))
+                g.create_dataset("output", data=np.asarray(ep.output, dtype=np.float32))
+                g.create_dataset("output_trace", data=np.asarray(ep.output_trace, dtype=np.float32))
+                sg = g.create_group("spikes")
+                for name, arr in zip(names, ep.stacked_spikes()):
+                    sg.create_dataset(name, data=arr.astype(_spike_dtype(arr)), compression="gzip",
+                                      compression_opts=4, shuffle=True)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def read_traces(path: str | os.PathLike[str]) -> RunTraces:
+    """Read a trace file written by :func:`write_traces`; ValueError if it is not one."""
+    with h5py.File(path, "r") as f:
+        if f.attrs.get("trace_format") != TRACE_FORMAT:
+            raise ValueError(f"{path}: not a {TRACE_FORMAT} file")
+        attrs = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in f.attrs.items()}
+        names = list(attrs["layer_names"])
+        episodes = []
+        for key in sorted(f["episodes"]):
+            g = f["episodes"][key]
+            steps = int(g.attrs["steps"])
+            spikes = [g["spikes"][n][()] for n in names if n in g["spikes"]]
+            ep = EpisodeTrace(index=int(g.attrs["episode"]), env_seed=int(g.attrs["env_seed"]),
+                              observation=list(g["observation"][()]), action=g["action"][()].tolist(),
+                              reward=g["reward"][()].tolist(), output=list(g["output"][()]),
+                              output_trace=list(g["output_trace"][()]),
+                              spikes=[[s[t] for s in spikes] for t in range(steps)])
+            episodes.append(ep)
+    return RunTraces(attrs=attrs, episodes=episodes)
