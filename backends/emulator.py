@@ -1,0 +1,329 @@
+"""The reference emulator: the normative neuron dynamics of spec/qsnn-format.md, on the host CPU.
+
+Every other backend is checked against this one. Two engines compute the same
+float32 arithmetic in the same order, so they agree exactly:
+
+* ``numba`` (default when numba imports): event-driven compiled kernels —
+  each input spike adds one weight column, analog input takes a dense path;
+* ``numpy``: a plain per-tick NumPy loop, the fallback and the cross-check.
+
+Pick one with ``EmulatorBackend(engine=...)`` or the environment variable
+``DSQN_EMULATOR_ENGINE`` (``numba`` | ``numpy``).
+
+Timing modes (spec "Neuron dynamics"): ``snntorch`` runs T_sim ticks and all
+layers update in the same tick, exactly as snnTorch's ``Leaky``;
+``spinnaker2`` follows py-spinnaker2's ``lif_no_delay`` — each projection
+(input included) adds one tick, so it runs T_sim + n_layers ticks.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Collection, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from dsqn_sdk.backend import (
+    Backend,
+    BackendUnavailable,
+    BatchInferResult,
+    Capabilities,
+    InferResult,
+    OpCounts,
+    check_record,
+)
+from dsqn_sdk.decoding import decode_action
+from dsqn_sdk.energy import EnergyEstimate, spinnaker2_model_energy
+from dsqn_sdk.format.model import QSNNModel
+from dsqn_sdk.spikes import InputLike, SpikeInputError, spike_lists_to_raster
+
+MAX_NEURONS_PER_LAYER = 4096
+"""Per-layer limit: keeps every integer weight sum (<= 127 x 4096 < 2**24) exact in float32."""
+
+RESET_CODES = {"subtract": 0, "zero": 1, "none": 2}
+MODE_CODES = {"snntorch": 0, "spinnaker2": 1}
+
+HOST_ENERGY_UNAVAILABLE = EnergyEstimate.unavailable(
+    "host-rapl", "not measured per inference: one emulator inference lasts microseconds, far below the "
+                 "~1 ms RAPL counter update interval, so a per-call reading would be meaningless")
+
+
+@dataclass(frozen=True)
+class EmulatorPlan:
+    """A prepared model: float32 arrays laid out for the engines, plus the run's shape."""
+
+    mode: int
+    """0 = snntorch, 1 = spinnaker2"""
+    reset_delay: bool
+    analog_input: bool
+    """True for the 'current' generator: the raster carries analog values"""
+    T_sim: int
+    ticks: int
+    """ticks simulated: T_sim (snntorch) or T_sim + n_layers (spinnaker2)"""
+    tick_s: float
+    sizes: tuple[int, ...]
+    """[n_inputs, n_1, ..., n_actions]"""
+    weights: tuple[np.ndarray, ...]
+    """per layer float32 (n_out, n_in), integer-valued"""
+    weights_t: tuple[np.ndarray, ...]
+    """per layer float32 (n_in, n_out) C-contiguous: row i = the weights input i feeds"""
+    thresholds: tuple[np.ndarray, ...]
+    betas: tuple[np.ndarray, ...]
+    biases: tuple[np.ndarray, ...]
+    """per layer float32 (n_out,); zeros where the file has no bias"""
+    has_bias: tuple[bool, ...]
+    resets: tuple[int, ...]
+    """RESET_CODES per layer; the readout (last layer) never spikes nor resets"""
+
+    @property
+    def n_layers(self) -> int:
+        return len(self.weights)
+
+    @property
+    def n_counts(self) -> int:
+        """Entries of a counts row: events, updates, input spikes, spikes of each hidden layer."""
+        return 2 + self.n_layers
+
+
+def make_plan(model: QSNNModel) -> EmulatorPlan:
+    """Lay a model out as float32 per-neuron arrays (scalars broadcast)."""
+    timing = model.metadata.timing
+    sizes = tuple(model.layer_sizes)
+    n_layers = len(model.layers)
+    mode = MODE_CODES[timing.mode]
+    ticks = timing.T_sim if mode == 0 else timing.T_sim + n_layers
+    w, wt, thr, beta, bias, has_bias, resets = [], [], [], [], [], [], []
+    for k, layer in enumerate(model.layers):
+        n = layer.n_out
+        wk = np.ascontiguousarray(layer.weight, dtype=np.float32)
+        w.append(wk)
+        wt.append(np.ascontiguousarray(wk.T))
+        thr.append(np.ascontiguousarray(np.broadcast_to(np.asarray(layer.threshold, np.float32), (n,))))
+        beta.append(np.ascontiguousarray(np.broadcast_to(np.asarray(layer.beta, np.float32), (n,))))
+        has_bias.append(layer.bias is not None)
+        bias.append(np.zeros(n, np.float32) if layer.bias is None
+                    else np.ascontiguousarray(layer.bias, dtype=np.float32).reshape(n))
+        last = k == n_layers - 1
+        resets.append(RESET_CODES["none"] if last else RESET_CODES[layer.meta.reset])
+    return EmulatorPlan(mode=mode, reset_delay=bool(timing.reset_delay),
+                        analog_input=model.metadata.encoding.generator == "current",
+                        T_sim=timing.T_sim, ticks=ticks, tick_s=float(timing.tick_s), sizes=sizes,
+                        weights=tuple(w), weights_t=tuple(wt), thresholds=tuple(thr), betas=tuple(beta),
+                        biases=tuple(bias), has_bias=tuple(has_bias), resets=tuple(resets))
+
+
+@dataclass
+class RawRun:
+    """What an engine returns for a batch of B inputs."""
+
+    output: np.ndarray
+    """(B, n_actions) float32 readout membrane at the final tick"""
+    counts: np.ndarray
+    """(B, 2 + n_layers) int64: synaptic events, neuron updates, input spikes, spikes per hidden layer"""
+    spikes: list[np.ndarray] | None = None
+    """per layer, input first, (B, ticks, n) uint8"""
+    output_trace: np.ndarray | None = None
+    """(B, ticks, n_actions) float32"""
+
+
+# ----------------------------------------------------------------------------- NumPy engine
+def _lif_snntorch(v, current, thr, beta, reset, reset_delay):
+    """One tick of snnTorch's Leaky on (B, n) float32 state, same operations in the same order."""
+    r = (v > thr).astype(np.float32)  # reset flag from the stored membrane (snnTorch mem_reset)
+    if reset == 0:
+        u = beta * v + current - r * thr
+    elif reset == 1:
+        u = beta * ((np.float32(1) - r) * v) + current
+    else:
+        u = beta * v + current
+    s = u > thr
+    if not reset_delay and reset != 2:
+        d = s.astype(np.float32) - r  # snnTorch: do_reset = spk - reset
+        u = u - d * thr if reset == 0 else u - d * u
+    return u, s
+
+
+def _lif_spinnaker2(v, current, thr, beta, reset):
+    """One tick of lif_no_delay: decay, integrate, strict threshold, immediate reset."""
+    u = beta * v + current
+    s = u > thr
+    if reset == 0:
+        u = u - s.astype(np.float32) * thr
+    elif reset == 1:
+        u = np.where(s, np.float32(0), u)
+    return u, s
+
+
+def run_numpy(plan: EmulatorPlan, rasters: np.ndarray, record: frozenset[str]) -> RawRun:
+    """Reference per-tick loop, vectorised over the batch. ``rasters``: float32 (B, T_sim, n_in)."""
+    B = rasters.shape[0]
+    L, T, ticks, sizes = plan.n_layers, plan.T_sim, plan.ticks, plan.sizes
+    v = [np.zeros((B, n), np.float32) for n in sizes[1:]]
+    counts = np.zeros((B, plan.n_counts), np.int64)
+    counts[:, 1] = sum(sizes[1:]) * ticks
+    counts[:, 2] = np.count_nonzero(rasters, axis=(1, 2))
+    rec_spikes = "spikes" in record
+    spk_rec = [np.zeros((B, ticks, n), np.uint8) for n in sizes[:-1]] if rec_spikes else None
+    trace = np.zeros((B, ticks, sizes[-1]), np.float32) if "output_trace" in record else None
+    drive0 = rasters @ plan.weights_t[0] if plan.analog_input else None  # (B, T, n_1): dense MACs
+    if rec_spikes:
+        spk_rec[0][:, :T] = rasters != 0
+    zeros_in = np.zeros((B, sizes[0]), np.float32)
+    held = [np.zeros((B, n), np.float32) for n in sizes[1:-1]]  # spinnaker2: spikes sent last tick
+
+    def drive(k, x, t_in):
+        if k == 0 and plan.analog_input:
+            cur = drive0[:, t_in] if 0 <= t_in < T else np.zeros((B, sizes[1]), np.float32)
+        else:
+            cur = x @ plan.weights_t[k]
+        counts[:, 0] += np.count_nonzero(x, axis=1) * sizes[k + 1]
+        return cur + plan.biases[k] if plan.has_bias[k] else cur
+
+    for t in range(ticks):
+        if plan.mode == 0:
+            x = rasters[:, t]
+            for k in range(L):
+                cur = drive(k, x, t)
+                if k == L - 1:
+                    v[k] = plan.betas[k] * v[k] + cur
+                    break
+                v[k], s = _lif_snntorch(v[k], cur, plan.thresholds[k], plan.betas[k], plan.resets[k],
+                                        plan.reset_delay)
+                x = s.astype(np.float32)
+                counts[:, 3 + k] += np.count_nonzero(s, axis=1)
+                if rec_spikes:
+                    spk_rec[k + 1][:, t] = s
+        else:
+            inputs = [rasters[:, t - 1] if 1 <= t <= T else zeros_in] + held
+            currents = [drive(k, inputs[k], t - 1) for k in range(L)]
+            for k in range(L):
+                if k == L - 1:
+                    v[k] = plan.betas[k] * v[k] + currents[k]
+                    break
+                v[k], s = _lif_spinnaker2(v[k], currents[k], plan.thresholds[k], plan.betas[k], plan.resets[k])
+                held[k] = s.astype(np.float32)
+                counts[:, 3 + k] += np.count_nonzero(s, axis=1)
+                if rec_spikes:
+                    spk_rec[k + 1][:, t] = s
+        if trace is not None:
+            trace[:, t] = v[-1]
+    return RawRun(output=v[-1], counts=counts, spikes=spk_rec, output_trace=trace)
+
+
+# ----------------------------------------------------------------------------- backend
+def _numba_importable() -> bool:
+    try:
+        import numba  # noqa: F401
+    except Exception:
+        return False
+    return True
+
+
+class EmulatorBackend(Backend):
+    """Reference emulator of the .qsnn neuron dynamics (both timing modes) on the host CPU."""
+
+    name = "emulator"
+    description = "reference emulator of the .qsnn neuron dynamics (NumPy, numba-compiled when available)"
+
+    def __init__(self, engine: str | None = None):
+        engine = engine or os.environ.get("DSQN_EMULATOR_ENGINE") or "auto"
+        if engine not in ("auto", "numba", "numpy"):
+            raise ValueError(f"unknown emulator engine {engine!r}; choose 'numba', 'numpy' or 'auto'")
+        if engine == "auto":
+            engine = "numba" if _numba_importable() else "numpy"
+        elif engine == "numba" and not _numba_importable():
+            raise BackendUnavailable("emulator engine 'numba' needs the numba package (pip install numba)")
+        self.engine = engine
+        self.plan: EmulatorPlan | None = None
+
+    @property
+    def capabilities(self) -> Capabilities:
+        return Capabilities(
+            timing_modes=frozenset(MODE_CODES), generators=frozenset({"poisson", "regular", "current"}),
+            batch=True, probes=frozenset({"latency", "energy-model", "spikes"}),
+            max_neurons_per_layer=MAX_NEURONS_PER_LAYER)
+
+    def check(self, model: QSNNModel) -> list[str]:
+        problems = super().check(model)
+        n = len(model.layers)
+        for k, layer in enumerate(model.layers):
+            if k == n - 1 and layer.meta.spiking:
+                problems.append(f"layer {k}: the last layer must be the non-spiking readout")
+            if k < n - 1 and not layer.meta.spiking:
+                problems.append(f"layer {k}: only the last layer may be non-spiking")
+            if layer.n_in > MAX_NEURONS_PER_LAYER:
+                problems.append(f"layer {k}: {layer.n_in} inputs exceed the limit of {MAX_NEURONS_PER_LAYER}")
+        return problems
+
+    def _prepare(self, model: QSNNModel) -> None:
+        self.plan = make_plan(model)
+        self._run = run_numpy
+
+    # ---------------------------------------------------------------- input checks
+    def _raster(self, spikes: InputLike) -> np.ndarray:
+        plan = self._plan()
+        n_in, T = plan.sizes[0], plan.T_sim
+        if isinstance(spikes, np.ndarray):
+            if spikes.shape != (T, n_in):
+                raise SpikeInputError(f"raster has shape {spikes.shape}, expected ({T}, {n_in})")
+            raster = np.ascontiguousarray(spikes, dtype=np.float32)
+        else:
+            raster = spike_lists_to_raster(spikes, n_in, T)
+        self._check_values(raster)
+        return raster
+
+    def _check_values(self, rasters: np.ndarray) -> None:
+        if not np.all(np.isfinite(rasters)):
+            raise SpikeInputError("raster holds NaN or infinite values")
+        if not self._plan().analog_input and not np.all((rasters == 0) | (rasters == 1)):
+            raise SpikeInputError("raster holds values other than 0 and 1, but the model's encoding is a spike "
+                                  "generator (only 'current' models take analog input)")
+
+    def _plan(self) -> EmulatorPlan:
+        if self.plan is None:
+            raise RuntimeError("call prepare(model) before infer")
+        return self.plan
+
+    # ---------------------------------------------------------------- inference
+    def infer(self, spikes: InputLike, *, record: Collection[str] = ()) -> InferResult:
+        rec = check_record(record) if record else frozenset()
+        raster = self._raster(spikes)
+        plan = self.plan
+        t0 = time.perf_counter_ns()
+        raw = self._run(plan, raster[None], rec)
+        latency = (time.perf_counter_ns() - t0) * 1e-9
+        out = raw.output[0]
+        c = raw.counts[0]
+        counts = OpCounts(int(c[0]), int(c[1]), c[2:].tolist())
+        return InferResult(
+            output=out, action=decode_action(out), counts=counts, latency_s=latency,
+            energy=self._energy(counts.synaptic_events, counts.neuron_updates, plan.ticks),
+            spikes=[s[0] for s in raw.spikes] if raw.spikes is not None else None,
+            output_trace=raw.output_trace[0] if raw.output_trace is not None else None)
+
+    def infer_batch(self, rasters: np.ndarray, *, record: Collection[str] = ()) -> BatchInferResult:
+        rec = check_record(record) if record else frozenset()
+        plan = self._plan()
+        arr = np.asarray(rasters)
+        expected = (plan.T_sim, plan.sizes[0])
+        if arr.ndim != 3 or arr.shape[1:] != expected:
+            raise SpikeInputError(f"batched rasters have shape {arr.shape}, expected (B, {expected[0]}, "
+                                  f"{expected[1]})")
+        arr = np.ascontiguousarray(arr, dtype=np.float32)
+        self._check_values(arr)
+        t0 = time.perf_counter_ns()
+        raw = self._run(plan, arr, rec)
+        latency = (time.perf_counter_ns() - t0) * 1e-9
+        counts = [OpCounts(int(c[0]), int(c[1]), c[2:].tolist()) for c in raw.counts]
+        total = raw.counts[:, :2].sum(axis=0)
+        return BatchInferResult(
+            output=raw.output, actions=np.asarray(decode_action(raw.output), dtype=np.int64), counts=counts,
+            latency_s=latency, energy=self._energy(int(total[0]), int(total[1]), plan.ticks * arr.shape[0]),
+            spikes=raw.spikes, output_trace=raw.output_trace)
+
+    def _energy(self, events: int, updates: int, ticks: int) -> list[EnergyEstimate]:
+        """Modelled SpiNNaker2 figures for the counted work, plus the (unavailable) host measurement."""
+        return spinnaker2_model_energy(events, updates, chip_time_s=ticks * self.plan.tick_s) + [
+            HOST_ENERGY_UNAVAILABLE]
