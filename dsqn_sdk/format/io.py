@@ -457,6 +457,16 @@ def _normalised(model: QSNNModel) -> QSNNModel:
                      extras=model.extras)
 
 
+def _target_mode(path: Path) -> int:
+    """Permission bits for the new file: those of the file it replaces, else 0o666 minus the umask."""
+    try:
+        return path.stat().st_mode & 0o7777
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
+
+
 def write_qsnn(model: QSNNModel, path: str | os.PathLike[str], *, with_hash: bool = True) -> Path:
     """Validate ``model`` and write it atomically to ``path``.
 
@@ -481,6 +491,7 @@ def write_qsnn(model: QSNNModel, path: str | os.PathLike[str], *, with_hash: boo
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
     os.close(fd)
     try:
+        os.chmod(tmp, _target_mode(path))
         with h5py.File(tmp, "w", libver=("v110", "v110")) as f:
             _write_open(f, model)
         with open(tmp, "rb+") as fh:

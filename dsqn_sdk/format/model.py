@@ -91,41 +91,44 @@ class Encoding(_Meta):
 class Decoding(_Meta):
     """Attributes of /decoding."""
 
-    rule: Literal["argmax-final-membrane"] = "argmax-final-membrane"
-    tie: Literal["lowest-index"] = "lowest-index"
+    rule: Literal["argmax-final-membrane"] = Field(
+        "argmax-final-membrane", description="action = argmax of the readout membrane at the final tick")
+    tie: Literal["lowest-index"] = Field("lowest-index", description="on equal potentials the lowest index wins")
 
 
 class Task(_Meta):
     """Attributes of /task."""
 
-    env_id: str = Field(description="gymnasium environment id")
-    observation_size: int = Field(ge=1)
-    n_actions: int = Field(ge=1)
-    action_labels: list[str] | None = Field(None, description="meaning of each env action")
+    env_id: str = Field(description="gymnasium environment id, e.g. CartPole-v1")
+    observation_size: int = Field(ge=1, description="features per observation (network input = 2x this)")
+    n_actions: int = Field(ge=1, description="discrete actions = readout neurons")
+    action_labels: list[str] | None = Field(None, description="meaning of each env action index")
     control_interval_s: float | None = Field(None, description="env control interval in seconds")
 
 
 class TuningRecord(_Meta):
     """One entry of the optional tuning history."""
 
-    parameter: str
-    values: list[float]
-    backend: str
-    metric: str
-    results: list[float]
-    chosen: float | None = None
-    created_utc: str | None = None
-    note: str | None = None
+    parameter: str = Field(description="what was swept, e.g. 'threshold_scale'")
+    values: list[float] = Field(description="the swept values")
+    backend: str = Field(description="backend name the sweep ran on")
+    metric: str = Field(description="what was measured, e.g. 'mean_return'")
+    results: list[float] = Field(description="metric per swept value (same length as values)")
+    chosen: float | None = Field(None, description="the value kept in this file")
+    created_utc: str | None = Field(None, description="ISO 8601 UTC time of the sweep")
+    note: str | None = Field(None, description="free text")
 
 
 class Provenance(_Meta):
     """Attributes of /provenance."""
 
-    source_file: str | None = None
-    source_sha256: str | None = Field(None, pattern=r"^[0-9a-f]{64}$")
-    converter_name: str | None = None
-    converter_version: str | None = None
-    tuning: list[TuningRecord] = Field(default_factory=list)
+    source_file: str | None = Field(None, description="file name of the source checkpoint")
+    source_sha256: str | None = Field(None, pattern=r"^[0-9a-f]{64}$",
+                                      description="sha256 of the source checkpoint file (lowercase hex)")
+    converter_name: str | None = Field(None, description="software that converted the checkpoint")
+    converter_version: str | None = Field(None, description="its version")
+    tuning: list[TuningRecord] = Field(default_factory=list,
+                                       description="tuning history; stored as the JSON string attribute tuning_json")
 
 
 class Metadata(_Meta):
