@@ -110,6 +110,7 @@ def run_model(
     *,
     episodes: int = 10,
     seed: int = 0,
+    start_episode: int = 0,
     realtime: bool = False,
     num_envs: int = 1,
     record: str | os.PathLike[str] | None = None,
@@ -121,7 +122,9 @@ def run_model(
 
     ``model``: a :class:`QSNNModel`, a .qsnn path or a shipped short name. ``backend``: a registered
     backend name or a ready :class:`Backend` instance (prepared here; closed here only if created
-    here). ``realtime`` paces every step to T_ctrl = T_sim x tick_s. ``num_envs`` > 1 steps that many
+    here). Episodes are numbered ``start_episode, start_episode + 1, ...``; episode i runs with env
+    seed ``seed + i`` and encoding keys ``(seed, i, step)``, so any episode can be re-run alone.
+    ``realtime`` paces every step to T_ctrl = T_sim x tick_s. ``num_envs`` > 1 steps that many
     environments at once through ``infer_batch``. ``record`` writes per-step traces to an HDF5 file
     (see :mod:`dsqn_sdk.runner.traces`); ``keep_traces`` keeps them on ``report.traces`` without a
     file. ``env_id`` forces another environment than the file's (a warning is added). ``progress``
@@ -129,6 +132,8 @@ def run_model(
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if start_episode < 0:
+        raise ValueError(f"start_episode must be >= 0, got {start_episode}")
     if num_envs < 1:
         raise ValueError(f"num_envs must be >= 1, got {num_envs}")
     qmodel, model_path = resolve_model(model)
@@ -154,7 +159,8 @@ def run_model(
         recording = record is not None or keep_traces
         control_interval = meta.timing.T_sim * meta.timing.tick_s if realtime else None
         pacer = RealtimePacer(control_interval) if control_interval is not None else None
-        loop = _Loop(model=qmodel, backend=be, encoder=Encoder.for_model(qmodel), seed=seed, pacer=pacer,
+        loop = _Loop(model=qmodel, backend=be, encoder=Encoder.for_model(qmodel), seed=seed,
+                     first_episode=start_episode, pacer=pacer,
                      record=RECORD_ITEMS if recording else (), progress=progress)
         t_start = time.perf_counter()
         with warnings.catch_warnings():
@@ -207,6 +213,7 @@ class _Loop:
     backend: Backend
     encoder: Encoder
     seed: int
+    first_episode: int
     pacer: RealtimePacer | None
     record: Sequence[str]
     progress: Callable[[EpisodeReport], None] | None
@@ -230,7 +237,7 @@ class _Loop:
         env = make_env()
         logs = []
         try:
-            for episode in range(episodes):
+            for episode in range(self.first_episode, self.first_episode + episodes):
                 log = self._new_log(episode)
                 obs, _ = env.reset(seed=self.seed + episode)
                 done = False
@@ -265,10 +272,11 @@ class _Loop:
         envs = gym.vector.SyncVectorEnv([make_env] * k, copy=False,
                                         autoreset_mode=gym.vector.AutoresetMode.DISABLED)
         logs: list[_EpisodeLog] = []
-        slots: list[_EpisodeLog | None] = [self._new_log(j) for j in range(k)]
-        next_episode = k
+        first, end = self.first_episode, self.first_episode + episodes
+        slots: list[_EpisodeLog | None] = [self._new_log(first + j) for j in range(k)]
+        next_episode = first + k
         try:
-            obs, _ = envs.reset(seed=[self.seed + j for j in range(k)])
+            obs, _ = envs.reset(seed=[self.seed + first + j for j in range(k)])
             while any(s is not None for s in slots):
                 active = [j for j, s in enumerate(slots) if s is not None]
                 if self.pacer:
@@ -307,7 +315,7 @@ class _Loop:
                     if done[j]:
                         logs.append(log)
                         self._finish(log)
-                        if next_episode < episodes:
+                        if next_episode < end:
                             slots[j] = self._new_log(next_episode)
                             reset_seeds[j] = self.seed + next_episode
                             next_episode += 1

@@ -1,0 +1,157 @@
+"""``qsnn run`` through click's CliRunner: table, JSON keys, records and plots, bad input."""
+
+from __future__ import annotations
+
+import json
+import struct
+
+import h5py
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from conftest import random_model
+
+from dsqn_sdk.backend import Backend, Capabilities
+from dsqn_sdk.cli.main import cli
+from dsqn_sdk.format import write_qsnn
+from dsqn_sdk.models import shipped_model_path
+
+
+@pytest.fixture
+def model_file(tmp_path):
+    return str(write_qsnn(random_model(generator="poisson", seed=6), tmp_path / "m.qsnn"))
+
+
+def run(*args):
+    result = CliRunner().invoke(cli, ["run", *args])
+    assert "Traceback" not in result.output
+    return result
+
+
+def test_prints_a_row_per_episode_and_the_summary(model_file):
+    r = run(model_file, "--episodes", "3", "--seed", "4")
+    assert r.exit_code == 0, r.output
+    lines = r.stdout.splitlines()
+    header = next(i for i, line in enumerate(lines) if line.split()[:2] == ["episode", "env"])
+    rows = [line.split() for line in lines[header + 1:header + 4]]
+    assert [row[:2] for row in rows] == [["0", "4"], ["1", "5"], ["2", "6"]]   # episode, env seed
+    assert "summary over 3 episodes: reward" in r.stdout
+    assert "modelled" in r.stdout and "unavailable" in r.stdout   # emulator: modelled figures + no host meter
+
+
+def test_json_has_the_stable_keys(model_file):
+    r = run(model_file, "--episodes", "3", "--json")
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    rewards = [e["reward"] for e in doc["episodes"]]
+    assert len(rewards) == 3 and all(e["steps"] >= 1 for e in doc["episodes"])
+    assert doc["summary"]["mean_reward"] == pytest.approx(np.mean(rewards))
+    lat = doc["summary"]["latency_s"]
+    assert 0 < lat["median"] <= lat["p95"]
+    e = doc["summary"]["energy_per_inference"]
+    assert set(e) >= {"value", "unit", "kind"} and e["unit"] == "J" and e["kind"] in {"measured", "modelled"}
+    assert e["value"] > 0
+
+
+def png_size(path):
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR"
+    return struct.unpack(">II", data[16:24]), len(data)
+
+
+def test_record_then_plot_writes_traces_and_pngs(model_file, tmp_path):
+    traces = tmp_path / "traces.h5"
+    plots = tmp_path / "plots"
+    r = run(model_file, "--episodes", "2", "--record", str(traces), "--plot", str(plots), "--json")
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    with h5py.File(traces, "r") as f:
+        assert f.attrs["trace_format"] == "dsqn-trace" and list(f.attrs["layer_names"]) == \
+            ["input", "hidden_1", "hidden_2"]
+        eps = [f["episodes"][k] for k in sorted(f["episodes"])]
+        assert [g.attrs["reward"] for g in eps] == [e["reward"] for e in doc["episodes"]]
+        g = eps[0]
+        steps = doc["episodes"][0]["steps"]
+        assert g["output_trace"].shape == (steps, 10, 2) and g["action"].shape == (steps,)
+        assert g["spikes/input"].shape == (steps, 10, 8) and g["spikes/hidden_1"].shape == (steps, 10, 16)
+        assert g["spikes/hidden_2"].dtype == np.uint8
+        np.testing.assert_array_equal(g["action"][()], np.argmax(g["output"][()], axis=1))
+        np.testing.assert_array_equal(g["output"][()], g["output_trace"][()][:, -1, :])
+        assert g["spikes/hidden_1"][()].sum() > 0
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]   # atomic: no leftovers
+    for name in ("output_voltage.png", "spike_activity.png"):
+        (w, h), nbytes = png_size(plots / name)
+        assert w >= 400 and h >= 300 and nbytes > 10_000
+
+
+def test_plot_from_a_recorded_file(model_file, tmp_path):
+    from dsqn_sdk.runner import plot_run, read_traces
+    traces = tmp_path / "t.h5"
+    assert run(model_file, "--episodes", "2", "--num-envs", "2", "--record", str(traces)).exit_code == 0
+    paths = plot_run(read_traces(traces), tmp_path / "figs", episode=1)
+    assert [p.name for p in paths] == ["output_voltage.png", "spike_activity.png"]
+    assert all(png_size(p)[1] > 10_000 for p in paths)
+
+
+def test_missing_model_file_exits_1_with_the_code(tmp_path):
+    r = run(str(tmp_path / "nope.qsnn"))
+    assert r.exit_code == 1 and "QSNN-E001" in r.stderr
+
+
+def test_invalid_model_file_exits_1_with_the_code(tmp_path):
+    bad = tmp_path / "bad.qsnn"
+    bad.write_bytes(b"not an hdf5 file at all")
+    r = run(str(bad))
+    assert r.exit_code == 1 and "QSNN-E002" in r.stderr
+
+
+def test_unknown_backend_exits_2_and_lists_the_available_ones(model_file):
+    r = run(model_file, "--backend", "no-such-backend")
+    assert r.exit_code == 2
+    assert "no-such-backend" in r.stderr and "available here:" in r.stderr and "emulator" in r.stderr
+
+
+class SpiNNaker2TimingOnly(Backend):
+    name = "s2-timing-only"
+
+    @property
+    def capabilities(self):
+        return Capabilities(timing_modes=frozenset({"spinnaker2"}), generators=frozenset({"poisson"}))
+
+    def _prepare(self, model):
+        pass
+
+    def infer(self, spikes, *, record=()):
+        raise AssertionError("must not run")
+
+
+def test_a_backend_that_cannot_run_the_model_exits_1_with_its_reason(model_file, monkeypatch):
+    import dsqn_sdk.runner.run as run_module
+    monkeypatch.setattr(run_module, "get_backend", lambda name: SpiNNaker2TimingOnly())
+    r = run(model_file, "--backend", "s2-timing-only")
+    assert r.exit_code == 1
+    assert "cannot run this model" in r.stderr and "timing mode 'snntorch' not supported" in r.stderr
+
+
+def test_an_env_of_other_sizes_exits_2(model_file):
+    r = run(model_file, "--env", "Acrobot-v1")
+    assert r.exit_code == 2 and "Acrobot-v1" in r.stderr and "observation features" in r.stderr
+    assert run(model_file, "--env", "NoSuchEnv-v0").exit_code == 2
+
+
+def test_forcing_an_env_warns_on_stderr(model_file):
+    r = run(model_file, "--env", "CartPole-v1", "--episodes", "1")
+    assert r.exit_code == 0 and "warning: forcing environment 'CartPole-v1'" in r.stderr
+
+
+def test_record_into_a_missing_folder_is_a_usage_error(model_file, tmp_path):
+    r = run(model_file, "--record", str(tmp_path / "no" / "t.h5"))
+    assert r.exit_code == 2 and "does not exist" in r.stderr
+
+
+@pytest.mark.skipif(not shipped_model_path("cartpole").exists(), reason="shipped cartpole model not built yet")
+def test_the_readme_command_runs_the_shipped_cartpole_model():
+    r = run("cartpole", "--backend", "emulator", "--episodes", "2", "--json")
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert doc["model"]["env_id"] == "CartPole-v0" and len(doc["episodes"]) == 2
