@@ -167,15 +167,16 @@ def run_numpy(plan: EmulatorPlan, rasters: np.ndarray, record: frozenset[str]) -
     rec_spikes = "spikes" in record
     spk_rec = [np.zeros((B, ticks, n), np.uint8) for n in sizes[:-1]] if rec_spikes else None
     trace = np.zeros((B, ticks, sizes[-1]), np.float32) if "output_trace" in record else None
-    drive0 = rasters @ plan.weights_t[0] if plan.analog_input else None  # (B, T, n_1): dense MACs
     if rec_spikes:
         spk_rec[0][:, :T] = rasters != 0
     zeros_in = np.zeros((B, sizes[0]), np.float32)
     held = [np.zeros((B, n), np.float32) for n in sizes[1:-1]]  # spinnaker2: spikes sent last tick
 
-    def drive(k, x, t_in):
-        if k == 0 and plan.analog_input:
-            cur = drive0[:, t_in] if 0 <= t_in < T else np.zeros((B, sizes[1]), np.float32)
+    def drive(k, x):
+        if k == 0 and plan.analog_input:  # dense MACs, accumulated in increasing input index
+            cur = np.zeros((B, sizes[1]), np.float32)
+            for i in range(sizes[0]):
+                cur = cur + x[:, i:i + 1] * plan.weights_t[0][i]
         else:
             cur = x @ plan.weights_t[k]
         counts[:, 0] += np.count_nonzero(x, axis=1) * sizes[k + 1]
@@ -185,7 +186,7 @@ def run_numpy(plan: EmulatorPlan, rasters: np.ndarray, record: frozenset[str]) -
         if plan.mode == 0:
             x = rasters[:, t]
             for k in range(L):
-                cur = drive(k, x, t)
+                cur = drive(k, x)
                 if k == L - 1:
                     v[k] = plan.betas[k] * v[k] + cur
                     break
@@ -197,7 +198,7 @@ def run_numpy(plan: EmulatorPlan, rasters: np.ndarray, record: frozenset[str]) -
                     spk_rec[k + 1][:, t] = s
         else:
             inputs = [rasters[:, t - 1] if 1 <= t <= T else zeros_in] + held
-            currents = [drive(k, inputs[k], t - 1) for k in range(L)]
+            currents = [drive(k, inputs[k]) for k in range(L)]
             for k in range(L):
                 if k == L - 1:
                     v[k] = plan.betas[k] * v[k] + currents[k]
@@ -210,6 +211,74 @@ def run_numpy(plan: EmulatorPlan, rasters: np.ndarray, record: frozenset[str]) -
         if trace is not None:
             trace[:, t] = v[-1]
     return RawRun(output=v[-1], counts=counts, spikes=spk_rec, output_trace=trace)
+
+
+class NumpyEngine:
+    """The NumPy engine behind the same interface as :class:`NumbaEngine`."""
+
+    def __init__(self, plan: EmulatorPlan):
+        self.plan = plan
+
+    def run(self, rasters: np.ndarray, record: frozenset[str]) -> RawRun:
+        """``rasters``: C-contiguous float32 (B, T_sim, n_in), shape already checked."""
+        if not np.all(np.isfinite(rasters)):
+            raise SpikeInputError(INPUT_ERRORS[1])
+        if not self.plan.analog_input and not np.all((rasters == 0) | (rasters == 1)):
+            raise SpikeInputError(INPUT_ERRORS[2])
+        return run_numpy(self.plan, rasters, record)
+
+
+# ----------------------------------------------------------------------------- numba engine
+class NumbaEngine:
+    """Packs a plan into flat arrays once and runs the compiled kernel on them."""
+
+    def __init__(self, plan: EmulatorPlan):
+        from . import _emulator_numba_kernels as kernels
+
+        self.kernels = kernels
+        self.plan = plan
+        L = plan.n_layers
+        sizes = plan.sizes
+        self.wt = np.ascontiguousarray(np.concatenate([w.ravel() for w in plan.weights_t]), dtype=np.float32)
+        self.w_off = np.concatenate([[0], np.cumsum([w.size for w in plan.weights_t])[:-1]]).astype(np.int64)
+        self.nparams = np.ascontiguousarray(np.stack([np.concatenate(plan.thresholds), np.concatenate(plan.betas),
+                                                      np.concatenate(plan.biases)]), dtype=np.float32)
+        self.n_off = np.concatenate([[0], np.cumsum(sizes[1:])]).astype(np.int64)
+        self.layer_cfg = np.array([[sizes[k], sizes[k + 1], plan.resets[k], int(plan.has_bias[k])]
+                                   for k in range(L)], dtype=np.int64)
+        self.rec_off = np.concatenate([[0], np.cumsum(sizes[:-1])]).astype(np.int64)
+        self.n_rec = int(self.rec_off[-1])
+        self.run_cfg = {}
+        for rs in (False, True):
+            for rt in (False, True):
+                self.run_cfg[rs, rt] = np.array(
+                    [plan.mode, int(plan.reset_delay), int(plan.analog_input), plan.T_sim, plan.ticks, int(rs),
+                     int(rt)], dtype=np.int64)
+        self.no_spikes = np.zeros((1, 1, 1), np.uint8)
+        self.no_trace = np.zeros((1, 1, 1), np.float32)
+
+    def run(self, rasters: np.ndarray, record: frozenset[str]) -> RawRun:
+        """``rasters``: C-contiguous float32 (B, T_sim, n_in), shape already checked."""
+        plan = self.plan
+        B = rasters.shape[0]
+        rs, rt = "spikes" in record, "output_trace" in record
+        out = np.empty((B, plan.sizes[-1]), np.float32)
+        counts = np.empty((B, plan.n_counts), np.int64)
+        spk = np.zeros((B, plan.ticks, self.n_rec), np.uint8) if rs else self.no_spikes
+        trace = np.empty((B, plan.ticks, plan.sizes[-1]), np.float32) if rt else self.no_trace
+        code = self.kernels.run_batch(rasters, self.wt, self.w_off, self.nparams, self.n_off, self.layer_cfg,
+                                      self.rec_off, self.run_cfg[rs, rt], out, counts, spk, trace)
+        if code != self.kernels.INPUT_OK:
+            raise SpikeInputError(INPUT_ERRORS[code])
+        spikes = [spk[:, :, self.rec_off[k]:self.rec_off[k + 1]] for k in range(plan.n_layers)] if rs else None
+        return RawRun(output=out, counts=counts, spikes=spikes, output_trace=trace if rt else None)
+
+
+INPUT_ERRORS = {
+    1: "raster holds NaN or infinite values",
+    2: "raster holds values other than 0 and 1, but the model's encoding is a spike generator "
+       "(only 'current' models take analog input)",
+}
 
 
 # ----------------------------------------------------------------------------- backend
@@ -259,7 +328,10 @@ class EmulatorBackend(Backend):
 
     def _prepare(self, model: QSNNModel) -> None:
         self.plan = make_plan(model)
-        self._run = run_numpy
+        if self.engine == "numba":
+            self._run = NumbaEngine(self.plan).run
+        else:
+            self._run = NumpyEngine(self.plan).run
 
     # ---------------------------------------------------------------- input checks
     def _raster(self, spikes: InputLike) -> np.ndarray:
@@ -271,15 +343,7 @@ class EmulatorBackend(Backend):
             raster = np.ascontiguousarray(spikes, dtype=np.float32)
         else:
             raster = spike_lists_to_raster(spikes, n_in, T)
-        self._check_values(raster)
         return raster
-
-    def _check_values(self, rasters: np.ndarray) -> None:
-        if not np.all(np.isfinite(rasters)):
-            raise SpikeInputError("raster holds NaN or infinite values")
-        if not self._plan().analog_input and not np.all((rasters == 0) | (rasters == 1)):
-            raise SpikeInputError("raster holds values other than 0 and 1, but the model's encoding is a spike "
-                                  "generator (only 'current' models take analog input)")
 
     def _plan(self) -> EmulatorPlan:
         if self.plan is None:
@@ -292,7 +356,7 @@ class EmulatorBackend(Backend):
         raster = self._raster(spikes)
         plan = self.plan
         t0 = time.perf_counter_ns()
-        raw = self._run(plan, raster[None], rec)
+        raw = self._run(raster[None], rec)
         latency = (time.perf_counter_ns() - t0) * 1e-9
         out = raw.output[0]
         c = raw.counts[0]
@@ -312,9 +376,8 @@ class EmulatorBackend(Backend):
             raise SpikeInputError(f"batched rasters have shape {arr.shape}, expected (B, {expected[0]}, "
                                   f"{expected[1]})")
         arr = np.ascontiguousarray(arr, dtype=np.float32)
-        self._check_values(arr)
         t0 = time.perf_counter_ns()
-        raw = self._run(plan, arr, rec)
+        raw = self._run(arr, rec)
         latency = (time.perf_counter_ns() - t0) * 1e-9
         counts = [OpCounts(int(c[0]), int(c[1]), c[2:].tolist()) for c in raw.counts]
         total = raw.counts[:, :2].sum(axis=0)
