@@ -88,9 +88,8 @@ class ConformanceCase:
         return model, data
 
 
-def load_cases(vectors_dir: str | Path | None = None, *, include: Sequence[str] = (),
-               exclude: Sequence[str] = ()) -> list[ConformanceCase]:
-    """Cases of ``vectors_dir`` (default: the spec's), filtered by fnmatch patterns on the name."""
+def load_manifest(vectors_dir: str | Path | None = None) -> dict:
+    """The parsed ``manifest.json`` of ``vectors_dir`` (default: the spec's)."""
     root = Path(vectors_dir) if vectors_dir is not None else default_vectors_dir()
     path = root / MANIFEST
     try:
@@ -101,6 +100,15 @@ def load_cases(vectors_dir: str | Path | None = None, *, include: Sequence[str] 
         raise ConformanceError(f"{path}: {exc}") from None
     if manifest.get("format") != MANIFEST_FORMAT or manifest.get("version") != MANIFEST_VERSION:
         raise ConformanceError(f"{path}: not a {MANIFEST_FORMAT} v{MANIFEST_VERSION} manifest")
+    return manifest
+
+
+def load_cases(vectors_dir: str | Path | None = None, *, include: Sequence[str] = (),
+               exclude: Sequence[str] = ()) -> list[ConformanceCase]:
+    """Cases of ``vectors_dir`` (default: the spec's), filtered by fnmatch patterns on the name."""
+    root = Path(vectors_dir) if vectors_dir is not None else default_vectors_dir()
+    manifest = load_manifest(root)
+    path = root / MANIFEST
     cases = []
     for entry in manifest.get("cases", []):
         try:
@@ -259,7 +267,8 @@ def run_conformance(backend_or_name: Backend | str, vectors_dir: str | Path | No
     """Run every (selected) case against a backend instance or a registered backend name.
 
     ``tolerance_class`` defaults to the backend's ``conformance_tolerance``
-    attribute, else 'float_tol'. A case the backend declares it cannot run
+    attribute, else 'exact' for the manifest's reference backend (the one
+    that generated the vectors) and 'float_tol' for any other. A case the backend declares it cannot run
     (timing mode, encoding, size) is skipped, not failed; an exception inside
     a case is reported as that case's error.
     """
@@ -268,10 +277,12 @@ def run_conformance(backend_or_name: Backend | str, vectors_dir: str | Path | No
         backend = get_backend(backend_or_name)
     else:
         backend = backend_or_name
-    tclass = tolerance_class or getattr(backend, "conformance_tolerance", "float_tol")
+    root = Path(vectors_dir) if vectors_dir is not None else default_vectors_dir()
+    name = getattr(backend, "name", type(backend).__name__)
+    tclass = tolerance_class or getattr(backend, "conformance_tolerance", None) or (
+        "exact" if name == load_manifest(root).get("reference_backend") else "float_tol")
     if tclass not in TOLERANCE_CLASSES:
         raise ValueError(f"unknown tolerance class '{tclass}'; known: {', '.join(TOLERANCE_CLASSES)}")
-    root = Path(vectors_dir) if vectors_dir is not None else default_vectors_dir()
     cases = load_cases(root, include=include, exclude=exclude)
     results = []
     try:
@@ -284,4 +295,4 @@ def run_conformance(backend_or_name: Backend | str, vectors_dir: str | Path | No
                 results.append(CaseResult(case.name, "error", detail=f"{type(exc).__name__}: {exc}"))
     finally:
         backend.close()
-    return ConformanceReport(getattr(backend, "name", type(backend).__name__), tclass, str(root), results)
+    return ConformanceReport(name, tclass, str(root), results)

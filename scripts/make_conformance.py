@@ -1,0 +1,335 @@
+#!/usr/bin/env python
+"""Generate the conformance vectors in spec/conformance/ from the reference emulator.
+
+Usage: python scripts/make_conformance.py [--out spec/conformance] [--check]
+
+Every case is a small .qsnn model plus B inputs; the expected final readout
+potentials, readout trace and per-layer spikes come from
+``dsqn_backends.emulator.EmulatorBackend`` (NumPy engine). Before anything is
+written, each case must pass these checks (the script stops otherwise):
+
+* snntorch-mode cases: a real snnTorch network (``nn.Linear`` + ``snn.Leaky``
+  per layer, same integer weights, thresholds, betas, biases, reset
+  mechanism and reset_delay) on the same inputs gives identical spikes and
+  potentials within 1e-5 (relative to the trace's scale);
+* spike decisions are robust: re-running with every threshold moved by
+  +-1e-4 (relative, at least 1e-4 absolute) changes no spike, so a backend
+  that reorders float32 sums cannot flip one (cases that test the v == theta
+  edge on purpose are exempt: their arithmetic is exact small integers);
+* the emulator's spike-list and raster paths agree exactly.
+
+``--check`` regenerates in memory and compares with the stored data instead
+of writing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from dsqn_sdk.encoding import Encoder
+from dsqn_sdk.format import read_qsnn, write_qsnn
+from dsqn_sdk.format.build import build_model
+from dsqn_sdk.format.model import QSNNModel
+from dsqn_sdk.spikes import raster_to_spike_lists
+
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_OUT = ROOT / "spec" / "conformance"
+RECORD = ("spikes", "output_trace")
+SNNTORCH_TOL = 1e-5
+PERTURB = 1e-4
+FLOAT_RTOL = 1e-5
+"""float_tol class: relative tolerance, and atol = FLOAT_RTOL x max(1, max|readout trace|)"""
+CARTPOLE_SCALE = [4.8, 3.30, 0.419, 2.51]
+
+
+@dataclass
+class Case:
+    name: str
+    description: str
+    features: list[str]
+    model: QSNNModel
+    inputs: np.ndarray
+    """(B, T_sim, n_in) float32"""
+    edge_case: bool = False
+    extra: dict = field(default_factory=dict)
+
+
+# ----------------------------------------------------------------------------- case builders
+def _weights(rng, sizes, lo=-40, hi=60):
+    return [rng.integers(lo, hi, size=(b, a)).astype(np.int8) for a, b in zip(sizes[:-1], sizes[1:])]
+
+
+def _spikes(rng, B, T, n, p=0.4):
+    return (rng.random((B, T, n)) < p).astype(np.float32)
+
+
+def _model(weights, thresholds, *, T_sim, mode, generator="regular", obs=None, **kw):
+    n_obs = obs if obs is not None else weights[0].shape[1] // 2
+    kw.setdefault("feature_scale", [1.0] * n_obs)
+    return build_model(weights, thresholds, env_id=kw.pop("env_id", "CartPole-v0"), T_sim=T_sim,
+                       timing_mode=mode, generator=generator, **kw)
+
+
+def basic_cases(mode: str) -> list[Case]:
+    """Small 8-16-16-2 networks exercising one feature each, in timing mode ``mode``."""
+    pre = "snn" if mode == "snntorch" else "s2"
+    cases = []
+    sizes = (8, 16, 16, 2)
+
+    def add(name, desc, feats, seed, T=10, B=3, p=0.4, thresholds=(60.3, 59.7), generator="regular", **kw):
+        rng = np.random.default_rng(seed)
+        w = _weights(rng, sizes)
+        thr = [np.asarray(t, np.float32) for t in thresholds]
+        m = _model(w, thr, T_sim=T, mode=mode, generator=generator, **kw)
+        x = rng.random((B, T, sizes[0])).astype(np.float32) if generator == "current" else _spikes(rng, B, T, 8, p)
+        cases.append(Case(f"{pre}_{name}", desc, [mode] + feats, m, x))
+
+    add("subtract_scalar", "reset by subtraction, scalar thresholds, integrator readout",
+        ["reset:subtract", "threshold:scalar", "readout:integrator"], seed=11)
+    if mode == "snntorch":
+        add("subtract_no_reset_delay", "reset by subtraction with reset_delay=False (immediate subtraction)",
+            ["reset:subtract", "reset_delay:false"], seed=12, reset_delay=False)
+        add("zero_no_reset_delay", "reset to zero with reset_delay=False", ["reset:zero", "reset_delay:false"],
+            seed=14, reset_delay=False, resets=["zero", "zero", "none"])
+    add("zero", "reset to zero" + (" (reset_delay=True)" if mode == "snntorch" else ""),
+        ["reset:zero"] + (["reset_delay:true"] if mode == "snntorch" else []), seed=13,
+        resets=["zero", "zero", "none"])
+    rng = np.random.default_rng(15)
+    add("per_neuron_threshold_bias", "per-neuron thresholds and betas, biases on every layer, mixed resets",
+        ["threshold:per-neuron", "beta:per-neuron", "bias", "reset:subtract", "reset:zero"], seed=15,
+        thresholds=(rng.uniform(30, 90, 16).round(2) + 0.005, rng.uniform(30, 90, 16).round(2) + 0.005),
+        betas=[rng.uniform(0.5, 1.0, 16).astype(np.float32), np.float32(0.9), np.float32(1.0)],
+        biases=[rng.uniform(-5, 8, 16).astype(np.float32), rng.uniform(-5, 8, 16).astype(np.float32),
+                rng.uniform(-3, 3, 2).astype(np.float32)],
+        resets=["subtract", "zero", "none"])
+    add("leaky_readout", "non-integrator readout (beta_out = 0.75)", ["readout:leaky"], seed=16,
+        betas=[0.8, 0.8, 0.75])
+    add("empty_input_bias", "no input spikes at all; biases drive the network",
+        ["input:empty", "bias"], seed=17, p=0.0,
+        biases=[np.full(16, 20.0, np.float32), np.linspace(-2, 24, 16).astype(np.float32),
+                np.array([0.5, -0.25], np.float32)])
+    add("t_sim_1", "a single tick (T_sim = 1)", ["T_sim:1"], seed=18, T=1, B=4, p=0.6, thresholds=(20.3, 19.7))
+    add("current_input", "analog current input (generator 'current')", ["input:current"], seed=19,
+        generator="current", thresholds=(25.3, 40.3))
+    cases.append(threshold_equality_case(mode, pre))
+    if mode == "spinnaker2":
+        rng = np.random.default_rng(20)
+        dsizes = (6, 10, 10, 10, 3)
+        w = _weights(rng, dsizes, -30, 70)
+        m = _model(w, [50.3, 49.7, 50.3], T_sim=8, mode=mode, obs=3)
+        cases.append(Case(f"{pre}_deep_hops", "three hidden layers: one tick per hop, T_sim + 4 ticks",
+                          [mode, "depth:4"], m, _spikes(rng, 3, 8, 6, 0.5)))
+    return cases
+
+
+def threshold_equality_case(mode: str, pre: str) -> Case:
+    """v == theta exactly: no spike (strict '>'); the next tick above theta spikes.
+
+    One input neuron (index 0) spiking every tick into hidden neurons with
+    weight 20, beta 0.5, thresholds [30, 29.5, 40]. snntorch mode, neuron 0:
+    v = 20, 30 (== theta: no spike), 35 (spike) ... all exact in float32.
+    """
+    w1 = np.zeros((3, 2), np.int8)
+    w1[:, 0] = 20
+    w2 = np.array([[10, 3, -4], [-5, 7, 9]], np.int8)
+    m = _model([w1, w2], [np.array([30.0, 29.5, 40.0], np.float32)], T_sim=6, mode=mode, obs=1,
+               betas=[0.5, 1.0])
+    x = np.zeros((2, 6, 2), np.float32)
+    x[0, :, 0] = 1.0
+    x[1, ::2, 0] = 1.0
+    return Case(f"{pre}_threshold_equality", "membrane exactly equal to the threshold does not spike",
+                [mode, "edge:v==theta", "threshold:per-neuron"], m, x, edge_case=True)
+
+
+def cartpole_cases() -> list[Case]:
+    """End-to-end CartPole-shaped cases: [8,64,64,2], T=10, Poisson spikes from real CartPole observations."""
+    import gymnasium as gym
+
+    env = gym.make("CartPole-v1")
+    obs, _ = env.reset(seed=123)
+    observations = [obs]
+    for a in [0, 1, 1, 0, 1]:
+        obs, *_ = env.step(a)
+        observations.append(obs)
+    env.close()
+    cases = []
+    for mode, seed in (("snntorch", 31), ("spinnaker2", 32)):
+        rng = np.random.default_rng(seed)
+        w = [rng.integers(-60, 90, size=(64, 8)).astype(np.int8), rng.integers(-40, 60, size=(64, 64)).astype(np.int8),
+             rng.integers(-127, 128, size=(2, 64)).astype(np.int8)]
+        m = _model(w, [70.3, 150.3], T_sim=10, mode=mode, generator="poisson", feature_scale=CARTPOLE_SCALE,
+                   betas=[0.8, 0.8, 1.0], action_labels=["push left", "push right"])
+        enc = Encoder.for_model(m)
+        x = np.stack([enc.raster(np.asarray(o, np.float32) * 4, seed=7, episode=0, step=i)
+                      for i, o in enumerate(observations)]).astype(np.float32)
+        cases.append(Case(f"cartpole_{mode}", f"CartPole-shaped [8,64,64,2], T=10, Poisson input from six "
+                          f"consecutive CartPole-v1 observations (x4 gain), {mode} mode",
+                          [mode, "end-to-end", "input:poisson"], m, x))
+    return cases
+
+
+def all_cases() -> list[Case]:
+    return basic_cases("snntorch") + basic_cases("spinnaker2") + cartpole_cases()
+
+
+# ----------------------------------------------------------------------------- reference and checks
+def reference(model: QSNNModel, inputs: np.ndarray) -> dict[str, np.ndarray]:
+    from dsqn_backends.emulator import EmulatorBackend
+
+    emu = EmulatorBackend(engine="numpy")
+    emu.prepare(model)
+    res = emu.infer_batch(inputs, record=RECORD)
+    out = {"inputs": inputs.astype(np.float32), "output": res.output.astype(np.float32),
+           "output_trace": res.output_trace.astype(np.float32)}
+    for k, s in enumerate(res.spikes):
+        out[f"spikes_{k}"] = s.astype(np.uint8)
+    if model.metadata.encoding.generator != "current":  # spike-list path must agree exactly
+        for b in range(inputs.shape[0]):
+            one = emu.infer(raster_to_spike_lists(inputs[b]), record=RECORD)
+            assert np.array_equal(one.output, res.output[b]), "emulator spike-list and batch paths differ"
+            assert all(np.array_equal(s1, s[b]) for s1, s in zip(one.spikes, res.spikes))
+    return out
+
+
+def snntorch_run(model: QSNNModel, inputs: np.ndarray) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
+    """The model as a real snnTorch network: (output_trace (B,T,n_out), hidden spikes, final output)."""
+    import snntorch as snn
+    import torch
+
+    timing = model.metadata.timing
+    fcs, lifs = [], []
+    n = len(model.layers)
+    for k, layer in enumerate(model.layers):
+        fc = torch.nn.Linear(layer.n_in, layer.n_out, bias=layer.bias is not None)
+        with torch.no_grad():
+            fc.weight.copy_(torch.as_tensor(layer.weight.astype(np.float32)))
+            if layer.bias is not None:
+                fc.bias.copy_(torch.as_tensor(layer.bias))
+        reset = "none" if k == n - 1 else layer.meta.reset
+        lifs.append(snn.Leaky(beta=torch.as_tensor(layer.beta), threshold=torch.as_tensor(layer.threshold),
+                              reset_mechanism=reset, reset_delay=timing.reset_delay))
+        fcs.append(fc)
+    x = torch.as_tensor(inputs)
+    B, T = x.shape[:2]
+    mems = [torch.zeros(B, layer.n_out) for layer in model.layers]
+    spikes = [np.zeros((B, T, layer.n_out), np.uint8) for layer in model.layers[:-1]]
+    trace = np.zeros((B, T, model.output_size), np.float32)
+    with torch.no_grad():
+        for t in range(T):
+            s = x[:, t]
+            for k in range(n):
+                spk, mems[k] = lifs[k](fcs[k](s), mems[k])
+                if k < n - 1:
+                    spikes[k][:, t] = spk.numpy().astype(np.uint8)
+                s = spk
+            trace[:, t] = mems[-1].numpy()
+    return trace, spikes, trace[:, -1]
+
+
+def check_against_snntorch(case: Case, ref: dict[str, np.ndarray]) -> str:
+    trace, spikes, _ = snntorch_run(case.model, case.inputs)
+    scale = max(1.0, float(np.abs(ref["output_trace"]).max()))
+    err = float(np.abs(trace - ref["output_trace"]).max())
+    if err > SNNTORCH_TOL * scale:
+        raise SystemExit(f"{case.name}: snnTorch trace differs from the emulator by {err:.3g}")
+    for k, s in enumerate(spikes):
+        if not np.array_equal(s, ref[f"spikes_{k + 1}"]):
+            raise SystemExit(f"{case.name}: snnTorch spikes of layer {k + 1} differ from the emulator")
+    return f"snnTorch max |diff| {err:.2g} (scale {scale:.3g}), spikes identical"
+
+
+def check_robust(case: Case, ref: dict[str, np.ndarray]) -> str:
+    if case.edge_case:
+        return "edge case: exact small-integer arithmetic, perturbation check skipped"
+    for sign in (1.0, -1.0):
+        m = read_qsnn_copy(case.model)
+        for layer in m.layers[:-1]:
+            t = layer.threshold
+            layer.threshold = (t + sign * np.maximum(PERTURB, PERTURB * np.abs(t))).astype(np.float32)
+        pert = reference(m, case.inputs)
+        for k in range(len(case.model.layers)):
+            if not np.array_equal(pert[f"spikes_{k}"], ref[f"spikes_{k}"]):
+                raise SystemExit(f"{case.name}: a spike flips when thresholds move by {sign * PERTURB:+g}; "
+                                 "pick another seed")
+    return f"spikes unchanged under threshold perturbation +-{PERTURB:g}"
+
+
+def read_qsnn_copy(model: QSNNModel) -> QSNNModel:
+    with tempfile.TemporaryDirectory() as tmp:
+        p = Path(tmp) / "m.qsnn"
+        write_qsnn(model, p)
+        return read_qsnn(p)
+
+
+def tolerances(case: Case, ref: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
+    scale = max(1.0, float(np.abs(ref["output_trace"]).max()))
+    analog = case.model.metadata.encoding.generator == "current"
+    exact = {"rtol": 1e-6, "atol": 1e-6 * scale} if analog else {"rtol": 0.0, "atol": 0.0}
+    return {"exact": exact, "float_tol": {"rtol": FLOAT_RTOL, "atol": float(f"{FLOAT_RTOL * scale:.3g}")}}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    ap.add_argument("--check", action="store_true", help="compare with the stored data instead of writing")
+    args = ap.parse_args(argv)
+    import snntorch
+
+    entries = []
+    arrays = {}
+    for case in all_cases():
+        ref = reference(case.model, case.inputs)
+        notes = [check_robust(case, ref)]
+        if case.model.metadata.timing.mode == "snntorch":
+            notes.append(check_against_snntorch(case, ref))
+        print(f"{case.name:34s} {'; '.join(notes)}")
+        entries.append({
+            "name": case.name, "description": case.description, "features": case.features,
+            "model": f"{case.name}.qsnn", "data": f"{case.name}.npz",
+            "input_form": "raster" if case.model.metadata.encoding.generator == "current" else "spike_lists",
+            "batch": int(case.inputs.shape[0]), "ticks": int(ref["output_trace"].shape[1]),
+            "tolerance": tolerances(case, ref), "checks": notes})
+        arrays[case.name] = (case.model, ref)
+    manifest = {
+        "format": "qsnn-conformance", "version": 1, "generator": "scripts/make_conformance.py",
+        "reference_backend": "emulator", "reference_engine": "numpy", "snntorch_version": snntorch.__version__,
+        "tolerance_classes": {
+            "exact": "bit-identical potentials (analog-input cases: rtol 1e-6, the order of float32 dot products "
+                     "is free); spikes identical",
+            "float_tol": f"|got - want| <= atol + rtol |want|, rtol={FLOAT_RTOL:g}, atol={FLOAT_RTOL:g} x "
+                         "max(1, max|readout trace|) of the case; spikes identical"},
+        "arrays": "inputs (B,T_sim,n_in) float32; output (B,n_out) float32 final readout potentials; output_trace "
+                  "(B,ticks,n_out); spikes_k (B,ticks,n_k) uint8, k=0 input, k>=1 hidden layer k",
+        "cases": entries,
+    }
+    if args.check:
+        bad = 0
+        for name, (_, ref) in arrays.items():
+            with np.load(args.out / f"{name}.npz") as stored:
+                for key, val in ref.items():
+                    if key not in stored.files or not np.array_equal(stored[key], val):
+                        print(f"MISMATCH {name}: {key}")
+                        bad += 1
+        print("stored vectors match" if not bad else f"{bad} arrays differ")
+        return 1 if bad else 0
+    args.out.mkdir(parents=True, exist_ok=True)
+    for old in list(args.out.glob("*.qsnn")) + list(args.out.glob("*.npz")):
+        old.unlink()
+    for name, (model, ref) in arrays.items():
+        write_qsnn(model, args.out / f"{name}.qsnn")
+        np.savez_compressed(args.out / f"{name}.npz", **ref)
+    (args.out / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
+    total = sum(p.stat().st_size for p in args.out.iterdir())
+    print(f"wrote {len(entries)} cases to {args.out} ({total / 1024:.0f} KiB)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
