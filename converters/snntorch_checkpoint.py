@@ -1,0 +1,318 @@
+"""Load snnTorch DSQN weights safely into a :class:`FloatNetwork`.
+
+Accepted inputs:
+
+* a ``qsnn train`` checkpoint (``model.pt``: a dict with ``format = 'dsqn-checkpoint'``,
+  a ``config`` and a ``state_dict``);
+* a plain snnTorch ``state_dict`` (``nn.Linear`` weights such as ``fc1.weight`` or
+  Sequential ``0.weight``; ``snn.Leaky`` buffers ``beta``/``threshold``/
+  ``reset_mechanism_val`` are used when present), or a dict holding one under
+  ``state_dict``/``model_state_dict``, plus an architecture description;
+* ``.safetensors`` tensors plus a JSON config (a sidecar ``<stem>.json`` or ``--arch``).
+
+torch files are read with ``torch.load(weights_only=True)``: a file holding pickled
+Python objects (a whole ``nn.Module``) is refused unless ``trust_pickle`` is set,
+because unpickling it would run code from the file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import pickle
+import re
+import tomllib
+import zipfile
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from .float_network import ConversionError, FloatLayer, FloatNetwork
+
+_RESET_BY_VAL = {0: "subtract", 1: "zero", 2: "none"}
+DEFAULT_BETA, DEFAULT_THRESHOLD = 0.8, 0.5
+
+
+class Architecture(BaseModel):
+    """What a state_dict lacks; the same field names as ``dsqn_sdk.torch_dsqn.DSQNConfig``.
+
+    ``None`` means 'take it from the state_dict, else the default'. ``layers``
+    optionally names the weight prefixes in order (e.g. ["fc1", "fc2", "fc3"]).
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    env_id: str | None = None
+    layer_sizes: list[int] | None = None
+    layers: list[str] | None = None
+    T_sim: int | None = None
+    beta: float | None = None
+    threshold: float | None = None
+    reset: Literal["subtract", "zero"] | None = None
+    reset_delay: bool | None = None
+    beta_out: float | None = None
+    bias: bool | None = None
+    generator: Literal["poisson", "regular", "current"] | None = None
+    feature_scale: list[float] | None = None
+    clip_max: float | None = None
+    timing_mode: Literal["snntorch", "spinnaker2"] | None = None
+    tick_s: float | None = None
+    action_labels: list[str] | None = None
+
+    def merged(self, override: "Architecture") -> "Architecture":
+        """This description with every field set in ``override`` replaced."""
+        data = self.model_dump()
+        data.update(override.model_dump(exclude_none=True))
+        return Architecture.model_validate(data)
+
+
+def file_sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def load_architecture(path: str | Path, *, lenient: bool = False) -> Architecture:
+    """Read an architecture description from a JSON or TOML file (a DSQNConfig dict also works)."""
+    path = Path(path)
+    try:
+        text = path.read_bytes()
+    except OSError as exc:
+        raise ConversionError(f"cannot read architecture file {path}: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(text.decode("utf-8")) if path.suffix.lower() == ".toml" else json.loads(text)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ConversionError(f"architecture file {path} is not valid {path.suffix.lstrip('.') or 'JSON'}: "
+                              f"{exc}") from None
+    if isinstance(data, dict) and isinstance(data.get("config"), dict):
+        data = data["config"]
+    return _validate_arch(data, str(path), lenient=lenient)
+
+
+def _validate_arch(data: Any, where: str, *, lenient: bool = False) -> Architecture:
+    """Validate a description; ``lenient`` drops unknown keys (a training config carries more fields)."""
+    if lenient and isinstance(data, dict):
+        data = {k: v for k, v in data.items() if k in Architecture.model_fields}
+    try:
+        return Architecture.model_validate(data)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        loc = ".".join(str(p) for p in first["loc"]) or "(root)"
+        raise ConversionError(f"architecture in {where}: field '{loc}': {first['msg']}") from None
+
+
+# ----------------------------------------------------------------------------- reading files
+def _tensor_dict(obj: Any) -> dict[str, np.ndarray]:
+    import torch
+
+    out = {}
+    for k, v in obj.items():
+        if isinstance(v, torch.Tensor):
+            out[str(k)] = v.detach().cpu().to(torch.float64).numpy() if v.is_floating_point() \
+                else v.detach().cpu().numpy()
+    return out
+
+
+def _torch_load(path: Path, trust_pickle: bool) -> Any:
+    import torch
+
+    if not zipfile.is_zipfile(path):
+        with open(path, "rb") as fh:
+            head = fh.read(2)
+        if head[:1] != b"\x80":
+            raise ConversionError(f"{path} is neither a torch checkpoint nor a .safetensors file")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=not trust_pickle)
+    except pickle.UnpicklingError as exc:
+        if trust_pickle:
+            raise ConversionError(f"{path} cannot be unpickled: {exc}") from None
+        found = re.search(r"GLOBAL ([\w.]+)", str(exc))
+        what = f" (it references {found.group(1)})" if found else ""
+        raise ConversionError(
+            f"{path} holds pickled Python objects{what}, e.g. a whole nn.Module saved with torch.save(model). "
+            "Loading it would run code from the file, so it is refused. Save the weights instead: "
+            "torch.save(model.state_dict(), 'model.pt') (plus an architecture file), or pass --trust-pickle "
+            "only if you trust where the file came from.") from None
+    except (RuntimeError, EOFError, OSError, ValueError) as exc:
+        raise ConversionError(f"{path} cannot be read as a torch checkpoint: {exc}") from None
+
+
+def read_source(path: str | Path, *, arch: Architecture | None = None, trust_pickle: bool = False
+                ) -> tuple[dict[str, np.ndarray], Architecture, str]:
+    """(tensors, architecture from the file merged with ``arch``, kind) for any accepted input."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConversionError(f"{path}: no such file")
+    arch = arch or Architecture()
+    if path.suffix == ".safetensors":
+        from safetensors import SafetensorError
+        from safetensors.numpy import load_file
+
+        try:
+            tensors = {k: np.asarray(v) for k, v in load_file(str(path)).items()}
+        except (SafetensorError, OSError, ValueError) as exc:
+            raise ConversionError(f"{path} is not a valid .safetensors file: {exc}") from None
+        tensors = {k: v.astype(np.float64) if np.issubdtype(v.dtype, np.floating) else v for k, v in tensors.items()}
+        sidecar = path.with_suffix(".json")
+        base = load_architecture(sidecar, lenient=True) if sidecar.is_file() else Architecture()
+        return tensors, base.merged(arch), "safetensors"
+    payload = _torch_load(path, trust_pickle)
+    import torch
+
+    if isinstance(payload, torch.nn.Module):  # only reachable with trust_pickle
+        cfg = getattr(payload, "cfg", None)
+        base = (_validate_arch(cfg.model_dump(), str(path), lenient=True) if isinstance(cfg, BaseModel)
+                else Architecture())
+        return _tensor_dict(payload.state_dict()), base.merged(arch), "pickled module"
+    if not isinstance(payload, dict):
+        raise ConversionError(f"{path} holds a {type(payload).__name__}, not a state_dict or checkpoint dict")
+    if payload.get("format") == "dsqn-checkpoint":
+        base = _validate_arch(payload.get("config"), f"{path} (config)", lenient=True)
+        sd = payload.get("state_dict")
+        if not isinstance(sd, dict):
+            raise ConversionError(f"{path}: dsqn checkpoint without a state_dict")
+        base = base.merged(Architecture(layers=[f"fcs.{k}" for k in range(len(base.layer_sizes or []) - 1)] or None))
+        return _tensor_dict(sd), base.merged(arch), "dsqn checkpoint"
+    for key in ("state_dict", "model_state_dict", "model"):
+        if isinstance(payload.get(key), dict):
+            base = Architecture()
+            if isinstance(payload.get("config"), dict):
+                base = _validate_arch(payload["config"], f"{path} (config)", lenient=True)
+            return _tensor_dict(payload[key]), base.merged(arch), "state_dict"
+    return _tensor_dict(payload), arch, "state_dict"
+
+
+# ----------------------------------------------------------------------------- state_dict -> layers
+def _natural_key(text: str) -> list[Any]:
+    return [int(p) if p.isdigit() else p for p in re.split(r"(\d+)", text)]
+
+
+def _prefixes(tensors: dict[str, np.ndarray], suffix: str, ndim: int | None = None) -> list[str]:
+    out = [k[: -len(suffix)] for k, v in tensors.items()
+           if k.endswith(suffix) and (ndim is None or np.ndim(v) == ndim)]
+    return sorted(out, key=_natural_key)
+
+
+def _scalar_or_vector(v: np.ndarray, n: int, what: str, layer: str) -> np.ndarray:
+    a = np.asarray(v, dtype=np.float64)
+    if a.size == 1:
+        return a.reshape(())
+    if a.shape == (n,):
+        return a
+    raise ConversionError(f"{what} has shape {a.shape}, expected a scalar or ({n},)", layer=layer)
+
+
+def network_from_tensors(tensors: dict[str, np.ndarray], arch: Architecture, *, source: Path | None = None
+                         ) -> FloatNetwork:
+    """Match the tensors to the architecture and build the float network (ConversionError on mismatch)."""
+    notes: list[str] = []
+    if arch.layers:
+        prefixes = list(arch.layers)
+        missing = [f"{p}.weight" for p in prefixes if f"{p}.weight" not in tensors]
+        if missing:
+            raise ConversionError(f"checkpoint has no key {missing[0]!r} named by the architecture "
+                                  f"(weight keys found: {', '.join(_prefixes(tensors, '.weight', 2)) or 'none'})",
+                                  layer=missing[0].rsplit(".", 1)[0])
+        extra = [p for p in _prefixes(tensors, ".weight", 2) if p not in prefixes]
+        if extra:
+            raise ConversionError(f"checkpoint has weight keys the architecture does not name: "
+                                  f"{', '.join(e + '.weight' for e in extra)}", layer=extra[0])
+    else:
+        prefixes = _prefixes(tensors, ".weight", 2)
+        if not prefixes:
+            raise ConversionError("no 2-D '<name>.weight' tensors (nn.Linear weights) found in the checkpoint")
+    weights = [np.asarray(tensors[f"{p}.weight"], dtype=np.float64) for p in prefixes]
+    for p, w in zip(prefixes, weights):
+        if w.ndim != 2:
+            raise ConversionError(f"'{p}.weight' has shape {w.shape}; only dense nn.Linear layers convert", layer=p)
+    sizes = [weights[0].shape[1]] + [w.shape[0] for w in weights]
+    for k in range(1, len(weights)):
+        if weights[k].shape[1] != weights[k - 1].shape[0]:
+            raise ConversionError(f"takes {weights[k].shape[1]} inputs but {prefixes[k - 1]} has "
+                                  f"{weights[k - 1].shape[0]} outputs (mismatched layer sizes)", layer=prefixes[k])
+    if arch.layer_sizes is not None:
+        want = list(arch.layer_sizes)
+        if len(want) != len(sizes):
+            raise ConversionError(f"the architecture has {len(want) - 1} layers {want} but the checkpoint has "
+                                  f"{len(weights)} weight matrices {sizes} ({', '.join(prefixes)})")
+        for k, p in enumerate(prefixes):
+            if (want[k], want[k + 1]) != (sizes[k], sizes[k + 1]):
+                raise ConversionError(f"weight is {sizes[k]} -> {sizes[k + 1]} but the architecture says "
+                                      f"{want[k]} -> {want[k + 1]}", layer=p)
+    # snn.Leaky buffers, paired with the linear layers in order
+    leaky = _prefixes(tensors, ".beta")
+    n = len(weights)
+    if leaky and len(leaky) not in (n, n - 1):
+        raise ConversionError(f"found {len(leaky)} snn.Leaky modules ({', '.join(leaky)}) for {n} linear layers; "
+                              "expected one per layer or one per hidden layer")
+    if arch.env_id is None:
+        raise ConversionError("the task is unknown: give --env (or env_id in the architecture file)")
+    if arch.feature_scale is None:
+        fs = np.ones(sizes[0] // 2)
+        notes.append("feature_scale not given: assumed 1.0 per observation feature")
+    else:
+        fs = np.asarray(arch.feature_scale, dtype=np.float64)
+    layers: list[FloatLayer] = []
+    for k, (p, w) in enumerate(zip(prefixes, weights)):
+        readout = k == n - 1
+        lp = leaky[k] if k < len(leaky) else None
+        beta_opt = arch.beta_out if readout else arch.beta
+        if beta_opt is not None:
+            beta = np.asarray(beta_opt, dtype=np.float64)
+            if lp is not None and not np.allclose(tensors[f"{lp}.beta"], beta_opt):
+                notes.append(f"{p}: beta {beta_opt} from the options overrides {lp}.beta in the checkpoint")
+        elif lp is not None:
+            beta = _scalar_or_vector(tensors[f"{lp}.beta"], w.shape[0], "beta", p)
+        else:
+            beta = np.asarray(1.0 if readout else DEFAULT_BETA)
+            notes.append(f"{p}: beta not in the checkpoint or options: assumed {float(beta)}")
+        if readout:
+            threshold = np.asarray(1.0)
+            reset = "none"
+            if lp is not None and f"{lp}.reset_mechanism_val" in tensors:
+                val = int(np.asarray(tensors[f"{lp}.reset_mechanism_val"]).reshape(-1)[0])
+                if _RESET_BY_VAL.get(val) != "none":
+                    notes.append(f"{p}: the readout Leaky had reset '{_RESET_BY_VAL.get(val, val)}'; the .qsnn "
+                                 "readout is non-spiking (Q = final membrane, no reset)")
+        else:
+            if arch.threshold is not None:
+                threshold = np.asarray(arch.threshold, dtype=np.float64)
+            elif lp is not None and f"{lp}.threshold" in tensors:
+                threshold = _scalar_or_vector(tensors[f"{lp}.threshold"], w.shape[0], "threshold", p)
+            else:
+                threshold = np.asarray(DEFAULT_THRESHOLD)
+                notes.append(f"{p}: threshold not in the checkpoint or options: assumed {DEFAULT_THRESHOLD}")
+            if arch.reset is not None:
+                reset = arch.reset
+            elif lp is not None and f"{lp}.reset_mechanism_val" in tensors:
+                val = int(np.asarray(tensors[f"{lp}.reset_mechanism_val"]).reshape(-1)[0])
+                if val not in _RESET_BY_VAL:
+                    raise ConversionError(f"unknown reset_mechanism_val {val} in {lp}", layer=p)
+                reset = _RESET_BY_VAL[val]
+            else:
+                reset = "subtract"
+        bias = tensors.get(f"{p}.bias")
+        layers.append(FloatLayer(name=p, weight=w, threshold=threshold, beta=beta, reset=reset,
+                                 spiking=not readout,
+                                 bias=None if bias is None else np.asarray(bias, dtype=np.float64)))
+    net = FloatNetwork(
+        layers=layers, env_id=arch.env_id, feature_scale=fs, T_sim=arch.T_sim or 10, tick_s=arch.tick_s or 1e-3,
+        timing_mode=arch.timing_mode or "snntorch",
+        reset_delay=True if arch.reset_delay is None else arch.reset_delay,
+        generator=arch.generator or "regular", clip_max=1.0 if arch.clip_max is None else arch.clip_max,
+        action_labels=arch.action_labels, notes=notes)
+    if source is not None:
+        net.source_file, net.source_sha256 = source.name, file_sha256(source)
+    net.check()
+    return net
+
+
+def load_float_network(path: str | Path, *, arch: Architecture | None = None, trust_pickle: bool = False
+                       ) -> FloatNetwork:
+    """Any accepted input file (see the module docstring) -> a checked :class:`FloatNetwork`."""
+    tensors, merged, _kind = read_source(path, arch=arch, trust_pickle=trust_pickle)
+    return network_from_tensors(tensors, merged, source=Path(path))

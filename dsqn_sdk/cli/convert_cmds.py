@@ -1,0 +1,151 @@
+"""``qsnn convert``, ``qsnn export-nir`` and ``qsnn import-nir``: thin shells over dsqn_converters."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+from dsqn_sdk.format.errors import QSNNFormatError
+
+
+def _fail(message: str) -> None:
+    click.echo(f"error: {message}", err=True)
+    sys.exit(1)
+
+
+def _floats(text: str | None, what: str) -> list[float] | None:
+    if text is None:
+        return None
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise click.BadParameter(f"{what} must be a comma-separated list of numbers, got {text!r}") from None
+
+
+def _ints(text: str | None, what: str) -> list[int] | None:
+    if text is None:
+        return None
+    try:
+        return [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise click.BadParameter(f"{what} must be a comma-separated list of integers, got {text!r}") from None
+
+
+def _fmt_thr(value: Any) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, list):
+        return f"[{min(value):.4g}..{max(value):.4g}]"
+    return f"{value:.4g}"
+
+
+def _print_report(report: dict[str, Any]) -> None:
+    s = report["settings"]
+    click.echo(f"converted {report['source']} -> {report['output']}")
+    click.echo(f"  task {s['env_id']}, layers {s['layer_sizes']}, T_sim {s['T_sim']}, timing {s['timing_mode']}, "
+               f"generator {s['generator']}")
+    click.echo(f"  lambda {','.join(f'{v:g}' for v in s['lambda'])}, max {s['max_mode']}, rounding {s['rounding']}")
+    click.echo(f"  {'layer':<10} {'shape':>9} {'max|w|':>9} {'scale':>9} {'clipped':>8} {'zero':>7}  "
+               f"threshold float -> int")
+    for row in report["layers"]:
+        shape = f"{row['shape'][0]}x{row['shape'][1]}"
+        thr = ("(readout)" if not row["spiking"]
+               else f"{_fmt_thr(row['threshold_float'])} -> {_fmt_thr(row['threshold_int'])}")
+        click.echo(f"  {row['name']:<10} {shape:>9} {row['max_abs_weight']:>9.4g} {row['scale']:>9.4g} "
+                   f"{row['clipped_fraction']:>8.1%} {row['zero_fraction']:>7.1%}  {thr}")
+    for w in report["warnings"]:
+        click.echo(f"warning: {w}")
+    for n in report["notes"]:
+        click.echo(f"note: {n}")
+    fid = report.get("fidelity")
+    if fid:
+        if fid.get("status") != "ok":
+            click.echo(f"fidelity: not run ({fid.get('reason', fid.get('status'))})")
+        else:
+            click.echo(f"fidelity ({fid['backend']} vs {fid['float_reference']}, {fid['n_observations']} "
+                       f"observations): action agreement {fid['action_agreement']:.1%}, potential error "
+                       f"max {fid['potential_error_max']:.2%} rms {fid['potential_error_rms']:.2%} of max|Q|")
+            ep = fid.get("episodes")
+            if ep:
+                click.echo(f"episodes ({ep['n']}, seeds {ep['env_seeds'][0]}..): float mean reward "
+                           f"{ep['float_mean_reward']:.1f}, quantised mean reward {ep['quantised_mean_reward']:.1f}")
+    for p in report.get("plots", []):
+        click.echo(f"plot: {p}")
+
+
+@click.command(name="convert")
+@click.argument("source", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", type=click.Path(dir_okay=False), help="output .qsnn (default: SOURCE with .qsnn)")
+@click.option("--arch", type=click.Path(dir_okay=False), help="architecture file (JSON or TOML) for a state_dict")
+@click.option("--env", "env_id", help="gymnasium environment id (if not in the checkpoint)")
+@click.option("--layer-sizes", help="e.g. 8,64,64,2 (checked against the weights)")
+@click.option("--T", "T_sim", type=int, help="ticks per environment step")
+@click.option("--beta", type=float, help="hidden-layer decay (overrides the checkpoint)")
+@click.option("--threshold", type=float, help="hidden-layer threshold, float domain (overrides the checkpoint)")
+@click.option("--beta-out", type=float, help="readout decay (1 = integrator)")
+@click.option("--reset", type=click.Choice(["subtract", "zero"]), help="hidden-layer reset")
+@click.option("--feature-scale", help="per observation feature, e.g. 2.4,3,0.21,3")
+@click.option("--lambda", "lam", default="1", show_default=True, help="spread factor: one value or one per layer")
+@click.option("--max", "max_mode", type=click.Choice(["per-layer", "global"]), default="per-layer",
+              show_default=True, help="max|w| per layer or over all layers")
+@click.option("--rounding", type=click.Choice(["floor", "nearest"]), default="floor", show_default=True,
+              help="floor (the paper's formula) or round half to even")
+@click.option("--timing", "timing_mode", type=click.Choice(["snntorch", "spinnaker2"]),
+              help="timing mode written into the file (default: the checkpoint's)")
+@click.option("--generator", type=click.Choice(["poisson", "regular", "current"]),
+              help="input encoding generator (default: the checkpoint's)")
+@click.option("--name", "model_name", help="model name stored in the file")
+@click.option("--check-observations", type=int, default=300, show_default=True,
+              help="observations for the fidelity check (0 skips it)")
+@click.option("--check-episodes", type=int, default=0, show_default=True,
+              help="also run N greedy episodes of the float and the quantised model")
+@click.option("--seed", type=int, default=0, show_default=True, help="seed of the fidelity check")
+@click.option("--plot", "plot_dir", type=click.Path(file_okay=False), help="write weight histograms to DIR")
+@click.option("--trust-pickle", is_flag=True, help="allow pickled objects in SOURCE (runs code from the file)")
+@click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
+def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str | None, layer_sizes: str | None,
+                T_sim: int | None, beta: float | None, threshold: float | None, beta_out: float | None,
+                reset: str | None, feature_scale: str | None, lam: str, max_mode: str, rounding: str,
+                timing_mode: str | None, generator: str | None, model_name: str | None, check_observations: int,
+                check_episodes: int, seed: int, plot_dir: str | None, trust_pickle: bool, as_json: bool) -> None:
+    """Quantise an snnTorch checkpoint (qsnn train model.pt, a state_dict, or .safetensors) into a .qsnn file."""
+    from dsqn_converters import Architecture, ConversionError, convert_checkpoint, load_architecture
+    from dsqn_sdk.format import write_qsnn
+
+    if check_observations < 0 or check_episodes < 0:
+        raise click.UsageError("--check-observations and --check-episodes must be >= 0")
+    out = Path(output) if output else Path(source).with_suffix(".qsnn")
+    try:
+        base = load_architecture(arch) if arch else Architecture()
+        opts = Architecture(env_id=env_id, layer_sizes=_ints(layer_sizes, "--layer-sizes"), T_sim=T_sim,
+                            beta=beta, threshold=threshold, beta_out=beta_out, reset=reset,
+                            feature_scale=_floats(feature_scale, "--feature-scale"))
+        model, report, net = convert_checkpoint(
+            source, arch=base.merged(opts), lam=lam, max_mode=max_mode, rounding=rounding, timing_mode=timing_mode,
+            generator=generator, trust_pickle=trust_pickle, model_name=model_name)
+        write_qsnn(model, out)
+    except ConversionError as exc:
+        _fail(str(exc))
+    except QSNNFormatError as exc:
+        _fail(f"the converted model is invalid, nothing written: {exc}")
+    except OSError as exc:
+        _fail(f"cannot write {out}: {exc.strerror or exc}")
+    report.output = str(out)
+    if check_observations > 0:
+        from dsqn_converters.fidelity import check_fidelity
+
+        report.fidelity = check_fidelity(net, model, n_observations=check_observations, episodes=check_episodes,
+                                         seed=seed)
+    doc = report.to_dict()
+    if plot_dir:
+        from dsqn_converters.weight_plots import plot_weight_histograms
+
+        doc["plots"] = [str(p) for p in plot_weight_histograms(net, model, report.layers, plot_dir)]
+    if as_json:
+        click.echo(json.dumps(doc, indent=2))
+    else:
+        _print_report(doc)
