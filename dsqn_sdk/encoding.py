@@ -79,6 +79,25 @@ class Encoder:
             return np.broadcast_to(p.astype(np.float32), (T, p.shape[-1])).copy()
         raise ValueError(f"unknown generator {self.generator!r}")
 
+    def rasters(self, obs: np.ndarray, seed: int, episodes: np.ndarray, steps: np.ndarray) -> np.ndarray:
+        """float32 rasters (B, T_sim, 2n) for B observations; row b equals
+        ``raster(obs[b], seed, episodes[b], steps[b])`` (rates computed once for the batch)."""
+        p = self.rates(obs)
+        T = self.T_sim
+        if p.ndim != 2:
+            raise ValueError(f"rasters() takes observations of shape (B, n), got {np.shape(obs)}")
+        if self.generator == "poisson":
+            out = np.empty((p.shape[0], T, p.shape[1]), dtype=np.float32)
+            for b in range(p.shape[0]):
+                out[b] = key_rng(seed, episodes[b], steps[b]).random((T, p.shape[1])) < p[b]
+            return out
+        if self.generator == "regular":
+            t = np.arange(T, dtype=np.float64)[None, :, None]
+            return (np.floor((t + 1) * p[:, None, :]) > np.floor(t * p[:, None, :])).astype(np.float32)
+        if self.generator == "current":
+            return np.ascontiguousarray(np.broadcast_to(p.astype(np.float32)[:, None, :], (p.shape[0], T, p.shape[1])))
+        raise ValueError(f"unknown generator {self.generator!r}")
+
     def spike_lists(self, obs: np.ndarray, seed: int = 0, episode: int = 0, step: int = 0) -> dict[int, list[int]]:
         """py-spinnaker2 style spike lists for one observation and key (not for ``current``)."""
         if self.generator == "current":

@@ -183,3 +183,14 @@ def test_forcing_an_env_warns():
     report = run_model(random_model(), SpyBackend(), episodes=1, env_id="CartPole-v1")
     assert report.env_id == "CartPole-v1" and report.model.env_id == "CartPole-v0"
     assert any("forcing environment 'CartPole-v1'" in w for w in report.warnings)
+
+
+@pytest.mark.parametrize("generator", ["poisson", "regular", "current"])
+def test_batched_rasters_equal_one_raster_per_key(generator):
+    enc = Encoder.for_model(random_model(generator=generator, feature_scale=[0.5, 1.0, 0.2, 2.0]))
+    obs = np.random.default_rng(0).normal(size=(5, 4))
+    episodes, steps = [0, 3, 3, 9, 1], [0, 0, 7, 2, 150]
+    batch = enc.rasters(obs, 12, episodes, steps)
+    for b in range(5):
+        np.testing.assert_array_equal(batch[b], enc.raster(obs[b], 12, episodes[b], steps[b]))
+    assert batch.dtype == np.float32 and batch.shape == (5, 10, 8)

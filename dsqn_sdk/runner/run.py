@@ -281,8 +281,8 @@ class _Loop:
                 active = [j for j, s in enumerate(slots) if s is not None]
                 if self.pacer:
                     self.pacer.start()
-                rasters = np.stack([self.encoder.raster(obs[j], self.seed, slots[j].index, slots[j].steps)
-                                    for j in active])
+                rasters = self.encoder.rasters(obs[active], self.seed, [slots[j].index for j in active],
+                                               [slots[j].steps for j in active])
                 result = self.backend.infer_batch(rasters, record=self.record)
                 chosen = decode_action(result.output)
                 if self.pacer:

@@ -1,0 +1,74 @@
+"""Closed-loop throughput: CartPole-v0 on the emulator, one env vs a 64-env vector, side by side.
+
+    python bench/bench_closed_loop.py [--model cartpole] [--episodes 64] [--num-envs 64] [--repeats 3]
+
+Runs the same model, seeds and episodes once with ``num_envs=1`` and once with ``num_envs=K``,
+``repeats`` times each (interleaved, best of each kept, so both see the same machine load), and
+prints env steps per second of the control loop (model load and backend preparation excluded), the
+ratio, and whether the vector run's per-episode rewards equal the single run's. The target of issue 6 is
+>= 20,000 env steps/s with K = 64 on the project's 2-core machine. Uses the shipped CartPole model;
+if it is not built yet, a random CartPole-shaped 8-64-64-2 model stands in (said so in the output).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from dsqn_sdk.format.build import build_model  # noqa: E402
+from dsqn_sdk.models import shipped_model_path  # noqa: E402
+from dsqn_sdk.runner import run_model  # noqa: E402
+
+
+def stand_in_model():
+    """A random CartPole-shaped model (paper architecture 8-64-64-2, analog 'current' input)."""
+    rng = np.random.default_rng(0)
+    sizes = (8, 64, 64, 2)
+    weights = [rng.integers(-40, 60, size=(b, a)).astype(np.int8) for a, b in zip(sizes[:-1], sizes[1:])]
+    return build_model(weights, [60.0, 60.0], env_id="CartPole-v0", feature_scale=[1.0] * 4, T_sim=10,
+                       generator="current")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", default="cartpole", help="a .qsnn path or shipped name")
+    ap.add_argument("--episodes", type=int, default=64)
+    ap.add_argument("--num-envs", type=int, default=64)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+
+    model, label = args.model, args.model
+    if args.model == "cartpole" and not shipped_model_path("cartpole").exists():
+        model, label = stand_in_model(), "random 8-64-64-2 stand-in (shipped cartpole.qsnn not built yet)"
+    run_model(model, "emulator", episodes=2, num_envs=2, seed=args.seed)   # JIT warm-up
+    best = {1: 0.0, args.num_envs: 0.0}
+    rewards = {}
+    steps = {}
+    for _ in range(args.repeats):
+        for k in best:
+            t0 = time.perf_counter()
+            rep = run_model(model, "emulator", episodes=args.episodes, num_envs=k, seed=args.seed)
+            wall = time.perf_counter() - t0
+            best[k] = max(best[k], rep.summary.env_steps_per_s)
+            rewards[k] = [e.reward for e in rep.episodes]
+            steps[k] = (rep.summary.total_steps, wall, rep.summary.mean_reward)
+    single, vec = best[1], best[args.num_envs]
+    print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; "
+          f"model: {label}; backend: emulator; {args.episodes} episodes of CartPole-v0, best of {args.repeats}")
+    print(f"{'num_envs':>9} {'env steps':>10} {'mean reward':>12} {'env steps/s':>12}")
+    for k, rate in ((1, single), (args.num_envs, vec)):
+        print(f"{k:>9} {steps[k][0]:>10} {steps[k][2]:>12.2f} {rate:>12,.0f}")
+    print(f"speed-up num_envs={args.num_envs} vs 1: {vec / single:.1f}x; target >= 20,000 steps/s: "
+          f"{'met' if vec >= 20_000 else 'NOT met'} ({vec:,.0f})")
+    print(f"per-episode rewards identical between the two runs: {rewards[1] == rewards[args.num_envs]}")
+
+
+if __name__ == "__main__":
+    main()
