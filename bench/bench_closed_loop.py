@@ -7,7 +7,8 @@ Runs the same model, seeds and episodes once with ``num_envs=1`` and once with `
 prints env steps per second of the control loop (model load and backend preparation excluded), the
 ratio, and whether the vector run's per-episode rewards equal the single run's. The target of issue 6 is
 >= 20,000 env steps/s with K = 64 on the project's 2-core machine. Uses the shipped CartPole model;
-if it is not built yet, a random CartPole-shaped 8-64-64-2 model stands in (said so in the output).
+if it is not built yet, a hand-wired 8-64-64-2 controller that balances for 200 steps stands in
+(said so in the output).
 """
 
 from __future__ import annotations
@@ -27,12 +28,26 @@ from dsqn_sdk.runner import run_model  # noqa: E402
 
 
 def stand_in_model():
-    """A random CartPole-shaped model (paper architecture 8-64-64-2, analog 'current' input)."""
+    """A hand-wired CartPole-v0 controller with the paper's 8-64-64-2 shape ('current' input).
+
+    Hidden layers 1 and 2 relay the 8 input channels through integrate-and-fire neurons (weight 127,
+    threshold 126.5, beta 1); their other 56 neurons get random weights (work for the emulator, no
+    say in the action); the readout pushes right when the pole angle plus its velocity is positive.
+    It balances for the full 200 steps, so episodes are as long as a trained model's.
+    """
     rng = np.random.default_rng(0)
-    sizes = (8, 64, 64, 2)
-    weights = [rng.integers(-40, 60, size=(b, a)).astype(np.int8) for a, b in zip(sizes[:-1], sizes[1:])]
-    return build_model(weights, [60.0, 60.0], env_id="CartPole-v0", feature_scale=[1.0] * 4, T_sim=10,
-                       generator="current")
+    hidden = 64
+    w1 = np.zeros((hidden, 8), np.int8)
+    w1[np.arange(8), np.arange(8)] = 127
+    w1[8:] = rng.integers(-20, 30, size=(hidden - 8, 8))
+    w2 = np.zeros((hidden, hidden), np.int8)
+    w2[np.arange(8), np.arange(8)] = 127
+    w2[8:, 8:] = rng.integers(-20, 30, size=(hidden - 8, hidden - 8))
+    w3 = np.zeros((2, hidden), np.int8)
+    w3[1, 4:8] = [40, -40, 40, -40]   # channels 4..7: pole angle +/-, pole angular velocity +/-
+    w3[0, :8] = -w3[1, :8]
+    return build_model([w1, w2, w3], [126.5, 126.5], betas=[1.0, 1.0, 1.0], env_id="CartPole-v0",
+                       feature_scale=[2.4, 3.0, 0.21, 3.0], T_sim=10, generator="current")
 
 
 def main() -> None:
@@ -46,7 +61,7 @@ def main() -> None:
 
     model, label = args.model, args.model
     if args.model == "cartpole" and not shipped_model_path("cartpole").exists():
-        model, label = stand_in_model(), "random 8-64-64-2 stand-in (shipped cartpole.qsnn not built yet)"
+        model, label = stand_in_model(), "hand-wired 8-64-64-2 stand-in (shipped cartpole.qsnn not built yet)"
     run_model(model, "emulator", episodes=2, num_envs=2, seed=args.seed)   # JIT warm-up
     best = {1: 0.0, args.num_envs: 0.0}
     rewards = {}

@@ -194,3 +194,26 @@ def test_batched_rasters_equal_one_raster_per_key(generator):
     for b in range(5):
         np.testing.assert_array_equal(batch[b], enc.raster(obs[b], 12, episodes[b], steps[b]))
     assert batch.dtype == np.float32 and batch.shape == (5, 10, 8)
+
+
+def hand_wired_cartpole(sign: int = 1):
+    """8-16-16-2 'current' model: hidden layers relay the inputs (IF, weight 127); the readout pushes
+    right when pole angle + angular velocity > 0 (sign=-1 inverts the policy)."""
+    from dsqn_sdk.format.build import build_model
+    eye = np.zeros((16, 8), np.int8)
+    eye[np.arange(8), np.arange(8)] = 127
+    relay = np.zeros((16, 16), np.int8)
+    relay[np.arange(8), np.arange(8)] = 127
+    out = np.zeros((2, 16), np.int8)
+    out[1, 4:8] = np.array([40, -40, 40, -40]) * sign
+    out[0] = -out[1]
+    return build_model([eye, relay, out], [126.5, 126.5], betas=[1.0, 1.0, 1.0], env_id="CartPole-v0",
+                       feature_scale=[2.4, 3.0, 0.21, 3.0], T_sim=10, generator="current")
+
+
+def test_a_known_good_controller_balances_and_its_inverse_falls():
+    # end to end: observation channels, the signed split, decoding and the action index all line up
+    good = run_model(hand_wired_cartpole(), "emulator", episodes=3, seed=0, num_envs=3)
+    bad = run_model(hand_wired_cartpole(sign=-1), "emulator", episodes=3, seed=0)
+    assert [e.reward for e in good.episodes] == [200.0, 200.0, 200.0]
+    assert bad.summary.max_reward < 30
