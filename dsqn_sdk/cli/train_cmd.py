@@ -1,0 +1,140 @@
+"""``qsnn train``: DQN training of a DSQN with snnTorch (thin shell over dsqn_sdk.training)."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import click
+
+
+def _floats(text: str | None) -> list[float] | None:
+    if text is None:
+        return None
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise click.BadParameter(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def _ints(text: str | None) -> list[int] | None:
+    if text is None:
+        return None
+    try:
+        return [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise click.BadParameter(f"expected comma-separated integers, got {text!r}") from None
+
+
+def _fail(msg: str, code: int = 2) -> None:
+    click.echo(f"error: {msg}", err=True)
+    sys.exit(code)
+
+
+@click.command(name="train", help="Train a DSQN with snnTorch on a gymnasium task (DQN, paper defaults).")
+@click.option("--env", "env_id", required=True, help="gymnasium id with a 1-D Box observation and Discrete actions.")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="Best-evaluation checkpoint (model.pt); the resumable state goes to <stem>.last.pt.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seeds", default=None, help="Comma list: run these seeds in parallel processes -> <stem>-s<seed>.pt.")
+@click.option("--jobs", type=int, default=None, help="Processes for --seeds (default: min(#seeds, #cpus)).")
+@click.option("--arch", default=None, help="Layer sizes, e.g. 8,64,64,2 (default per task; first = 2 x obs).")
+@click.option("--T", "T_sim", type=int, default=None, help="Ticks per env step (CartPole 10, Acrobot 20).")
+@click.option("--beta", type=float, default=0.8, show_default=True, help="Leaky decay of hidden layers.")
+@click.option("--threshold", type=float, default=0.5, show_default=True)
+@click.option("--reset", type=click.Choice(["subtract", "zero"]), default="subtract", show_default=True)
+@click.option("--beta-out", type=float, default=1.0, show_default=True, help="Readout decay (1 = integrator).")
+@click.option("--bias/--no-bias", default=False, show_default=True)
+@click.option("--init", type=click.Choice(["gain", "default"]), default="gain", show_default=True,
+              help="gain: W ~ N(0, gain/sqrt(fan_in)); default: PyTorch Linear init.")
+@click.option("--init-gain", type=float, default=2.0, show_default=True)
+@click.option("--encoding", "generator", type=click.Choice(["regular", "poisson", "current"]), default="regular",
+              show_default=True, help="Input generator (dsqn_sdk.encoding).")
+@click.option("--feature-scale", default=None, help="Per observation feature divisor, comma list (default per task).")
+@click.option("--clip-max", type=float, default=1.0, show_default=True)
+@click.option("--replay", "replay_size", type=int, default=10_000, show_default=True)
+@click.option("--gamma", type=float, default=0.999, show_default=True)
+@click.option("--lr", type=float, default=1e-3, show_default=True)
+@click.option("--batch", "batch_size", type=int, default=128, show_default=True)
+@click.option("--loss", type=click.Choice(["mse", "huber"]), default="mse", show_default=True)
+@click.option("--double-dqn/--no-double-dqn", default=False, show_default=True)
+@click.option("--grad-clip", type=float, default=None, help="Clip the gradient norm (off by default).")
+@click.option("--target-update", type=int, default=10, show_default=True)
+@click.option("--target-update-unit", type=click.Choice(["episode", "step"]), default="episode", show_default=True)
+@click.option("--eps-start", type=float, default=0.5, show_default=True)
+@click.option("--eps-end", type=float, default=0.05, show_default=True)
+@click.option("--eps-decay", type=float, default=None,
+              help="Multiplicative decay per unit (default 0.999/step; Acrobot 0.97/episode).")
+@click.option("--eps-decay-unit", type=click.Choice(["step", "episode"]), default=None)
+@click.option("--learning-starts", type=int, default=None, help="Transitions before the first update (default batch).")
+@click.option("--train-every", type=int, default=1, show_default=True, help="Env steps per gradient update.")
+@click.option("--fast-path/--module-path", default=True, show_default=True,
+              help="Layer-wise fast forward/backward (tested equal to the snnTorch modules) or the module loop.")
+@click.option("--max-episodes", type=int, default=None)
+@click.option("--max-steps", type=int, default=None)
+@click.option("--time-limit", "time_limit_s", type=float, default=None, help="Wall seconds of training.")
+@click.option("--eval-every", type=int, default=10, show_default=True, help="Episodes between greedy evaluations.")
+@click.option("--eval-episodes", type=int, default=20, show_default=True)
+@click.option("--stop-reward", type=float, default=None, help="Stop once a greedy evaluation reaches this mean.")
+@click.option("--resume", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="Continue from a <stem>.last.pt file (weights, target, optimizer, replay, counters, RNGs).")
+@click.option("--safetensors", is_flag=True, help="Also write <stem>.safetensors + <stem>.json.")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary at the end.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+@click.pass_context
+def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, feature_scale, resume, safetensors,
+              as_json, quiet, **opts) -> None:
+    import torch
+
+    from ..training.checkpoints import check_writable
+    from ..training.loop import TrainConfig, resolve_config, train
+    from ..training.parallel import seed_output, train_seeds
+    from ..training.presets import TrainingInputError, make_env
+
+    given = {k: v for k, v in opts.items()
+             if ctx.get_parameter_source(k) is not click.core.ParameterSource.DEFAULT}
+    fields = dict(opts, env_id=env_id, seed=seed, layer_sizes=_ints(arch), feature_scale=_floats(feature_scale))
+    try:
+        cfg = TrainConfig(**fields)
+    except Exception as exc:
+        _fail(f"invalid option: {exc}")
+    seed_list = _ints(seeds)
+    outputs = [seed_output(output, s) for s in seed_list] if seed_list else [output]
+    try:
+        if resume is None:
+            env = make_env(env_id)
+            resolve_config(cfg, env)
+            env.close()
+        for path in outputs:
+            check_writable(path)
+    except TrainingInputError as exc:
+        _fail(str(exc))
+    except OSError as exc:
+        _fail(str(exc))
+    if resume is not None:
+        # only the budget/evaluation options a user actually gave override the stored run
+        from ..training.loop import RESUME_OVERRIDABLE
+        cfg = TrainConfig(env_id=env_id, **{k: v for k, v in given.items() if k in RESUME_OVERRIDABLE})
+    torch.set_num_threads(1)
+    try:
+        if seed_list:
+            summaries = train_seeds(cfg, seed_list, output, safetensors=safetensors, jobs=jobs)
+        else:
+            summaries = [train(cfg, output, resume=resume, safetensors=safetensors, progress=not quiet).summary]
+    except TrainingInputError as exc:
+        _fail(str(exc))
+    except KeyboardInterrupt:
+        click.echo("interrupted: the last checkpoint is intact (resume with --resume <stem>.last.pt)", err=True)
+        sys.exit(130)
+    for s in summaries:
+        s.pop("loss_history", None)
+    if as_json:
+        click.echo(json.dumps(summaries if seed_list else summaries[0], indent=2))
+    else:
+        for s in summaries:
+            solved = s["first_solved"]
+            click.echo(f"{s['env_id']} seed {s['seed']}: {s['episodes']} episodes, {s['steps']} steps, "
+                       f"{s['wall_s']:.0f} s; best greedy mean {s['best_eval_mean']} at episode "
+                       f"{s['best_eval_episode']}"
+                       + (f"; first >= threshold at episode {solved['episode']} ({solved['wall_s']:.0f} s)"
+                          if solved else "") + f" -> {s['output']}")

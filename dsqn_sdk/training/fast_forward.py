@@ -1,0 +1,119 @@
+"""A faster forward/backward pass for :class:`dsqn_sdk.torch_dsqn.DSQN`, same maths as its snnTorch modules.
+
+The snnTorch modules step tick by tick: for t, for layer k, ``Linear`` then ``Leaky``.
+A feed-forward network has no path from layer k+1 back to layer k within a tick, so the
+same numbers come out layer by layer instead:
+
+1. one matrix product gives layer k's input current for all T ticks at once;
+2. the LIF recurrence of that layer runs over T in a custom autograd function whose
+   backward pass is written out by hand (no autograd graph of T x ops);
+3. the non-spiking readout's last-tick membrane is a weighted sum over ticks,
+   ``Q = sum_t beta_out^(T-1-t) (W s_t + b)``, i.e. one matrix product.
+
+The recurrence copies snnTorch ``Leaky`` (reset_delay=True) exactly:
+``r_t = H(mem_{t-1} - thr)`` (detached), ``mem_t = beta mem_{t-1} + I_t - thr r_t`` (subtract)
+or ``mem_t = beta (1 - r_t) mem_{t-1} + I_t`` (zero), ``s_t = H(mem_t - thr)`` (strict >),
+with the ATan surrogate ``dS/dU = (alpha/2) / (1 + (pi alpha U / 2)^2)``, alpha = 2.
+tests/test_training_fast_path.py checks outputs and gradients against the modules.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+from ..torch_dsqn import DSQN
+
+ATAN_ALPHA = 2.0  # snnTorch's default surrogate (surrogate.atan(alpha=2))
+
+
+class LinearLIF(torch.autograd.Function):
+    """Spikes (T, B, N) of ``Linear`` + ``Leaky`` driven by inputs x (T*B, n_in), state starting at zero.
+
+    The current of all T ticks is one matrix product; the membrane buffer is then completed
+    tick by tick in place. The backward pass is the exact adjoint of that recurrence with the
+    ATan surrogate, followed by the two matrix products for the input and weight gradients.
+    """
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, T: int,
+                beta: float, threshold: float, zero_reset: bool) -> torch.Tensor:
+        mems = F.linear(x, weight, bias).reshape(T, -1, weight.shape[0])
+        fired = torch.empty(mems.shape, dtype=torch.bool)
+        beta_t = torch.tensor(beta, dtype=mems.dtype)
+        thr_t = torch.tensor(threshold, dtype=mems.dtype)
+        torch.gt(mems[0], thr_t, out=fired[0])
+        for t in range(1, T):
+            if zero_reset:
+                mems[t].add_(beta_t * mems[t - 1].masked_fill(fired[t - 1], 0.0))
+            else:
+                mems[t].add_(beta_t * mems[t - 1]).sub_(thr_t * fired[t - 1])
+            torch.gt(mems[t], thr_t, out=fired[t])
+        ctx.save_for_backward(x, weight, mems, fired)
+        ctx.has_bias = bias is not None
+        ctx.beta, ctx.threshold, ctx.zero_reset = beta, threshold, zero_reset
+        return fired.to(mems.dtype)
+
+    @staticmethod
+    def backward(ctx, grad_spikes: torch.Tensor):
+        x, weight, mems, fired = ctx.saved_tensors
+        dtype = mems.dtype
+        beta = torch.tensor(ctx.beta, dtype=dtype)
+        # ATan surrogate dS/dU at U = mem - thr, computed in one buffer
+        grad = (mems - torch.tensor(ctx.threshold, dtype=dtype)).mul_(math.pi / 2 * ATAN_ALPHA)
+        grad.square_().add_(1.0).reciprocal_().mul_(ATAN_ALPHA / 2).mul_(grad_spikes)
+        # dL/dmem_t = dL/ds_t S'_t + dL/dmem_{t+1} dmem_{t+1}/dmem_t, where dmem_{t+1}/dmem_t is beta
+        # (subtract) or beta (1 - s_t) (zero reset): the reset signal is detached, as in snnTorch.
+        for t in range(grad.shape[0] - 2, -1, -1):
+            if ctx.zero_reset:
+                grad[t].add_((beta * grad[t + 1]).masked_fill_(fired[t], 0.0))
+            else:
+                grad[t].add_(beta * grad[t + 1])
+        g = grad.reshape(-1, grad.shape[-1])  # dL/dI for every (t, b)
+        grad_x = g @ weight if ctx.needs_input_grad[0] else None
+        grad_w = g.t() @ x if ctx.needs_input_grad[1] else None
+        grad_b = g.sum(0) if ctx.has_bias and ctx.needs_input_grad[2] else None
+        return grad_x, grad_w, grad_b, None, None, None, None
+
+
+def _is_default_atan(spike_grad) -> bool:
+    if getattr(spike_grad, "__qualname__", "") != "atan.<locals>.inner":
+        return False
+    cells = dict(zip(spike_grad.__code__.co_freevars, (c.cell_contents for c in spike_grad.__closure__ or ())))
+    return float(cells.get("alpha", float("nan"))) == ATAN_ALPHA
+
+
+def supports_fast_path(net: DSQN) -> tuple[bool, str]:
+    """Whether :func:`fast_q_values` reproduces ``net.forward`` (else use the module loop)."""
+    if not net.cfg.reset_delay:
+        return False, "reset_delay=False is not implemented by the fast path"
+    if not all(_is_default_atan(lif.spike_grad) for lif in net.lifs[:-1]):
+        return False, "only snnTorch's default surrogate (ATan, alpha=2) is implemented by the fast path"
+    return True, ""
+
+
+def fast_q_values(net: DSQN, raster: torch.Tensor) -> torch.Tensor:
+    """raster (B, T, n_in) -> Q (B, n_actions), equal to ``net(raster)`` (outputs and gradients)."""
+    cfg = net.cfg
+    B, T, n_in = raster.shape
+    x = raster.transpose(0, 1).reshape(T * B, n_in)
+    beta = float(min(max(cfg.beta, 0.0), 1.0))
+    zero_reset = cfg.reset == "zero"
+    for fc in net.fcs[:-1]:
+        spikes = LinearLIF.apply(x, fc.weight, fc.bias, T, beta, float(cfg.threshold), zero_reset)
+        x = spikes.reshape(T * B, fc.out_features)
+    out = net.fcs[-1]
+    beta_out = float(min(max(cfg.beta_out, 0.0), 1.0))
+    decay = torch.tensor([beta_out ** (T - 1 - t) for t in range(T)], dtype=raster.dtype)
+    weighted = torch.einsum("t,tbn->bn", decay, x.reshape(T, B, -1))
+    q = F.linear(weighted, out.weight)
+    if out.bias is not None:
+        q = q + decay.sum() * out.bias
+    return q
+
+
+def module_q_values(net: DSQN, raster: torch.Tensor) -> torch.Tensor:
+    """The straightforward snnTorch loop (``net.forward``): the reference the fast path must match."""
+    return net(raster)
