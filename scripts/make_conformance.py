@@ -16,7 +16,12 @@ written, each case must pass these checks (the script stops otherwise):
   +-1e-4 (relative, at least 1e-4 absolute) changes no spike, so a backend
   that reorders float32 sums cannot flip one (cases that test the v == theta
   edge on purpose are exempt: their arithmetic is exact small integers);
-* the emulator's spike-list and raster paths agree exactly.
+* the emulator's spike-list and raster paths agree exactly;
+* spinnaker2-mode spike cases: the SpiNNaker2 backend running on the test
+  double of py-spinnaker2 (tests/fake_spinnaker2.py, a per-population
+  event-list model of lif_no_delay written from the package's documentation,
+  not from the emulator) gives identical spikes and potentials within
+  float_tol.
 
 ``--check`` regenerates in memory and compares with the stored data instead
 of writing.
@@ -46,6 +51,7 @@ SNNTORCH_TOL = 1e-5
 PERTURB = 1e-4
 FLOAT_RTOL = 1e-5
 """float_tol class: relative tolerance, and atol = FLOAT_RTOL x max(1, max|readout trace|)"""
+FIXED_CREATED_UTC = "2026-12-14T00:00:00Z"
 CARTPOLE_SCALE = [4.8, 3.30, 0.419, 2.51]
 
 
@@ -245,6 +251,33 @@ def check_against_snntorch(case: Case, ref: dict[str, np.ndarray]) -> str:
     return f"snnTorch max |diff| {err:.2g} (scale {scale:.3g}), spikes identical"
 
 
+def check_against_spinnaker2_double(case: Case, ref: dict[str, np.ndarray]) -> str:
+    sys.path.insert(0, str(ROOT / "tests"))
+    import fake_spinnaker2
+    from dsqn_backends.spinnaker2 import SpiNNaker2Backend
+
+    saved = {k: v for k, v in sys.modules.items() if k == "spinnaker2" or k.startswith("spinnaker2.")}
+    fake_spinnaker2.install(None)
+    try:
+        backend = SpiNNaker2Backend()
+        backend.prepare(case.model)
+        scale = max(1.0, float(np.abs(ref["output_trace"]).max()))
+        err = 0.0
+        for b in range(case.inputs.shape[0]):
+            res = backend.infer(raster_to_spike_lists(case.inputs[b]), record=RECORD)
+            err = max(err, float(np.abs(res.output_trace - ref["output_trace"][b]).max()))
+            for k, s in enumerate(res.spikes):
+                if not np.array_equal(s, ref[f"spikes_{k}"][b]):
+                    raise SystemExit(f"{case.name}: py-spinnaker2 double's spikes of layer {k} differ")
+        if err > FLOAT_RTOL * scale:
+            raise SystemExit(f"{case.name}: py-spinnaker2 double's trace differs by {err:.3g}")
+    finally:
+        for k in [k for k in sys.modules if k == "spinnaker2" or k.startswith("spinnaker2.")]:
+            del sys.modules[k]
+        sys.modules.update(saved)
+    return f"py-spinnaker2 double max |diff| {err:.2g}, spikes identical"
+
+
 def check_robust(case: Case, ref: dict[str, np.ndarray]) -> str:
     if case.edge_case:
         return "edge case: exact small-integer arithmetic, perturbation check skipped"
@@ -289,6 +322,8 @@ def main(argv: list[str] | None = None) -> int:
         notes = [check_robust(case, ref)]
         if case.model.metadata.timing.mode == "snntorch":
             notes.append(check_against_snntorch(case, ref))
+        elif case.model.metadata.encoding.generator != "current":
+            notes.append(check_against_spinnaker2_double(case, ref))
         print(f"{case.name:34s} {'; '.join(notes)}")
         entries.append({
             "name": case.name, "description": case.description, "features": case.features,
@@ -323,6 +358,8 @@ def main(argv: list[str] | None = None) -> int:
     for old in list(args.out.glob("*.qsnn")) + list(args.out.glob("*.npz")):
         old.unlink()
     for name, (model, ref) in arrays.items():
+        model.metadata.root.created_utc = FIXED_CREATED_UTC  # reproducible bytes on regeneration
+        model.metadata.root.model_name = name
         write_qsnn(model, args.out / f"{name}.qsnn")
         np.savez_compressed(args.out / f"{name}.npz", **ref)
     (args.out / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")

@@ -1,0 +1,201 @@
+"""Conformance vectors and runner: the reference passes exactly, mutants fail, the CLI exits right,
+and two tiny cases are checked against values worked out by hand."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from dsqn_sdk.cli.main import cli
+from dsqn_sdk.conformance import default_vectors_dir, load_cases, load_manifest, run_conformance
+
+VECTORS = default_vectors_dir()
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def stored(name):
+    with np.load(VECTORS / f"{name}.npz") as d:
+        return {k: d[k] for k in d.files}
+
+
+# ----------------------------------------------------------------------------- the data itself
+def test_vectors_cover_the_required_features():
+    manifest = load_manifest()
+    feats = {f for c in manifest["cases"] for f in c["features"]}
+    for f in ["snntorch", "spinnaker2", "reset:subtract", "reset:zero", "threshold:scalar", "threshold:per-neuron",
+              "bias", "readout:leaky", "readout:integrator", "reset_delay:true", "reset_delay:false",
+              "edge:v==theta", "input:empty", "T_sim:1", "input:current", "end-to-end"]:
+        assert f in feats, f
+    for c in manifest["cases"]:
+        assert set(c["tolerance"]) == {"exact", "float_tol"}
+        assert (VECTORS / c["model"]).is_file() and (VECTORS / c["data"]).is_file()
+
+
+def test_vectors_are_small():
+    assert sum(p.stat().st_size for p in VECTORS.iterdir()) < 1_000_000
+
+
+def test_readout_never_resets_and_hidden_layers_do_fire():
+    # a case whose hidden layers never spike would test nothing but the bias path
+    for case in load_cases(exclude=["*empty_input*"]):
+        _, data = case.load()
+        hidden = [data[k] for k in data if k.startswith("spikes_") and k != "spikes_0"]
+        assert all(0 < s.mean() < 1 for s in hidden), case.name
+
+
+def test_hand_worked_threshold_equality_snntorch():
+    """Input 0 spikes every tick; hidden weights 20, beta 0.5, thresholds [30, 29.5, 40], subtract,
+    reset_delay=True. Neuron 0: v = 20, 30 (== theta: no spike), 35 (spike), 17.5+20-30 = 7.5,
+    23.75, 31.875 (spike). Neuron 1: 20, 30 (> 29.5: spike), 15+20-29.5 = 5.5, 22.75, 31.375 (spike),
+    6.1875. Neuron 2 never reaches 40. Readout W = [[10,3,-4],[-5,7,9]], beta 1."""
+    d = stored("snn_threshold_equality")
+    s1 = d["spikes_1"][0]
+    assert s1[:, 0].tolist() == [0, 0, 1, 0, 0, 1]
+    assert s1[:, 1].tolist() == [0, 1, 0, 0, 1, 0]
+    assert s1[:, 2].tolist() == [0] * 6
+    assert d["output_trace"][0].tolist() == [[0, 0], [3, 7], [13, 2], [13, 2], [16, 9], [26, 4]]
+    assert d["output"][0].tolist() == [26, 4]
+
+
+def test_hand_worked_threshold_equality_spinnaker2():
+    """Same network, lif_no_delay: the input spike of tick t arrives at t+1, reset is immediate,
+    6 + 2 ticks. Neuron 0: 0, 20, 30 (no spike), 35 -> 5 (spike t3), 22.5, 31.25 -> 1.25 (spike t5),
+    20.625, 10.3125. Neuron 1: 0, 20, 30 -> 0.5 (t2), 20.25, 30.125 -> 0.625 (t4), 20.3125,
+    30.15625 -> 0.65625 (t6), 0.328125. The readout sees each spike one tick later."""
+    d = stored("s2_threshold_equality")
+    s1 = d["spikes_1"][0]
+    assert s1.shape == (8, 3)
+    assert np.flatnonzero(s1[:, 0]).tolist() == [3, 5]
+    assert np.flatnonzero(s1[:, 1]).tolist() == [2, 4, 6]
+    assert s1[:, 2].sum() == 0
+    assert d["output_trace"][0].tolist() == [[0, 0], [0, 0], [0, 0], [3, 7], [13, 2], [16, 9], [26, 4], [29, 11]]
+
+
+def test_spinnaker2_cases_run_one_extra_tick_per_hop():
+    for c in load_manifest()["cases"]:
+        if "spinnaker2" in c["features"]:
+            case = load_cases(include=[c["name"]])[0]
+            model, data = case.load()
+            assert data["output_trace"].shape[1] == model.T_sim + len(model.layers), c["name"]
+
+
+def test_generator_reproduces_the_stored_vectors():
+    """The data is what scripts/make_conformance.py computes (incl. its snnTorch cross-check)."""
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "make_conformance.py"), "--check"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "stored vectors match" in proc.stdout
+
+
+# ----------------------------------------------------------------------------- reference and mutants
+def test_reference_emulator_passes_every_case_exactly():
+    report = run_conformance("emulator")
+    assert report.tolerance_class == "exact"
+    assert report.counts == {"pass": len(load_manifest()["cases"]), "fail": 0, "skip": 0, "error": 0}
+    assert all(r.max_abs_error == 0.0 for r in report.results if "current" not in r.name)
+
+
+def _torch_subclass(**overrides):
+    from dsqn_backends.torch_backend import TorchBackend
+    return type("Mutant", (TorchBackend,), overrides)
+
+
+def test_a_backend_that_spikes_at_equality_fails_the_edge_case():
+    """lif_no_delay with '>=' instead of '>': only the spinnaker2 edge case can tell."""
+    Mutant = _torch_subclass(name="mutant", _lif_no_delay=lambda self, v, cur, p: _ge_no_delay(v, cur, p))
+    report = run_conformance(Mutant(), include=["*threshold_equality"])
+    assert [(r.name, r.status) for r in report.results] == [("snn_threshold_equality", "pass"),
+                                                             ("s2_threshold_equality", "fail")]
+    assert report.results[1].spike_mismatches > 0 and not report.passed
+
+
+def _ge_no_delay(v, cur, p):
+    import torch
+    u = p["beta"] * v + cur
+    spk = u >= p["thr"]
+    if p["reset"] == "subtract":
+        u = u - spk.to(torch.float32) * p["thr"]
+    elif p["reset"] == "zero":
+        u = torch.where(spk, torch.zeros_like(u), u)
+    return u, spk
+
+
+def test_tolerance_classes_differ():
+    """A 1e-6 relative error on the output passes float_tol and fails exact."""
+    from dsqn_backends.torch_backend import TorchBackend
+
+    def infer(self, spikes, *, record=()):
+        res = TorchBackend.infer(self, spikes, record=record)
+        res.output = (res.output * np.float32(1 + 1e-6)).astype(np.float32)
+        return res
+
+    Nudged = _torch_subclass(name="nudged", infer=infer, capabilities=property(
+        lambda self: TorchBackend.capabilities.fget(self).__class__(
+            **{**TorchBackend.capabilities.fget(self).__dict__, "batch": False})))
+    loose = run_conformance(Nudged(), include=["snn_subtract_scalar"], tolerance_class="float_tol")
+    strict = run_conformance(Nudged(), include=["snn_subtract_scalar"], tolerance_class="exact")
+    assert loose.passed and not strict.passed
+    assert 0 < strict.results[0].max_abs_error < 1e-2
+
+
+def test_unsupported_cases_are_skipped_not_failed():
+    from dsqn_backends.torch_backend import TorchBackend
+
+    caps = TorchBackend.capabilities.fget
+    S2Only = _torch_subclass(name="s2only", capabilities=property(
+        lambda self: caps(self).__class__(**{**caps(self).__dict__, "timing_modes": frozenset({"spinnaker2"})})))
+    report = run_conformance(S2Only(), include=["snn_zero", "s2_zero"])
+    assert [r.status for r in report.results] == ["skip", "pass"]
+    assert "timing mode 'snntorch'" in report.results[0].detail and report.passed
+
+
+def test_include_and_exclude_select_cases():
+    names = [c.name for c in load_cases(include=["s2_*"], exclude=["*current*"])]
+    assert names and all(n.startswith("s2_") and "current" not in n for n in names)
+
+
+# ----------------------------------------------------------------------------- CLI
+def test_cli_conformance_emulator_passes_and_prints_each_case():
+    res = CliRunner().invoke(cli, ["conformance", "--backend", "emulator"])
+    assert res.exit_code == 0, res.output
+    for c in load_manifest()["cases"]:
+        assert c["name"] in res.output
+    assert "PASS: backend 'emulator' (exact): 21 passed" in res.output
+
+
+def test_cli_conformance_json():
+    res = CliRunner().invoke(cli, ["conformance", "--backend", "emulator", "--json", "--include", "s2_*"])
+    assert res.exit_code == 0
+    doc = json.loads(res.output)
+    assert doc["passed"] and doc["backend"] == "emulator"
+    assert {r["name"][:3] for r in doc["results"]} == {"s2_"}
+    assert all("max_abs_error" in r for r in doc["results"])
+
+
+def test_cli_conformance_fails_on_corrupted_expectations(tmp_path):
+    vec = tmp_path / "vectors"
+    shutil.copytree(VECTORS, vec)
+    d = stored("snn_zero")
+    d["output"] = d["output"] + np.float32(0.5)
+    np.savez_compressed(vec / "snn_zero.npz", **d)
+    res = CliRunner().invoke(cli, ["conformance", "--backend", "emulator", "--vectors", str(vec)])
+    assert res.exit_code == 1
+    line = next(ln for ln in res.output.splitlines() if ln.startswith("snn_zero "))
+    assert "FAIL" in line and "0.5" in line
+
+
+def test_cli_conformance_usage_errors(tmp_path):
+    res = CliRunner().invoke(cli, ["conformance", "--backend", "no-such-backend"])
+    assert res.exit_code == 2 and "unknown backend 'no-such-backend'" in res.output and "emulator" in res.output
+    res = CliRunner().invoke(cli, ["conformance", "--backend", "emulator", "--vectors", str(tmp_path)])
+    assert res.exit_code == 2 and "no manifest.json" in res.output
+    res = CliRunner().invoke(cli, ["conformance", "--backend", "spinnaker2"])
+    assert res.exit_code == 2 and "py-spinnaker2 is not installed" in res.output
+    assert "Traceback" not in res.output
