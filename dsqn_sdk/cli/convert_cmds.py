@@ -149,3 +149,97 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
         click.echo(json.dumps(doc, indent=2))
     else:
         _print_report(doc)
+
+
+@click.command(name="export-nir")
+@click.argument("source", type=click.Path(dir_okay=False))
+@click.argument("output", type=click.Path(dir_okay=False))
+@click.option("--dt", type=float, default=1e-4, show_default=True,
+              help="time step of the declared forward-Euler convention (snnTorch's importer assumes 1e-4)")
+@click.option("--weights", type=click.Choice(["float", "integer"]), default="float", show_default=True,
+              help="float: W_int/scale (trained domain); integer: the int8 values")
+@click.option("--readout", type=click.Choice(["li", "lif"]), default="li", show_default=True,
+              help="li: NIR LI/I node (exact); lif: a never-firing LIF, for snnTorch's import_from_nir")
+@click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
+def export_nir_cmd(source: str, output: str, dt: float, weights: str, readout: str, as_json: bool) -> None:
+    """Export a .qsnn file to a NIR graph; lists what NIR cannot express (kept in metadata['qsnn'])."""
+    from dsqn_converters import ConversionError
+    from dsqn_converters.nir_bridge import export_nir, write_nir_atomic
+    from dsqn_sdk.format import read_qsnn
+
+    try:
+        model = read_qsnn(source)
+        graph, report = export_nir(model, dt=dt, weights=weights, readout=readout)
+        write_nir_atomic(graph, output)
+    except QSNNFormatError as exc:
+        _fail(str(exc))
+    except ConversionError as exc:
+        _fail(str(exc))
+    except OSError as exc:
+        _fail(f"cannot write {output}: {exc.strerror or exc}")
+    doc = {"source": source, "output": output, **report.to_dict()}
+    if as_json:
+        click.echo(json.dumps(doc, indent=2))
+        return
+    click.echo(f"exported {source} -> {output} (NIR, dt={dt:g}, {weights} weights, readout {readout})")
+    click.echo(f"convention: {report.convention['name']}: tau = {report.convention['tau']}, "
+               f"r = {report.convention['r']}, v_leak = 0")
+    for item in report.lost:
+        click.echo(f"not expressible in NIR: {item}")
+
+
+@click.command(name="import-nir")
+@click.argument("source", type=click.Path(dir_okay=False))
+@click.argument("output", type=click.Path(dir_okay=False))
+@click.option("--T", "T_sim", type=int, help="ticks per environment step (required without metadata['qsnn'])")
+@click.option("--tick", "tick_s", type=float, help="tick duration in seconds")
+@click.option("--env", "env_id", help="gymnasium environment id (required without metadata['qsnn'])")
+@click.option("--feature-scale", help="per observation feature, e.g. 2.4,3,0.21,3")
+@click.option("--generator", type=click.Choice(["poisson", "regular", "current"]), help="input encoding generator")
+@click.option("--timing", "timing_mode", type=click.Choice(["snntorch", "spinnaker2"]), help="timing mode")
+@click.option("--dt", type=float, help="dt of the graph's convention (default: metadata, else snnTorch's 1e-4)")
+@click.option("--reset", type=click.Choice(["subtract", "zero"]),
+              help="hidden-layer reset (default: metadata, else 'zero' as NIR's LIF)")
+@click.option("--reset-delay/--no-reset-delay", default=None,
+              help="snnTorch reset one tick after the spike (default: metadata, else no delay)")
+@click.option("--lambda", "lam", help="re-quantise with this spread factor (default: restore / 1)")
+@click.option("--max", "max_mode", type=click.Choice(["per-layer", "global"]), help="max|w| mode when quantising")
+@click.option("--rounding", type=click.Choice(["floor", "nearest"]), help="rounding when quantising")
+@click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
+def import_nir_cmd(source: str, output: str, T_sim: int | None, tick_s: float | None, env_id: str | None,
+                   feature_scale: str | None, generator: str | None, timing_mode: str | None, dt: float | None,
+                   reset: str | None, reset_delay: bool | None, lam: str | None, max_mode: str | None,
+                   rounding: str | None, as_json: bool) -> None:
+    """Import a NIR graph (e.g. from snnTorch's export_to_nir) into a .qsnn file."""
+    from dsqn_converters import ConversionError
+    from dsqn_converters.nir_bridge import import_nir, read_nir
+    from dsqn_converters.snntorch_checkpoint import file_sha256
+    from dsqn_sdk.format import write_qsnn
+
+    try:
+        graph = read_nir(source)
+        model, report = import_nir(
+            graph, T_sim=T_sim, tick_s=tick_s, generator=generator, lam=lam, max_mode=max_mode, rounding=rounding,
+            env_id=env_id, feature_scale=_floats(feature_scale, "--feature-scale"), dt=dt, reset=reset,
+            reset_delay=reset_delay, timing_mode=timing_mode, source_file=Path(source).name,
+            source_sha256=file_sha256(source))
+        write_qsnn(model, output)
+    except ConversionError as exc:
+        _fail(str(exc))
+    except QSNNFormatError as exc:
+        _fail(f"the imported model is invalid, nothing written: {exc}")
+    except OSError as exc:
+        _fail(f"cannot write {output}: {exc.strerror or exc}")
+    doc = {"source": source, "output": output, **report.to_dict()}
+    if as_json:
+        click.echo(json.dumps(doc, indent=2))
+        return
+    click.echo(f"imported {source} -> {output} ({'restored from' if report.restored_from_metadata else 'no'} "
+               "metadata['qsnn'])")
+    assumed = [k for k, v in report.source.items() if v == "assumed"]
+    if assumed:
+        click.echo(f"assumed (not in the NIR file, not given): {', '.join(assumed)}")
+    for n in report.notes:
+        click.echo(f"note: {n}")
+    for item in report.lost:
+        click.echo(f"dropped: {item}")
