@@ -155,3 +155,23 @@ def test_the_readme_command_runs_the_shipped_cartpole_model():
     assert r.exit_code == 0, r.output
     doc = json.loads(r.stdout)
     assert doc["model"]["env_id"] == "CartPole-v0" and len(doc["episodes"]) == 2
+
+
+def test_no_model_runs_every_built_shipped_model(tmp_path, monkeypatch):
+    import dsqn_sdk.models as models
+    import dsqn_sdk.runner.run as run_module
+    built = tmp_path / "cartpole.qsnn"
+    write_qsnn(random_model(seed=2), built)
+    fake = {"cartpole": built, "acrobot": tmp_path / "acrobot.qsnn"}   # acrobot not built
+    monkeypatch.setattr(models, "shipped_model_path", lambda name: fake[name])
+    monkeypatch.setattr(run_module, "shipped_model_path", lambda name: fake[name])
+    r = run("--episodes", "2", "--json")
+    assert r.exit_code == 0, r.output
+    runs = json.loads(r.stdout)["runs"]
+    assert [x["model"]["path"] for x in runs] == [str(built)]
+    assert "shipped model 'acrobot' is not built" in r.stderr
+    short = run("cartpole", "--episodes", "1", "--json")   # a short name resolves to the shipped file
+    assert short.exit_code == 0 and json.loads(short.stdout)["model"]["path"] == str(built)
+    fake["cartpole"] = tmp_path / "gone.qsnn"
+    none = run("--episodes", "1")
+    assert none.exit_code == 1 and "no shipped model is built" in none.stderr

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+import tempfile
 from pathlib import Path
 
 import click
@@ -93,7 +94,7 @@ def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bo
     from ..backend import BackendError, BackendUnavailable, UnsupportedModel
     from ..format import QSNNFormatError
     from ..registry import UnknownBackend, list_backends
-    from ..runner import EnvMismatch, plot_run, run_model
+    from ..runner import EnvMismatch, plot_run, read_traces, run_model
 
     bar = None
     if not as_json and sys.stderr.isatty():
@@ -105,9 +106,15 @@ def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bo
             bar.update(1)
             bar.set_postfix(reward=f"{ep.reward:g}")
 
+    scratch = tempfile.TemporaryDirectory(prefix="qsnn-run-") if plot is not None and record is None else None
+    trace_file = record if scratch is None else Path(scratch.name) / "traces.h5"
     try:
         report = run_model(model, backend, episodes=episodes, seed=seed, realtime=realtime, num_envs=num_envs,
-                           record=record, keep_traces=plot is not None, env_id=env_id, progress=progress)
+                           record=trace_file, env_id=env_id, progress=progress)
+        if plot is not None:
+            paths = plot_run(read_traces(trace_file, episodes={0}), plot)
+            if not as_json:
+                click.echo("plots: " + ", ".join(str(p) for p in paths), err=True)
     except QSNNFormatError as exc:
         _fail(str(exc), EXIT_INVALID)
     except UnknownBackend as exc:
@@ -122,12 +129,10 @@ def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bo
     finally:
         if bar is not None:
             bar.close()
+        if scratch is not None:
+            scratch.cleanup()
     for w in report.warnings:
         click.echo(f"warning: {w}", err=True)
-    if plot is not None:
-        paths = plot_run(report.traces, plot)
-        if not as_json:
-            click.echo("plots: " + ", ".join(str(p) for p in paths), err=True)
     return report
 
 
@@ -151,13 +156,22 @@ def run_cmd(model, backend, episodes, seed, realtime, num_envs, record, plot, as
 
     With no MODEL, every shipped example model runs in turn.
     """
-    from ..models import SHIPPED
+    from ..models import SHIPPED, shipped_model_path
 
     if record is not None and not record.parent.resolve().is_dir():
         _fail(f"--record: folder {record.parent} does not exist", EXIT_USAGE)
-    models = [model] if model is not None else list(SHIPPED)
     if model is None and (record is not None or env_id is not None):
         _fail("--record and --env need an explicit MODEL", EXIT_USAGE)
+    if model is not None:
+        models = [model]
+    else:
+        models = [name for name in SHIPPED if shipped_model_path(name).exists()]
+        for name in SHIPPED:
+            if name not in models:
+                click.echo(f"warning: shipped model '{name}' is not built ({shipped_model_path(name)}); skipped",
+                           err=True)
+        if not models:
+            _fail("no shipped model is built yet; pass a .qsnn file", EXIT_INVALID)
     reports = []
     for name in models:
         sub_plot = plot / name if plot is not None and model is None else plot

@@ -45,7 +45,7 @@ from .report import (
     spike_stats,
     summarise,
 )
-from .traces import EpisodeTrace, RunTraces, layer_names, write_traces
+from .traces import EpisodeTrace, RunTraces, TraceWriter, layer_names
 
 RECORD_ITEMS = ("spikes", "output_trace")
 
@@ -126,9 +126,10 @@ def run_model(
     seed ``seed + i`` and encoding keys ``(seed, i, step)``, so any episode can be re-run alone.
     ``realtime`` paces every step to T_ctrl = T_sim x tick_s. ``num_envs`` > 1 steps that many
     environments at once through ``infer_batch``. ``record`` writes per-step traces to an HDF5 file
-    (see :mod:`dsqn_sdk.runner.traces`); ``keep_traces`` keeps them on ``report.traces`` without a
-    file. ``env_id`` forces another environment than the file's (a warning is added). ``progress``
-    is called with each finished episode's report.
+    (see :mod:`dsqn_sdk.runner.traces`), streamed episode by episode and renamed into place at the
+    end; ``keep_traces`` keeps them on ``report.traces`` (every episode in memory: mind long runs).
+    ``env_id`` forces another environment than the file's (a warning is added). ``progress`` is
+    called with each finished episode's report.
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
@@ -157,19 +158,33 @@ def run_model(
             probe.close()
         be.prepare(qmodel)
         recording = record is not None or keep_traces
+        n_spiking = sum(1 for layer in qmodel.layers if layer.meta.spiking)
+        trace_attrs = dict(
+            env_id=env_id, backend=be.name, seed=seed, T_sim=meta.timing.T_sim, tick_s=meta.timing.tick_s,
+            layer_sizes=np.asarray(qmodel.layer_sizes, dtype=np.int64), layer_names=layer_names(n_spiking),
+            action_labels=meta.task.action_labels or [str(a) for a in range(qmodel.output_size)],
+            model_path=model_path or "", model_sha256=meta.root.content_sha256 or "")
         control_interval = meta.timing.T_sim * meta.timing.tick_s if realtime else None
         pacer = RealtimePacer(control_interval) if control_interval is not None else None
+        writer = TraceWriter(record, trace_attrs) if record is not None else None
         loop = _Loop(model=qmodel, backend=be, encoder=Encoder.for_model(qmodel), seed=seed,
-                     first_episode=start_episode, pacer=pacer,
-                     record=RECORD_ITEMS if recording else (), progress=progress)
-        t_start = time.perf_counter()
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"gymnasium\..*")
-            if num_envs == 1:
-                logs = loop.run_single(make_env, episodes)
-            else:
-                logs = loop.run_vector(make_env, episodes, min(num_envs, episodes))
-        wall = time.perf_counter() - t_start
+                     first_episode=start_episode, pacer=pacer, record=RECORD_ITEMS if recording else (),
+                     progress=progress, writer=writer, keep_traces=keep_traces)
+        try:
+            t_start = time.perf_counter()
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"gymnasium\..*")
+                if num_envs == 1:
+                    logs = loop.run_single(make_env, episodes)
+                else:
+                    logs = loop.run_vector(make_env, episodes, min(num_envs, episodes))
+            wall = time.perf_counter() - t_start
+        except BaseException:
+            if writer is not None:
+                writer.abort()
+            raise
+        if writer is not None:
+            writer.commit()
     finally:
         if owns_backend:
             be.close()
@@ -191,17 +206,8 @@ def run_model(
         latency_basis="per-inference" if num_envs == 1 else "batch-amortised",
         record=str(record) if record is not None else None, warnings=run_warnings, episodes=reports,
         summary=summary)
-    if recording:
-        n_spiking = sum(1 for layer in qmodel.layers if layer.meta.spiking)
-        traces = RunTraces(attrs=dict(
-            env_id=env_id, backend=be.name, seed=seed, T_sim=meta.timing.T_sim, tick_s=meta.timing.tick_s,
-            layer_sizes=np.asarray(qmodel.layer_sizes, dtype=np.int64), layer_names=layer_names(n_spiking),
-            action_labels=meta.task.action_labels or [str(a) for a in range(qmodel.output_size)],
-            model_path=model_path or "", model_sha256=meta.root.content_sha256 or ""),
-            episodes=[log.trace for log in logs])
-        report._traces = traces
-        if record is not None:
-            write_traces(traces, record)
+    if keep_traces:
+        report._traces = RunTraces(attrs=trace_attrs, episodes=[log.trace for log in logs])
     return report
 
 
@@ -217,6 +223,8 @@ class _Loop:
     pacer: RealtimePacer | None
     record: Sequence[str]
     progress: Callable[[EpisodeReport], None] | None
+    writer: TraceWriter | None
+    keep_traces: bool
 
     def _encode(self, obs: np.ndarray, episode: int, step: int):
         if self.encoder.generator == "current":
@@ -224,6 +232,10 @@ class _Loop:
         return self.encoder.spike_lists(obs, self.seed, episode, step)
 
     def _finish(self, log: _EpisodeLog) -> None:
+        if self.writer is not None:
+            self.writer.write_episode(log.trace)
+        if not self.keep_traces:
+            log.trace = None   # written: free its memory
         if self.progress is not None:
             self.progress(log.report(self.backend.name, self.pacer.control_interval_s if self.pacer else None))
 

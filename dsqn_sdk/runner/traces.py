@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -60,9 +61,10 @@ class EpisodeTrace:
             raise ValueError("the backend returned no output_trace/spikes although they were requested")
         self.observation.append(np.array(observation, dtype=np.float64))
         self.action.append(int(action))
-        self.output.append(np.asarray(output, dtype=np.float32))
-        self.output_trace.append(np.asarray(output_trace, dtype=np.float32))
-        self.spikes.append([np.asarray(s) for s in spikes])
+        # copies: a batched backend's arrays are views into one buffer per batch
+        self.output.append(np.array(output, dtype=np.float32))
+        self.output_trace.append(np.array(output_trace, dtype=np.float32))
+        self.spikes.append([np.array(s) for s in spikes])
 
     def add_reward(self, reward: float) -> None:
         self.reward.append(float(reward))
@@ -102,52 +104,93 @@ def _spike_dtype(a: np.ndarray) -> np.dtype:
     return np.dtype(np.uint8) if np.all((a == 0) | (a == 1)) else np.dtype(np.float32)
 
 
-def write_traces(traces: RunTraces, path: str | os.PathLike[str]) -> Path:
-    """Write ``traces`` atomically to ``path`` (layout in the module docstring)."""
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    os.close(fd)
-    try:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["trace_format"] = TRACE_FORMAT
-            f.attrs["trace_format_version"] = TRACE_FORMAT_VERSION
-            for key, value in traces.attrs.items():
-                f.attrs[key] = "" if value is None else value
-            f.attrs["n_episodes"] = len(traces.episodes)
-            eps = f.create_group("episodes")
-            names = list(traces.attrs["layer_names"])
-            for ep in traces.episodes:
-                g = eps.create_group(f"{ep.index:06d}")
-                g.attrs.update(episode=ep.index, env_seed=ep.env_seed, reward=ep.total_reward, steps=ep.steps)
-                g.create_dataset("observation", data=np.asarray(ep.observation, dtype=np.float64))
-                g.create_dataset("action", data=np.asarray(ep.action, dtype=np.int64))
-                g.create_dataset("reward", data=np.asarray(ep.reward, dtype=np.float64))
-                g.create_dataset("output", data=np.asarray(ep.output, dtype=np.float32))
-                g.create_dataset("output_trace", data=np.asarray(ep.output_trace, dtype=np.float32))
-                sg = g.create_group("spikes")
-                for name, arr in zip(names, ep.stacked_spikes()):
-                    sg.create_dataset(name, data=arr.astype(_spike_dtype(arr)), compression="gzip",
-                                      compression_opts=4, shuffle=True)
-        with open(tmp, "rb+") as fh:
+class TraceWriter:
+    """Streams episodes into a trace file: a temporary file while the run lasts, renamed on :meth:`commit`.
+
+    Memory stays bounded by the episodes in flight. :meth:`abort` (or an exception inside a
+    ``with`` block) deletes the temporary file and leaves any existing target untouched.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], attrs: dict):
+        self.path = Path(path)
+        folder = self.path.parent if str(self.path.parent) else Path(".")
+        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=folder)
+        os.close(fd)
+        self._tmp = Path(tmp)
+        self._names = list(attrs["layer_names"])
+        self._count = 0
+        try:
+            self._file = h5py.File(self._tmp, "w")
+            self._file.attrs["trace_format"] = TRACE_FORMAT
+            self._file.attrs["trace_format_version"] = TRACE_FORMAT_VERSION
+            for key, value in attrs.items():
+                self._file.attrs[key] = "" if value is None else value
+            self._episodes = self._file.create_group("episodes")
+        except BaseException:
+            self._tmp.unlink(missing_ok=True)
+            raise
+
+    def write_episode(self, ep: EpisodeTrace) -> None:
+        """Add one finished episode as /episodes/<index:06d>."""
+        g = self._episodes.create_group(f"{ep.index:06d}")
+        g.attrs.update(episode=ep.index, env_seed=ep.env_seed, reward=ep.total_reward, steps=ep.steps)
+        g.create_dataset("observation", data=np.asarray(ep.observation, dtype=np.float64))
+        g.create_dataset("action", data=np.asarray(ep.action, dtype=np.int64))
+        g.create_dataset("reward", data=np.asarray(ep.reward, dtype=np.float64))
+        g.create_dataset("output", data=np.asarray(ep.output, dtype=np.float32))
+        g.create_dataset("output_trace", data=np.asarray(ep.output_trace, dtype=np.float32))
+        sg = g.create_group("spikes")
+        for name, arr in zip(self._names, ep.stacked_spikes()):
+            sg.create_dataset(name, data=arr.astype(_spike_dtype(arr)), compression="gzip", compression_opts=4,
+                              shuffle=True)
+        self._count += 1
+
+    def commit(self) -> Path:
+        """Close the file, make it durable and rename it over the target."""
+        self._file.attrs["n_episodes"] = self._count
+        self._file.close()
+        with open(self._tmp, "rb+") as fh:
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+        os.replace(self._tmp, self.path)
+        return self.path
+
+    def abort(self) -> None:
+        """Drop the temporary file."""
+        try:
+            self._file.close()
+        finally:
+            self._tmp.unlink(missing_ok=True)
+
+    def __enter__(self) -> "TraceWriter":
+        return self
+
+    def __exit__(self, exc_type, *exc: object) -> None:
+        if exc_type is None:
+            self.commit()
+        else:
+            self.abort()
 
 
-def read_traces(path: str | os.PathLike[str]) -> RunTraces:
-    """Read a trace file written by :func:`write_traces`; ValueError if it is not one."""
+def write_traces(traces: RunTraces, path: str | os.PathLike[str]) -> Path:
+    """Write in-memory ``traces`` atomically to ``path`` (layout in the module docstring)."""
+    with TraceWriter(path, traces.attrs) as writer:
+        for ep in traces.episodes:
+            writer.write_episode(ep)
+    return Path(path)
+
+
+def read_traces(path: str | os.PathLike[str], episodes: Collection[int] | None = None) -> RunTraces:
+    """Read a trace file (all episodes, or only those with the given indices); ValueError if it is not one."""
     with h5py.File(path, "r") as f:
         if f.attrs.get("trace_format") != TRACE_FORMAT:
             raise ValueError(f"{path}: not a {TRACE_FORMAT} file")
         attrs = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in f.attrs.items()}
         names = list(attrs["layer_names"])
-        episodes = []
+        found = []
         for key in sorted(f["episodes"]):
             g = f["episodes"][key]
+            if episodes is not None and int(g.attrs["episode"]) not in episodes:
+                continue
             steps = int(g.attrs["steps"])
             spikes = [g["spikes"][n][()] for n in names if n in g["spikes"]]
             ep = EpisodeTrace(index=int(g.attrs["episode"]), env_seed=int(g.attrs["env_seed"]),
@@ -155,5 +198,5 @@ def read_traces(path: str | os.PathLike[str]) -> RunTraces:
                               reward=g["reward"][()].tolist(), output=list(g["output"][()]),
                               output_trace=list(g["output_trace"][()]),
                               spikes=[[s[t] for s in spikes] for t in range(steps)])
-            episodes.append(ep)
-    return RunTraces(attrs=attrs, episodes=episodes)
+            found.append(ep)
+    return RunTraces(attrs=attrs, episodes=found)
