@@ -57,7 +57,9 @@ class TorchBackend(Backend):
     description = "torch baseline (CUDA when available, else CPU), snntorch and spinnaker2 timing modes"
     conformance_tolerance = "float_tol"
 
-    def __init__(self, device: str | None = None) -> None:
+    def __init__(self, device: str | None = None, *, energy_counter: EnergyCounter | None = None) -> None:
+        """``device``: 'cuda', 'cuda:N' or 'cpu' (default: CUDA when available). ``energy_counter``
+        overrides the default probe (NVML on CUDA, RAPL on the CPU)."""
         import torch
         self._torch = torch
         if device is None:
@@ -65,8 +67,9 @@ class TorchBackend(Backend):
         if device.startswith("cuda") and not torch.cuda.is_available():
             raise BackendUnavailable("torch backend: CUDA requested but torch.cuda.is_available() is False")
         self.device = torch.device(device)
-        self.counter: EnergyCounter = NvmlCounter(self.device.index or 0) if self.device.type == "cuda" \
-            else RaplCounter()
+        if energy_counter is None:
+            energy_counter = NvmlCounter(self.device.index or 0) if self.device.type == "cuda" else RaplCounter()
+        self.counter = energy_counter
         self._layers: list[dict[str, object]] = []
 
     @classmethod

@@ -211,3 +211,47 @@ def test_operation_term_is_a_tiny_share_of_the_paper_figure():
     _, cal_ac = spinnaker2_model_energy(268_288, 10_300, 0.030)
     assert ops_cp.value / cal_cp.value == pytest.approx(0.001, abs=0.0005)
     assert ops_ac.value / cal_ac.value == pytest.approx(0.014, abs=0.001)
+
+
+def fake_pynvml(monkeypatch, supported=True):
+    import types
+
+    mod = types.ModuleType("pynvml")
+    state = {"mj": 1_000}
+
+    class NVMLError_NotSupported(Exception):
+        pass
+
+    def total_energy(handle):
+        if not supported:
+            raise NVMLError_NotSupported("Not Supported")
+        return state["mj"]
+
+    mod.nvmlInit = lambda: None
+    mod.nvmlDeviceGetHandleByIndex = lambda i: f"gpu{i}"
+    mod.nvmlDeviceGetTotalEnergyConsumption = total_energy
+    monkeypatch.setitem(__import__("sys").modules, "pynvml", mod)
+    return state
+
+
+def test_nvml_counter_measures_millijoules_over_a_long_window(monkeypatch):
+    state = fake_pynvml(monkeypatch)
+    clock = FakeClock()
+    window = EnergyWindow(NvmlCounter(), clock_ns=clock).start()
+    assert window.min_window_s == pytest.approx(1.0)  # max(1 s, 10 x 100 ms)
+    state["mj"] += 2_500
+    clock.advance(1.5)
+    est = window.stop()
+    assert est.kind == "measured" and est.value == pytest.approx(2.5) and "nvml" in est.source
+
+
+def test_nvml_counter_refuses_short_windows_and_unsupported_gpus(monkeypatch):
+    state = fake_pynvml(monkeypatch)
+    clock = FakeClock()
+    window = EnergyWindow(NvmlCounter(), clock_ns=clock).start()
+    state["mj"] += 40
+    clock.advance(0.05)
+    assert window.stop().kind == "unavailable"
+    fake_pynvml(monkeypatch, supported=False)
+    ok, reason = NvmlCounter().availability()
+    assert not ok and "NotSupported" in reason
