@@ -175,3 +175,23 @@ def test_no_model_runs_every_built_shipped_model(tmp_path, monkeypatch):
     fake["cartpole"] = tmp_path / "gone.qsnn"
     none = run("--episodes", "1")
     assert none.exit_code == 1 and "no shipped model is built" in none.stderr
+
+
+class Crashes(SpiNNaker2TimingOnly):
+    name = "crashes"
+
+    @property
+    def capabilities(self):
+        return Capabilities(timing_modes=frozenset({"snntorch"}), generators=frozenset({"poisson"}))
+
+    def infer(self, spikes, *, record=()):
+        raise ZeroDivisionError("kernel bug\nsecond line")
+
+
+def test_a_backend_bug_is_one_line_without_traceback(model_file, monkeypatch):
+    import dsqn_sdk.runner.run as run_module
+    monkeypatch.setattr(run_module, "get_backend", lambda name: Crashes())
+    r = run(model_file, "--backend", "crashes")
+    assert r.exit_code == 1
+    assert "unexpected ZeroDivisionError while running on backend 'crashes': kernel bug" in r.stderr
+    assert "second line" not in r.stderr

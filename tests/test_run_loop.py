@@ -138,6 +138,11 @@ def test_realtime_pacing_leaves_rewards_unchanged_and_reports_deadlines():
     assert d.steps == paced.summary.total_steps
     assert sum(e.deadline.missed for e in paced.episodes) == d.missed
     assert (d.missed == 0) == (d.max_overrun_s == 0.0)
+    spy = SpyBackend()
+    vec = run_model(model, spy, episodes=3, seed=1, realtime=True, num_envs=3)
+    assert [e.reward for e in vec.episodes] == [e.reward for e in fast.episodes]
+    assert vec.summary.deadline.steps == len(spy.batch_sizes) - 1   # paced batch steps, after one warm-up
+    assert vec.summary.deadline.steps < vec.summary.total_steps
 
 
 def test_energy_is_labelled_and_never_zero_for_unknown():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 import tempfile
 from pathlib import Path
@@ -126,6 +127,12 @@ def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bo
         _fail(str(exc), EXIT_USAGE)
     except (BackendError, ValueError, OSError) as exc:
         _fail(f"{type(exc).__name__}: {exc}", EXIT_INVALID)
+    except Exception as exc:  # a backend's own bug: one line, the traceback on request
+        if os.environ.get("QSNN_DEBUG") == "1":
+            raise
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        _fail(f"unexpected {type(exc).__name__} while running on backend '{backend}': {first} "
+              "(set QSNN_DEBUG=1 for the traceback)", EXIT_INVALID)
     finally:
         if bar is not None:
             bar.close()

@@ -46,6 +46,7 @@ class DeadlineStats(_Report):
 
     control_interval_s: float
     steps: int
+    """control steps paced; with num_envs > 1 one step drives every live environment at once"""
     missed: int
     max_overrun_s: float
     """largest T_inf - T_ctrl over missed steps (0 when none missed)"""

@@ -170,6 +170,14 @@ def run_model(
         loop = _Loop(model=qmodel, backend=be, encoder=Encoder.for_model(qmodel), seed=seed,
                      first_episode=start_episode, pacer=pacer, record=RECORD_ITEMS if recording else (),
                      progress=progress, writer=writer, keep_traces=keep_traces)
+        if pacer is not None:
+            # one untimed inference first, so one-off start-up costs (JIT compilation, loading a
+            # device) are not reported as a missed deadline of the first step
+            idle = np.zeros((qmodel.T_sim, qmodel.input_size), dtype=np.float32)
+            if num_envs == 1:
+                be.infer(idle)
+            else:
+                be.infer_batch(np.stack([idle] * min(num_envs, episodes)))
         try:
             t_start = time.perf_counter()
             with warnings.catch_warnings():
@@ -191,12 +199,11 @@ def run_model(
 
     logs.sort(key=lambda log: log.index)
     reports = [log.report(be.name, control_interval) for log in logs]
-    all_inf = [t for log in logs for t in log.inference_times]
-    all_delay = [d for log in logs for d in log.delays]
     summary = summarise(
         reports, latencies=[x for log in logs for x in log.latencies],
         energy_per_step=[e for log in logs for e in log.energies], spikes=[s for log in logs for s in log.spikes],
-        deadline=deadline_stats(control_interval, all_inf, all_delay) if control_interval is not None else None,
+        # per control step (one batch is one step of K envs)
+        deadline=deadline_stats(control_interval, pacer.inference_times, pacer.delays) if pacer else None,
         backend=be.name, wall_time_s=wall)
     info = ModelInfo(path=model_path, model_name=meta.root.model_name, content_sha256=meta.root.content_sha256,
                      env_id=file_env, T_sim=meta.timing.T_sim, tick_s=meta.timing.tick_s,
