@@ -166,10 +166,6 @@ def run_model(
             model_path=model_path or "", model_sha256=meta.root.content_sha256 or "")
         control_interval = meta.timing.T_sim * meta.timing.tick_s if realtime else None
         pacer = RealtimePacer(control_interval) if control_interval is not None else None
-        writer = TraceWriter(record, trace_attrs) if record is not None else None
-        loop = _Loop(model=qmodel, backend=be, encoder=Encoder.for_model(qmodel), seed=seed,
-                     first_episode=start_episode, pacer=pacer, record=RECORD_ITEMS if recording else (),
-                     progress=progress, writer=writer, keep_traces=keep_traces)
         if pacer is not None:
             # one untimed inference first, so one-off start-up costs (JIT compilation, loading a
             # device) are not reported as a missed deadline of the first step
@@ -178,6 +174,10 @@ def run_model(
                 be.infer(idle)
             else:
                 be.infer_batch(np.stack([idle] * min(num_envs, episodes)))
+        writer = TraceWriter(record, trace_attrs) if record is not None else None
+        loop = _Loop(model=qmodel, backend=be, encoder=Encoder.for_model(qmodel), seed=seed,
+                     first_episode=start_episode, pacer=pacer, record=RECORD_ITEMS if recording else (),
+                     progress=progress, writer=writer, keep_traces=keep_traces)
         try:
             t_start = time.perf_counter()
             with warnings.catch_warnings():
