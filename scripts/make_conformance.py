@@ -341,7 +341,7 @@ def main(argv: list[str] | None = None) -> int:
             "float_tol": f"|got - want| <= atol + rtol |want|, rtol={FLOAT_RTOL:g}, atol={FLOAT_RTOL:g} x "
                          "max(1, max|readout trace|) of the case; spikes identical"},
         "arrays": "inputs (B,T_sim,n_in) float32; output (B,n_out) float32 final readout potentials; output_trace "
-                  "(B,ticks,n_out); spikes_k (B,ticks,n_k) uint8, k=0 input, k>=1 hidden layer k",
+                  "(B,ticks,n_out); spikes_k (B,ticks,n_k) uint8, k=0 input (analog input: value != 0), k>=1 hidden layer k",
         "cases": entries,
     }
     if args.check:
