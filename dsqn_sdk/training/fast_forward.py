@@ -5,8 +5,8 @@ A feed-forward network has no path from layer k+1 back to layer k within a tick,
 same numbers come out layer by layer instead:
 
 1. one matrix product gives layer k's input current for all T ticks at once;
-2. the LIF recurrence of that layer runs over T in a custom autograd function whose
-   backward pass is written out by hand (no autograd graph of T x ops);
+2. the LIF recurrence of that layer runs over T in a custom autograd function (a compiled
+   numba kernel, float32) whose backward pass is written out by hand (no autograd graph);
 3. the non-spiking readout's last-tick membrane is a weighted sum over ticks,
    ``Q = sum_t beta_out^(T-1-t) (W s_t + b)``, i.e. one matrix product.
 
@@ -21,10 +21,12 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
 from ..torch_dsqn import DSQN
+from .lif_kernels import lif_backward, lif_forward
 
 ATAN_ALPHA = 2.0  # snnTorch's default surrogate (surrogate.atan(alpha=2))
 
@@ -32,46 +34,33 @@ ATAN_ALPHA = 2.0  # snnTorch's default surrogate (surrogate.atan(alpha=2))
 class LinearLIF(torch.autograd.Function):
     """Spikes (T, B, N) of ``Linear`` + ``Leaky`` driven by inputs x (T*B, n_in), state starting at zero.
 
-    The current of all T ticks is one matrix product; the membrane buffer is then completed
-    tick by tick in place. The backward pass is the exact adjoint of that recurrence with the
-    ATan surrogate, followed by the two matrix products for the input and weight gradients.
+    The current of all T ticks is one matrix product; the LIF recurrence then runs in a
+    compiled kernel (float32, snnTorch's operation order). The backward pass is the exact
+    adjoint of that recurrence with the ATan surrogate, then the two matrix products for
+    the input and weight gradients.
     """
 
     @staticmethod
     def forward(ctx, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, T: int,
                 beta: float, threshold: float, zero_reset: bool) -> torch.Tensor:
-        mems = F.linear(x, weight, bias).reshape(T, -1, weight.shape[0])
-        fired = torch.empty(mems.shape, dtype=torch.bool)
-        beta_t = torch.tensor(beta, dtype=mems.dtype)
-        thr_t = torch.tensor(threshold, dtype=mems.dtype)
-        torch.gt(mems[0], thr_t, out=fired[0])
-        for t in range(1, T):
-            if zero_reset:
-                mems[t].add_(beta_t * mems[t - 1].masked_fill(fired[t - 1], 0.0))
-            else:
-                mems[t].add_(beta_t * mems[t - 1]).sub_(thr_t * fired[t - 1])
-            torch.gt(mems[t], thr_t, out=fired[t])
-        ctx.save_for_backward(x, weight, mems, fired)
+        if x.dtype != torch.float32:
+            raise TypeError("the fast path computes in float32 (as snnTorch's spikes are float32)")
+        mems = F.linear(x, weight, bias).reshape(T, -1).contiguous()
+        spikes = torch.empty_like(mems)
+        lif_forward(mems.numpy(), spikes.numpy(), np.float32(beta), np.float32(threshold), zero_reset)
+        ctx.save_for_backward(x, weight, mems, spikes)
         ctx.has_bias = bias is not None
         ctx.beta, ctx.threshold, ctx.zero_reset = beta, threshold, zero_reset
-        return fired.to(mems.dtype)
+        return spikes.reshape(T, -1, weight.shape[0])
 
     @staticmethod
     def backward(ctx, grad_spikes: torch.Tensor):
-        x, weight, mems, fired = ctx.saved_tensors
-        dtype = mems.dtype
-        beta = torch.tensor(ctx.beta, dtype=dtype)
-        # ATan surrogate dS/dU at U = mem - thr, computed in one buffer
-        grad = (mems - torch.tensor(ctx.threshold, dtype=dtype)).mul_(math.pi / 2 * ATAN_ALPHA)
-        grad.square_().add_(1.0).reciprocal_().mul_(ATAN_ALPHA / 2).mul_(grad_spikes)
-        # dL/dmem_t = dL/ds_t S'_t + dL/dmem_{t+1} dmem_{t+1}/dmem_t, where dmem_{t+1}/dmem_t is beta
-        # (subtract) or beta (1 - s_t) (zero reset): the reset signal is detached, as in snnTorch.
-        for t in range(grad.shape[0] - 2, -1, -1):
-            if ctx.zero_reset:
-                grad[t].add_((beta * grad[t + 1]).masked_fill_(fired[t], 0.0))
-            else:
-                grad[t].add_(beta * grad[t + 1])
-        g = grad.reshape(-1, grad.shape[-1])  # dL/dI for every (t, b)
+        x, weight, mems, spikes = ctx.saved_tensors
+        grad = torch.empty_like(mems)
+        lif_backward(mems.numpy(), spikes.numpy(), grad_spikes.reshape(mems.shape).contiguous().numpy(),
+                     grad.numpy(), np.float32(ctx.beta), np.float32(ctx.threshold),
+                     np.float32(math.pi / 2 * ATAN_ALPHA), np.float32(ATAN_ALPHA / 2), ctx.zero_reset)
+        g = grad.reshape(-1, weight.shape[0])  # dL/dI for every (t, b)
         grad_x = g @ weight if ctx.needs_input_grad[0] else None
         grad_w = g.t() @ x if ctx.needs_input_grad[1] else None
         grad_b = g.sum(0) if ctx.has_bias and ctx.needs_input_grad[2] else None

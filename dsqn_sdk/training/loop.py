@@ -111,8 +111,9 @@ class _Progress:
     first_solved: dict[str, Any] | None = None
     returns: list[float] = field(default_factory=list)
     losses: list[float] = field(default_factory=list)  # mean loss per episode (nan before learning)
-    evals: list[list[float]] = field(default_factory=list)  # [episode, step, mean, std, wall_s]
+    evals: list[list[float]] = field(default_factory=list)  # [episode, step, mean, std, wall_s, cpu_s]
     wall_before: float = 0.0
+    cpu_before: float = 0.0
 
 
 def resolve_config(cfg: TrainConfig, env) -> tuple[TrainConfig, DSQNConfig]:
@@ -230,7 +231,7 @@ def train(cfg: TrainConfig, output: str | Path, *, resume: str | Path | None = N
                          best_eval=c["best_eval"], best_at=tuple(c["best_at"]),
                          first_solved=st.get("first_solved"), returns=list(st["returns"]),
                          losses=list(st["losses"]), evals=[list(e) for e in st["evals"]],
-                         wall_before=c["wall_s"])
+                         wall_before=c["wall_s"], cpu_before=c.get("cpu_s", 0.0))
         gen.set_state(st["rng"]["torch"])
         explore_rng.bit_generator.state = st["rng"]["explore"]
         replay_rng.bit_generator.state = st["rng"]["replay"]
@@ -239,6 +240,7 @@ def train(cfg: TrainConfig, output: str | Path, *, resume: str | Path | None = N
     threshold = cfg.stop_reward
     solve_at = getattr(env.spec, "reward_threshold", None)
     t0 = time.perf_counter()
+    c0 = time.process_time()
     bar = None
     if progress:
         from tqdm import tqdm
@@ -249,9 +251,12 @@ def train(cfg: TrainConfig, output: str | Path, *, resume: str | Path | None = N
     def wall() -> float:
         return prog.wall_before + time.perf_counter() - t0
 
+    def cpu() -> float:
+        return prog.cpu_before + time.process_time() - c0
+
     def summary() -> dict[str, Any]:
         return {"env_id": cfg.env_id, "seed": cfg.seed, "episodes": prog.episode, "steps": prog.step,
-                "updates": prog.updates, "wall_s": round(wall(), 2),
+                "updates": prog.updates, "wall_s": round(wall(), 2), "cpu_s": round(cpu(), 2),
                 "best_eval_mean": None if prog.best_eval == -math.inf else prog.best_eval,
                 "best_eval_episode": prog.best_at[0], "best_eval_step": prog.best_at[1],
                 "first_solved": prog.first_solved, "reward_threshold": solve_at,
@@ -273,7 +278,7 @@ def train(cfg: TrainConfig, output: str | Path, *, resume: str | Path | None = N
             "replay": memory.state_dict(),
             "counters": {"episode": prog.episode, "step": prog.step, "updates": prog.updates,
                          "eval_round": prog.eval_round, "best_eval": prog.best_eval,
-                         "best_at": list(prog.best_at), "wall_s": wall()},
+                         "best_at": list(prog.best_at), "wall_s": wall(), "cpu_s": cpu()},
             "first_solved": prog.first_solved,
             "returns": [float(r) for r in prog.returns], "losses": [float(x) for x in prog.losses],
             "evals": [list(map(float, e)) for e in prog.evals],
@@ -294,13 +299,13 @@ def train(cfg: TrainConfig, output: str | Path, *, resume: str | Path | None = N
         rets = evaluate(agent, eval_env, eval_seeds(cfg, prog.eval_round), cfg.seed)
         prog.eval_round += 1
         mean, std = float(np.mean(rets)), float(np.std(rets))
-        prog.evals.append([prog.episode, prog.step, mean, std, round(wall(), 2)])
+        prog.evals.append([prog.episode, prog.step, mean, std, round(wall(), 2), round(cpu(), 2)])
         if mean > prog.best_eval:
             prog.best_eval, prog.best_at = mean, (prog.episode, prog.step)
             save_best()
         if solve_at is not None and prog.first_solved is None and mean >= solve_at:
             prog.first_solved = {"episode": prog.episode, "step": prog.step, "wall_s": round(wall(), 2),
-                                 "eval_mean": mean}
+                                 "cpu_s": round(cpu(), 2), "eval_mean": mean}
         if on_event:
             on_event("eval", {"episode": prog.episode, "step": prog.step, "mean": mean, "std": std})
         return mean
