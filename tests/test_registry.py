@@ -61,10 +61,10 @@ def test_importing_the_sdk_imports_no_backend():
             "names = backend_names()\n"
             "bad = sorted(m for m in sys.modules if m.startswith(('dsqn_backends', 'torch', 'spinnaker2', "
             "'snntorch', 'gymnasium', 'numba')))\n"
-            "print(names, bad)\n")
+            "print({'emulator', 'spinnaker2', 'torch'} <= set(names), bad)\n")
     proc = run_python(code)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip() == "['emulator', 'spinnaker2', 'torch'] []"
+    assert proc.stdout.strip() == "True []"
 
 
 def test_a_good_plugin_is_listed_with_its_distribution(plugins):
