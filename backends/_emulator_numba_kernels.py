@@ -6,6 +6,10 @@ machine). Spike input adds the weight row of each active input (event
 driven); analog input accumulates x_i * w_i over the nonzero inputs i in
 increasing order, which the NumPy engine reproduces operation for operation.
 
+Indices are uint64 throughout: numba then skips negative-index wraparound,
+which lets LLVM vectorise the row additions and neuron updates (slicing
+views instead costs a reference-count update per view, per layer and tick).
+
 Layer k reads the active-input list ``act[k]``: the input raster for k = 0,
 hidden layer k-1's spikes otherwise. In ``snntorch`` mode the layers run in
 order, so layer k+1 sees layer k's spikes of the same tick; in ``spinnaker2``
@@ -16,7 +20,7 @@ overwrites it — its spikes of the previous tick (one tick per projection).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, uint64
 
 INPUT_OK = 0
 INPUT_NOT_FINITE = 1
@@ -42,11 +46,92 @@ def check_rasters(rasters, analog):
     return INPUT_OK
 
 
+@njit(cache=True, inline="always")
+def _add_rows(cur, wt, w_lo, n_out, act, a_lo, n_rows):
+    """cur[:n_out] += the weight rows of the active inputs act[a_lo : a_lo + n_rows]."""
+    for a in range(n_rows):
+        row = w_lo + act[a_lo + a] * n_out
+        for j in range(n_out):
+            cur[j] += wt[row + j]
+
+
+@njit(cache=True, inline="always")
+def _add_input(cur, wt, w_lo, n_out, x, analog):
+    """cur[:n_out] += the weight rows of the nonzero inputs x (times x for analog input); returns their count."""
+    n_active = uint64(0)
+    for i in range(uint64(x.shape[0])):
+        xi = x[i]
+        if xi != 0:
+            n_active += uint64(1)
+            row = w_lo + i * n_out
+            if analog:
+                for j in range(n_out):
+                    cur[j] += xi * wt[row + j]
+            else:
+                for j in range(n_out):
+                    cur[j] += wt[row + j]
+    return n_active
+
+
+@njit(cache=True, inline="always")
+def _step_snntorch(v, cur, thr, beta, lo, n, reset, reset_delay, spk):
+    """One tick of snnTorch's Leaky on neurons lo..lo+n (same operations as the NumPy engine)."""
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    if reset == 0:
+        for j in range(n):
+            g = lo + j
+            vp = v[g]
+            th = thr[g]
+            r = one if vp > th else zero
+            u = beta[g] * vp + cur[j] - r * th
+            s = u > th
+            if not reset_delay:
+                u = u - ((one if s else zero) - r) * th
+            v[g] = u
+            spk[j] = s
+    elif reset == 1:
+        for j in range(n):
+            g = lo + j
+            vp = v[g]
+            th = thr[g]
+            r = one if vp > th else zero
+            u = beta[g] * ((one - r) * vp) + cur[j]
+            s = u > th
+            if not reset_delay:
+                u = u - ((one if s else zero) - r) * u
+            v[g] = u
+            spk[j] = s
+    else:
+        for j in range(n):
+            g = lo + j
+            u = beta[g] * v[g] + cur[j]
+            v[g] = u
+            spk[j] = u > thr[g]
+
+
+@njit(cache=True, inline="always")
+def _step_spinnaker2(v, cur, thr, beta, lo, n, reset, spk):
+    """One tick of lif_no_delay on neurons lo..lo+n: decay, integrate, strict threshold, immediate reset."""
+    zero = np.float32(0.0)
+    for j in range(n):
+        g = lo + j
+        u = beta[g] * v[g] + cur[j]
+        th = thr[g]
+        s = u > th
+        if reset == 0:
+            u = u - th if s else u
+        elif reset == 1:
+            u = zero if s else u
+        v[g] = u
+        spk[j] = s
+
+
 @njit(cache=True)
 def run_batch(rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, out, counts, spk_rec, trace):
     """Simulate every raster of ``rasters`` (B, T_sim, n_in); fills out, counts and the records.
 
-    Returns an INPUT_* code; nothing is simulated unless it is INPUT_OK.
+    Integer arrays are uint64. Returns an INPUT_* code; nothing is simulated unless it is INPUT_OK.
     """
     mode = run_cfg[CFG_MODE]
     reset_delay = run_cfg[CFG_RESET_DELAY] != 0
@@ -59,12 +144,12 @@ def run_batch(rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, o
     if code != INPUT_OK:
         return code
 
-    one = np.float32(1.0)
     zero = np.float32(0.0)
-    B = rasters.shape[0]
-    L = layer_cfg.shape[0]
+    one_u = uint64(1)
+    B = uint64(rasters.shape[0])
+    L = uint64(layer_cfg.shape[0])
     n_total = n_off[L]
-    maxn = 1
+    maxn = one_u
     for k in range(L):
         maxn = max(maxn, layer_cfg[k, LAYER_N_IN], layer_cfg[k, LAYER_N_OUT])
     thr = nparams[0]
@@ -72,100 +157,69 @@ def run_batch(rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, o
     bias = nparams[2]
     v = np.zeros(n_total, np.float32)
     cur = np.zeros(maxn, np.float32)
-    act = np.zeros((L, maxn), np.int64)
-    nact = np.zeros(L, np.int64)
-    out_lo = n_off[L - 1]
-    n_act = layer_cfg[L - 1, LAYER_N_OUT]
+    spk = np.zeros(maxn, np.bool_)
+    act = np.zeros(L * maxn, np.uint64)  # act[k*maxn:] = active inputs of layer k
+    nact = np.zeros(L, np.uint64)
+    n_in0 = layer_cfg[0, LAYER_N_IN]
+    out_lo = n_off[L - one_u]
+    n_act = layer_cfg[L - one_u, LAYER_N_OUT]
 
     for b in range(B):
-        v[:] = zero
-        nact[:] = 0
-        for c in range(counts.shape[1]):
+        for g in range(n_total):
+            v[g] = zero
+        for k in range(L):
+            nact[k] = 0
+        for c in range(uint64(counts.shape[1])):
             counts[b, c] = 0
-        n_in0 = layer_cfg[0, LAYER_N_IN]
         for t in range(T):
             for i in range(n_in0):
                 if rasters[b, t, i] != 0:
                     counts[b, 2] += 1
                     if rec_spikes:
                         spk_rec[b, t, i] = 1
-        events = 0
+        events = uint64(0)
         for t in range(ticks):
             for step in range(L):
-                k = step if mode == 0 else L - 1 - step
-                n_in = layer_cfg[k, LAYER_N_IN]
+                k = step if mode == 0 else L - one_u - step
                 n_out = layer_cfg[k, LAYER_N_OUT]
-                base = w_off[k]
+                w_lo = w_off[k]
                 for j in range(n_out):
                     cur[j] = zero
                 if k == 0:
-                    t_in = t if mode == 0 else t - 1
-                    n_active = 0
-                    if 0 <= t_in < T:
-                        for i in range(n_in):
-                            x = rasters[b, t_in, i]
-                            if x != 0:
-                                n_active += 1
-                                row = base + i * n_out
-                                if analog:
-                                    for j in range(n_out):
-                                        cur[j] += x * wt[row + j]
-                                else:
-                                    for j in range(n_out):
-                                        cur[j] += wt[row + j]
+                    # snntorch: input tick t; spinnaker2: tick t-1 (one tick per projection)
+                    if mode == 0:
+                        n_active = _add_input(cur, wt, w_lo, n_out, rasters[b, t], analog)
+                    elif 1 <= t <= T:
+                        n_active = _add_input(cur, wt, w_lo, n_out, rasters[b, t - one_u], analog)
+                    else:
+                        n_active = uint64(0)
                 else:
                     n_active = nact[k]
-                    for a in range(n_active):
-                        row = base + act[k, a] * n_out
-                        for j in range(n_out):
-                            cur[j] += wt[row + j]
+                    _add_rows(cur, wt, w_lo, n_out, act, k * maxn, n_active)
                 events += n_active * n_out
                 lo = n_off[k]
                 if layer_cfg[k, LAYER_HAS_BIAS] != 0:
                     for j in range(n_out):
                         cur[j] += bias[lo + j]
-                if k == L - 1:  # non-spiking readout: decay and integrate, no reset
+                if k == L - one_u:  # non-spiking readout: decay and integrate, no reset
                     for j in range(n_out):
                         v[lo + j] = beta[lo + j] * v[lo + j] + cur[j]
                     continue
-                reset = layer_cfg[k, LAYER_RESET]
-                n_spk = 0
-                for j in range(n_out):
-                    g = lo + j
-                    vp = v[g]
-                    th = thr[g]
-                    be = beta[g]
-                    if mode == 0:  # snnTorch Leaky, reset flag from the stored membrane
-                        r = one if vp > th else zero
-                        if reset == 0:
-                            u = be * vp + cur[j] - r * th
-                        elif reset == 1:
-                            u = be * ((one - r) * vp) + cur[j]
-                        else:
-                            u = be * vp + cur[j]
-                        s = u > th
-                        if not reset_delay and reset != 2:
-                            d = (one if s else zero) - r
-                            if reset == 0:
-                                u = u - d * th
-                            else:
-                                u = u - d * u
-                    else:  # lif_no_delay: immediate reset
-                        u = be * vp + cur[j]
-                        s = u > th
-                        if s:
-                            if reset == 0:
-                                u = u - th
-                            elif reset == 1:
-                                u = zero
-                    v[g] = u
-                    if s:
-                        act[k + 1, n_spk] = j
-                        n_spk += 1
-                        if rec_spikes:
-                            spk_rec[b, t, rec_off[k + 1] + j] = 1
-                nact[k + 1] = n_spk
-                counts[b, 3 + k] += n_spk
+                if mode == 0:
+                    _step_snntorch(v, cur, thr, beta, lo, n_out, layer_cfg[k, LAYER_RESET], reset_delay, spk)
+                else:
+                    _step_spinnaker2(v, cur, thr, beta, lo, n_out, layer_cfg[k, LAYER_RESET], spk)
+                a_lo = (k + one_u) * maxn
+                n_spk = uint64(0)
+                for j in range(n_out):  # compact the spike flags into the next layer's active list
+                    act[a_lo + n_spk] = j
+                    n_spk += one_u if spk[j] else uint64(0)
+                nact[k + one_u] = n_spk
+                counts[b, uint64(3) + k] += n_spk
+                if rec_spikes:
+                    r_lo = rec_off[k + one_u]
+                    for a in range(n_spk):
+                        spk_rec[b, t, r_lo + act[a_lo + a]] = 1
             if rec_trace:
                 for j in range(n_act):
                     trace[b, t, j] = v[out_lo + j]
@@ -173,4 +227,22 @@ def run_batch(rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, o
             out[b, j] = v[out_lo + j]
         counts[b, 0] = events
         counts[b, 1] = n_total * ticks
+    return INPUT_OK
+
+
+@njit(cache=True)
+def fill_raster_from_events(inputs, ticks, n_inputs, T_sim, raster):
+    """Set raster[t, i] = 1 for each event (inputs[a], ticks[a]), grouped by input in the caller's order.
+
+    Returns INPUT_OK, or INPUT_NOT_FINITE as a generic "invalid" code when an index or tick is out of
+    range or a group's ticks are not strictly increasing (the caller then reports the precise problem).
+    """
+    for a in range(inputs.shape[0]):
+        i = inputs[a]
+        t = ticks[a]
+        if i < 0 or i >= n_inputs or t < 0 or t >= T_sim:
+            return INPUT_NOT_FINITE
+        if a > 0 and inputs[a - 1] == i and ticks[a - 1] >= t:
+            return INPUT_NOT_FINITE
+        raster[t, i] = 1
     return INPUT_OK

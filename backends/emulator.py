@@ -50,6 +50,65 @@ HOST_ENERGY_UNAVAILABLE = EnergyEstimate.unavailable(
                  "~1 ms RAPL counter update interval, so a per-call reading would be meaningless")
 
 
+class EmulatorEnergy(Sequence):
+    """The energy figures of one call, built on first access.
+
+    A list of :class:`EnergyEstimate` in effect: the two modelled SpiNNaker2
+    figures for the counted work (``dsqn_sdk.energy.spinnaker2_model_energy``)
+    and the unavailable host measurement. Building the validated pydantic
+    objects takes longer than a small inference, so it waits until read.
+    """
+
+    __slots__ = ("_args", "_items")
+
+    def __init__(self, synaptic_events: int, neuron_updates: int, chip_time_s: float):
+        self._args = (synaptic_events, neuron_updates, chip_time_s)
+        self._items: list[EnergyEstimate] | None = None
+
+    def _built(self) -> list[EnergyEstimate]:
+        if self._items is None:
+            events, updates, chip_time_s = self._args
+            self._items = spinnaker2_model_energy(events, updates, chip_time_s=chip_time_s) + [
+                HOST_ENERGY_UNAVAILABLE]
+        return self._items
+
+    def __getitem__(self, index):
+        return self._built()[index]
+
+    def __len__(self) -> int:
+        return 3
+
+    def __eq__(self, other: object) -> bool:
+        return list(self) == list(other) if isinstance(other, Sequence) else NotImplemented
+
+    def __repr__(self) -> str:
+        return repr(self._built())
+
+
+class BatchOpCounts(Sequence):
+    """Per-sample :class:`OpCounts` of a batch, made on access from the engine's counts array."""
+
+    __slots__ = ("_counts",)
+
+    def __init__(self, counts: np.ndarray):
+        self._counts = counts
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(len(self)))]
+        c = self._counts[index]
+        return OpCounts(int(c[0]), int(c[1]), c[2:].tolist())
+
+    def __len__(self) -> int:
+        return len(self._counts)
+
+    def __eq__(self, other: object) -> bool:
+        return list(self) == list(other) if isinstance(other, Sequence) else NotImplemented
+
+    def __repr__(self) -> str:
+        return f"BatchOpCounts({len(self)} samples)"
+
+
 @dataclass(frozen=True)
 class EmulatorPlan:
     """A prepared model: float32 arrays laid out for the engines, plus the run's shape."""
@@ -240,20 +299,20 @@ class NumbaEngine:
         L = plan.n_layers
         sizes = plan.sizes
         self.wt = np.ascontiguousarray(np.concatenate([w.ravel() for w in plan.weights_t]), dtype=np.float32)
-        self.w_off = np.concatenate([[0], np.cumsum([w.size for w in plan.weights_t])[:-1]]).astype(np.int64)
+        self.w_off = np.concatenate([[0], np.cumsum([w.size for w in plan.weights_t])[:-1]]).astype(np.uint64)
         self.nparams = np.ascontiguousarray(np.stack([np.concatenate(plan.thresholds), np.concatenate(plan.betas),
                                                       np.concatenate(plan.biases)]), dtype=np.float32)
-        self.n_off = np.concatenate([[0], np.cumsum(sizes[1:])]).astype(np.int64)
+        self.n_off = np.concatenate([[0], np.cumsum(sizes[1:])]).astype(np.uint64)
         self.layer_cfg = np.array([[sizes[k], sizes[k + 1], plan.resets[k], int(plan.has_bias[k])]
-                                   for k in range(L)], dtype=np.int64)
-        self.rec_off = np.concatenate([[0], np.cumsum(sizes[:-1])]).astype(np.int64)
+                                   for k in range(L)], dtype=np.uint64)
+        self.rec_off = np.concatenate([[0], np.cumsum(sizes[:-1])]).astype(np.uint64)
         self.n_rec = int(self.rec_off[-1])
         self.run_cfg = {}
         for rs in (False, True):
             for rt in (False, True):
                 self.run_cfg[rs, rt] = np.array(
                     [plan.mode, int(plan.reset_delay), int(plan.analog_input), plan.T_sim, plan.ticks, int(rs),
-                     int(rt)], dtype=np.int64)
+                     int(rt)], dtype=np.uint64)
         self.no_spikes = np.zeros((1, 1, 1), np.uint8)
         self.no_trace = np.zeros((1, 1, 1), np.float32)
 
@@ -263,7 +322,7 @@ class NumbaEngine:
         B = rasters.shape[0]
         rs, rt = "spikes" in record, "output_trace" in record
         out = np.empty((B, plan.sizes[-1]), np.float32)
-        counts = np.empty((B, plan.n_counts), np.int64)
+        counts = np.empty((B, plan.n_counts), np.uint64)
         spk = np.zeros((B, plan.ticks, self.n_rec), np.uint8) if rs else self.no_spikes
         trace = np.empty((B, plan.ticks, plan.sizes[-1]), np.float32) if rt else self.no_trace
         code = self.kernels.run_batch(rasters, self.wt, self.w_off, self.nparams, self.n_off, self.layer_cfg,
@@ -306,6 +365,7 @@ class EmulatorBackend(Backend):
             raise BackendUnavailable("emulator engine 'numba' needs the numba package (pip install numba)")
         self.engine = engine
         self.plan: EmulatorPlan | None = None
+        self._fill_raster = None
 
     @property
     def capabilities(self) -> Capabilities:
@@ -329,9 +389,12 @@ class EmulatorBackend(Backend):
     def _prepare(self, model: QSNNModel) -> None:
         self.plan = make_plan(model)
         if self.engine == "numba":
-            self._run = NumbaEngine(self.plan).run
+            engine = NumbaEngine(self.plan)
+            self._run = engine.run
+            self._fill_raster = engine.kernels.fill_raster_from_events
         else:
             self._run = NumpyEngine(self.plan).run
+            self._fill_raster = None
 
     # ---------------------------------------------------------------- input checks
     def _raster(self, spikes: InputLike) -> np.ndarray:
@@ -340,9 +403,35 @@ class EmulatorBackend(Backend):
         if isinstance(spikes, np.ndarray):
             if spikes.shape != (T, n_in):
                 raise SpikeInputError(f"raster has shape {spikes.shape}, expected ({T}, {n_in})")
-            raster = np.ascontiguousarray(spikes, dtype=np.float32)
-        else:
-            raster = spike_lists_to_raster(spikes, n_in, T)
+            return np.ascontiguousarray(spikes, dtype=np.float32)
+        if self._fill_raster is not None:
+            raster = self._fast_spike_lists_to_raster(spikes, n_in, T)
+            if raster is not None:
+                return raster
+        return spike_lists_to_raster(spikes, n_in, T)  # the reference validator names any problem
+
+    def _fast_spike_lists_to_raster(self, spikes: object, n_in: int, T: int) -> np.ndarray | None:
+        """Compiled conversion of the common case (a dict of int -> list of int); None means "use the
+        reference path", which also gives the precise error message for invalid input."""
+        if type(spikes) is not dict:
+            return None
+        inputs: list[int] = []
+        ticks: list[int] = []
+        for key, ts in spikes.items():
+            if type(key) is not int or type(ts) is not list:
+                return None
+            ticks += ts
+            inputs += [key] * len(ts)
+        if ticks and set(map(type, ticks)) != {int}:
+            return None
+        try:
+            inputs_arr = np.array(inputs, dtype=np.int64)
+            ticks_arr = np.array(ticks, dtype=np.int64)
+        except OverflowError:
+            return None
+        raster = np.zeros((T, n_in), np.float32)
+        if self._fill_raster(inputs_arr, ticks_arr, n_in, T, raster) != 0:
+            return None
         return raster
 
     def _plan(self) -> EmulatorPlan:
@@ -379,14 +468,14 @@ class EmulatorBackend(Backend):
         t0 = time.perf_counter_ns()
         raw = self._run(arr, rec)
         latency = (time.perf_counter_ns() - t0) * 1e-9
-        counts = [OpCounts(int(c[0]), int(c[1]), c[2:].tolist()) for c in raw.counts]
+        counts = BatchOpCounts(raw.counts)
         total = raw.counts[:, :2].sum(axis=0)
         return BatchInferResult(
             output=raw.output, actions=np.asarray(decode_action(raw.output), dtype=np.int64), counts=counts,
             latency_s=latency, energy=self._energy(int(total[0]), int(total[1]), plan.ticks * arr.shape[0]),
             spikes=raw.spikes, output_trace=raw.output_trace)
 
-    def _energy(self, events: int, updates: int, ticks: int) -> list[EnergyEstimate]:
-        """Modelled SpiNNaker2 figures for the counted work, plus the (unavailable) host measurement."""
-        return spinnaker2_model_energy(events, updates, chip_time_s=ticks * self.plan.tick_s) + [
-            HOST_ENERGY_UNAVAILABLE]
+    def _energy(self, events: int, updates: int, ticks: int) -> EmulatorEnergy:
+        """Modelled SpiNNaker2 figures for the counted work (chip time = ticks x tick), plus the
+        unavailable host measurement; built when first read."""
+        return EmulatorEnergy(events, updates, ticks * self.plan.tick_s)
