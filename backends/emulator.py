@@ -35,7 +35,13 @@ from dsqn_sdk.backend import (
     check_record,
 )
 from dsqn_sdk.decoding import decode_action
-from dsqn_sdk.energy import EnergyEstimate, spinnaker2_model_energy
+from dsqn_sdk.energy import (
+    RAPL_UPDATE_PERIOD_S,
+    EnergyEstimate,
+    RaplCounter,
+    minimum_window_s,
+    spinnaker2_model_energy,
+)
 from dsqn_sdk.format.model import QSNNModel
 from dsqn_sdk.spikes import InputLike, SpikeInputError, spike_lists_to_raster
 
@@ -46,8 +52,11 @@ RESET_CODES = {"subtract": 0, "zero": 1, "none": 2}
 MODE_CODES = {"snntorch": 0, "spinnaker2": 1}
 
 HOST_ENERGY_UNAVAILABLE = EnergyEstimate.unavailable(
-    "host-rapl", "not measured per inference: one emulator inference lasts microseconds, far below the "
-                 "~1 ms RAPL counter update interval, so a per-call reading would be meaningless")
+    RaplCounter.method,
+    f"not measured per inference: one emulator inference lasts microseconds, far below the "
+    f"{minimum_window_s(RAPL_UPDATE_PERIOD_S):g} s minimum window for RAPL (spec 'window rule'); "
+    f"measure a sustained loop instead")
+"""The host figure attached to every call: always unavailable (the window is too short)."""
 
 
 class EmulatorEnergy(Sequence):

@@ -1,0 +1,91 @@
+"""The numba and NumPy engines of the emulator agree exactly, and the compiled spike-list path matches the core's."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from conftest import random_model
+from dsqn_backends.emulator import EmulatorBackend
+from dsqn_sdk.format.build import build_model
+from dsqn_sdk.spikes import SpikeInputError, spike_lists_to_raster
+
+RECORD = ("spikes", "output_trace")
+
+
+def random_case(seed, mode, reset, reset_delay, generator):
+    """A random model with per-neuron or scalar parameters, biases on some layers, a leaky readout."""
+    rng = np.random.default_rng(seed)
+    n_hidden = int(rng.integers(1, 4))
+    sizes = [int(2 * rng.integers(1, 7))] + [int(rng.integers(3, 40)) for _ in range(n_hidden)] + [
+        int(rng.integers(2, 5))]
+    weights = [rng.integers(-128, 128, size=(b, a)).astype(np.int8) for a, b in zip(sizes[:-1], sizes[1:])]
+    per_neuron = bool(rng.integers(0, 2))
+    thresholds = [rng.uniform(20, 200, size=n).astype(np.float32) if per_neuron else np.float32(rng.uniform(20, 200))
+                  for n in sizes[1:-1]]
+    betas = [rng.uniform(0.3, 1.0, size=n).astype(np.float32) if per_neuron else np.float32(rng.uniform(0.3, 1.0))
+             for n in sizes[1:]]
+    biases = [rng.normal(0, 10, size=n).astype(np.float32) if rng.integers(0, 2) else None for n in sizes[1:]]
+    T = int(rng.integers(1, 25))
+    model = build_model(weights, thresholds, env_id="CartPole-v0", feature_scale=[1.0] * (sizes[0] // 2),
+                        T_sim=T, betas=betas, biases=biases, resets=[reset] * n_hidden + ["none"],
+                        timing_mode=mode, reset_delay=reset_delay, generator=generator)
+    rasters = rng.random((5, T, sizes[0])).astype(np.float32)
+    if generator == "current":
+        rasters[rasters < 0.3] = 0  # some zero inputs, as the encoder gives for the off channel
+    else:
+        rasters = (rasters < rng.uniform(0.1, 0.9)).astype(np.float32)
+    return model, rasters
+
+
+CASES = list(itertools.product(["snntorch", "spinnaker2"], ["subtract", "zero", "none"], [True, False],
+                               ["poisson", "current"]))
+
+
+@pytest.mark.parametrize("mode,reset,reset_delay,generator", CASES)
+def test_engines_agree_exactly(mode, reset, reset_delay, generator):
+    fired = 0
+    for seed in range(4):
+        model, rasters = random_case(seed, mode, reset, reset_delay, generator)
+        fast = EmulatorBackend(engine="numba")
+        fast.prepare(model)
+        ref = EmulatorBackend(engine="numpy")
+        ref.prepare(model)
+        a = fast.infer_batch(rasters, record=RECORD)
+        b = ref.infer_batch(rasters, record=RECORD)
+        np.testing.assert_array_equal(a.output, b.output)
+        np.testing.assert_array_equal(a.output_trace, b.output_trace)
+        assert len(a.spikes) == len(b.spikes) == len(model.layers)
+        for x, y in zip(a.spikes, b.spikes):
+            np.testing.assert_array_equal(x, y)
+        assert list(a.counts) == list(b.counts)
+        one_fast = fast.infer(rasters[0])
+        one_ref = ref.infer(rasters[0])
+        np.testing.assert_array_equal(one_fast.output, one_ref.output)
+        assert one_fast.counts == one_ref.counts
+        fired += sum(int(s.sum()) for s in a.spikes[1:])
+    assert fired > 0  # the cases exercise spiking, not only silence
+
+
+@pytest.mark.parametrize("spikes", [
+    {0: [3, 1]}, {0: [1, 1]}, {1: [-1]}, {9: [0]}, {0: [2.0]}, {True: [1]}, {0: [True]}, {0: "12"},
+    {np.int64(2): [0, 4]}, {0: (1, 5)}, {0: np.array([1, 5])}, {0: [2**70]}, {}, {3: []},
+    {0: [0, 1, 2, 3, 4, 5, 6, 7], 7: [7], 2: [0, 7]},
+])
+def test_compiled_spike_list_path_matches_the_core(spikes):
+    model = random_model(generator="poisson")
+    n_in, T = model.input_size, model.T_sim
+    assert (n_in, T) == (8, 10)
+    backend = EmulatorBackend(engine="numba")
+    backend.prepare(model)
+    try:
+        expected = spike_lists_to_raster(spikes, n_in, T)
+    except SpikeInputError as exc:
+        with pytest.raises(SpikeInputError) as got:
+            backend.infer(spikes)
+        assert str(got.value) == str(exc)
+        return
+    np.testing.assert_array_equal(backend.infer(spikes).output, backend.infer(expected).output)
+    np.testing.assert_array_equal(backend._raster(spikes), expected)
