@@ -118,6 +118,9 @@ class SpiNNaker2Backend(Backend):
         for k, layer in enumerate(model.layers):
             if (k == n - 1) == layer.meta.spiking:
                 problems.append(f"layer {k}: only the last layer is the non-spiking readout")
+            if k < n - 1 and layer.meta.reset == "none":
+                problems.append(f"layer {k}: reset 'none' on a spiking layer (lif_no_delay resets by "
+                                "subtraction or to v_reset)")
             per_core = READOUT_ATOMS_PER_CORE if k == n - 1 else self.max_atoms_per_core
             pes += math.ceil(layer.n_out / per_core)
         if pes > USABLE_PES:

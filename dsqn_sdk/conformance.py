@@ -95,7 +95,8 @@ def load_manifest(vectors_dir: str | Path | None = None) -> dict:
     try:
         manifest = json.loads(path.read_text())
     except FileNotFoundError:
-        raise ConformanceError(f"no {MANIFEST} in {root}") from None
+        raise ConformanceError(f"no {MANIFEST} in {root} (pass --vectors DIR: the spec/conformance folder of a "
+                               "dsqn-sdk checkout)") from None
     except (OSError, ValueError) as exc:
         raise ConformanceError(f"{path}: {exc}") from None
     if manifest.get("format") != MANIFEST_FORMAT or manifest.get("version") != MANIFEST_VERSION:

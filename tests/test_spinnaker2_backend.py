@@ -128,6 +128,7 @@ def test_hardware_path_creates_one_chip_per_run(fake):
     (dict(timing_mode="snntorch"), "timing mode 'snntorch' not supported"),
     (dict(generator="current"), "generator 'current' not supported"),
     (dict(sizes=(8, 40_000, 2), thresholds=[60.0]), "processing elements"),
+    (dict(resets=["none", "subtract", "none"]), "reset 'none' on a spiking layer"),
 ])
 def test_rejects_what_the_chip_cannot_run_before_running(fake, kw, message):
     from dsqn_backends.spinnaker2 import SpiNNaker2Backend

@@ -52,6 +52,23 @@ def test_batch_equals_single_inferences(mode):
         assert all(np.array_equal(s, bs[b]) for s, bs in zip(one.spikes, batch.spikes))
 
 
+@pytest.mark.parametrize("mode", ["snntorch", "spinnaker2"])
+@pytest.mark.parametrize("reset_delay", [True, False])
+def test_hidden_layer_without_reset_matches_the_emulator(mode, reset_delay):
+    """Not in the vectors (the spec's cases use 'none' on the readout only): a spot check."""
+    from dsqn_backends.emulator import EmulatorBackend
+
+    model = random_model(timing_mode=mode, reset_delay=reset_delay, resets=["none", "zero", "none"], seed=8)
+    x = (np.random.default_rng(3).random((4, 10, 8)) < 0.5).astype(np.float32)
+    ref, be = EmulatorBackend(), TorchBackend(device="cpu")
+    ref.prepare(model)
+    be.prepare(model)
+    a, b = ref.infer_batch(x, record=("spikes",)), be.infer_batch(x, record=("spikes",))
+    np.testing.assert_allclose(b.output, a.output, rtol=1e-6)
+    assert all(np.array_equal(p, q) for p, q in zip(a.spikes, b.spikes))
+    assert a.spikes[1].any()
+
+
 def test_counts_follow_spikes_and_fan_out():
     model = random_model(seed=5)
     be = TorchBackend(device="cpu")

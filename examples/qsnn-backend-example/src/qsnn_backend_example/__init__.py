@@ -105,10 +105,12 @@ class ExampleBackend(Backend):
         was_above = (v > thr).astype(np.float32)
         if reset == "subtract":
             u = beta * v + cur - was_above * thr
-        else:  # zero
+        elif reset == "zero":
             u = beta * ((1 - was_above) * v) + cur
+        else:  # none
+            u = beta * v + cur
         spk = (u > thr).astype(np.float32)
-        if not self.reset_delay:
+        if not self.reset_delay and reset != "none":
             late = spk - was_above
             u = u - late * thr if reset == "subtract" else u - late * u
         return u, spk
@@ -119,6 +121,6 @@ class ExampleBackend(Backend):
         spk = u > p["thr"]
         if p["reset"] == "subtract":
             u = u - spk * p["thr"]
-        else:
+        elif p["reset"] == "zero":
             u = np.where(spk, np.float32(0), u)
         return u, spk.astype(np.float32)
