@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from dsqn_sdk.encoding import Encoder
-from dsqn_sdk.format import read_qsnn, write_qsnn
+from dsqn_sdk.format import content_sha256, read_qsnn, write_qsnn
 from dsqn_sdk.format.build import build_model
 from dsqn_sdk.format.model import QSNNModel
 from dsqn_sdk.spikes import raster_to_spike_lists
@@ -346,7 +346,12 @@ def main(argv: list[str] | None = None) -> int:
     }
     if args.check:
         bad = 0
-        for name, (_, ref) in arrays.items():
+        for name, (model, ref) in arrays.items():
+            stored_model = read_qsnn(args.out / f"{name}.qsnn")
+            same_timing = stored_model.metadata.timing == model.metadata.timing
+            if content_sha256(stored_model) != content_sha256(model) or not same_timing:
+                print(f"MISMATCH {name}: model")
+                bad += 1
             with np.load(args.out / f"{name}.npz") as stored:
                 for key, val in ref.items():
                     if key not in stored.files or not np.array_equal(stored[key], val):

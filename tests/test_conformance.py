@@ -95,8 +95,11 @@ def test_generator_reproduces_the_stored_vectors():
 
 
 # ----------------------------------------------------------------------------- reference and mutants
-def test_reference_emulator_passes_every_case_exactly():
-    report = run_conformance("emulator")
+@pytest.mark.parametrize("engine", ["numpy", "numba"])
+def test_reference_emulator_passes_every_case_exactly(engine):
+    from dsqn_backends.emulator import EmulatorBackend
+
+    report = run_conformance(EmulatorBackend(engine=engine))
     assert report.tolerance_class == "exact"
     assert report.counts == {"pass": len(load_manifest()["cases"]), "fail": 0, "skip": 0, "error": 0}
     assert all(r.max_abs_error == 0.0 for r in report.results if "current" not in r.name)
