@@ -10,6 +10,10 @@
 3. Reported: action agreement, and the potential error after mapping the
    integer-domain readout back to the float domain (divide by the readout's
    scale), normalised by the largest |Q| of the float network over the set.
+   As a diagnostic, also the median gap between the float network's best and
+   second-best Q (same normalisation) and the agreement on the 'clear'
+   decisions, whose gap exceeds twice that observation's potential error: a
+   DQN whose Q-values nearly tie flips actions under any small perturbation.
 
 ``episodes > 0`` also runs that many greedy episodes of each (fresh seeds) and
 reports both rewards.
@@ -113,7 +117,13 @@ def check_fidelity(net: FloatNetwork, model: QSNNModel, *, n_observations: int =
         a_quant = np.asarray(batch.actions)
         q_range = float(np.max(np.abs(q_float))) or 1.0
         err = np.abs(q_quant - q_float)
+        top2 = np.sort(q_float, axis=1)[:, -2:] if q_float.shape[1] > 1 else np.zeros((len(q_float), 2))
+        gap = (top2[:, 1] - top2[:, 0]) / q_range
+        clear = gap > 2 * (err.max(axis=1) / q_range)
         result.update(
+            float_action_gap_median=float(np.median(gap)),
+            clear_decisions=int(np.count_nonzero(clear)),
+            action_agreement_clear=float(np.mean(a_float[clear] == a_quant[clear])) if clear.any() else None,
             status="ok", n_observations=len(visited), n_episodes_sampled=len({e for _, e, _ in visited}),
             action_agreement=float(np.mean(a_float == a_quant)),
             potential_error_max=float(err.max() / q_range),

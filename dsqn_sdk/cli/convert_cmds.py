@@ -69,6 +69,10 @@ def _print_report(report: dict[str, Any]) -> None:
             click.echo(f"fidelity ({fid['backend']} vs {fid['float_reference']}, {fid['n_observations']} "
                        f"observations): action agreement {fid['action_agreement']:.1%}, potential error "
                        f"max {fid['potential_error_max']:.2%} rms {fid['potential_error_rms']:.2%} of max|Q|")
+            if fid.get("action_agreement_clear") is not None:
+                click.echo(f"  float Q gap (best - second) median {fid['float_action_gap_median']:.2%} of max|Q|; "
+                           f"agreement on the {fid['clear_decisions']} decisions whose gap exceeds twice the "
+                           f"error: {fid['action_agreement_clear']:.1%}")
             ep = fid.get("episodes")
             if ep:
                 click.echo(f"episodes ({ep['n']}, seeds {ep['env_seeds'][0]}..): float mean reward "
