@@ -189,6 +189,30 @@ class EnergyWindow:
         self.stop()
 
 
+def sustained_energy(fn: Callable[[], object], counter: EnergyCounter, *, min_seconds: float = 5.0,
+                     max_calls: int = 10_000_000, clock_ns: Callable[[], int] | None = None) -> EnergyEstimate:
+    """Energy per call of ``fn``, measured over back-to-back calls lasting at least ``min_seconds``.
+
+    The window is extended to the counter's minimum window if that is longer
+    (NeuroBench uses >= 5 s). The figure is total device energy per call (idle
+    not subtracted); unavailable, with the reason, when the counter is.
+    """
+    clock = clock_ns or time.perf_counter_ns
+    window = EnergyWindow(counter, clock_ns=clock)
+    target_ns = int(max(min_seconds, window.min_window_s) * 1e9)
+    window.start()
+    t0 = clock()
+    n = 0
+    while n < max_calls and clock() - t0 < target_ns:
+        fn()
+        n += 1
+    total = window.stop()
+    if total.kind != "measured" or n == 0:
+        return total
+    return EnergyEstimate(value=total.value / n, kind="measured", method=f"{counter.method} per call",
+                          source=f"{total.source}; {n} calls back to back")
+
+
 RAPL_ROOT = "/sys/class/powercap"
 RAPL_UPDATE_PERIOD_S = 1e-3
 """RAPL's counter update period, about 1 ms (Intel SDM time unit 976 us; recalled, not measured here)."""

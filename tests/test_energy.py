@@ -255,3 +255,31 @@ def test_nvml_counter_refuses_short_windows_and_unsupported_gpus(monkeypatch):
     fake_pynvml(monkeypatch, supported=False)
     ok, reason = NvmlCounter().availability()
     assert not ok and "NotSupported" in reason
+
+
+def test_sustained_energy_divides_a_long_window_by_the_calls(tmp_path):
+    from dsqn_sdk.energy import sustained_energy
+
+    root = tmp_path / "powercap"
+    root.mkdir()
+    zone = make_zone(root, "intel-rapl:0", "package-0", 0)
+    clock = FakeClock()
+    calls = []
+
+    def one_inference():  # each call "takes" 0.5 s and 0.2 J
+        calls.append(1)
+        clock.advance(0.5)
+        set_energy(zone, 200_000 * len(calls))
+
+    est = sustained_energy(one_inference, RaplCounter(root), min_seconds=5.0, clock_ns=clock)
+    assert len(calls) == 10
+    assert est.kind == "measured" and est.value == pytest.approx(0.2) and "10 calls" in est.source
+
+
+def test_sustained_energy_is_unavailable_when_the_counter_is(tmp_path):
+    from dsqn_sdk.energy import sustained_energy
+
+    clock = FakeClock()
+    est = sustained_energy(lambda: clock.advance(1.0), RaplCounter(tmp_path / "none"), min_seconds=2,
+                           clock_ns=clock)
+    assert est.kind == "unavailable" and "powercap" in est.source
