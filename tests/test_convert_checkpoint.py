@@ -216,3 +216,24 @@ def test_cli_nan_and_zero_layers_exit_1_naming_the_layer(tmp_path):
         assert result.exit_code == 1
         assert "layer fc2" in result.output
         assert not out.exists()
+
+
+def test_paper_acrobot_setting_lambda32_reports_its_clipping(tmp_path):
+    torch.manual_seed(3)
+    cfg = DSQNConfig(env_id="Acrobot-v1", layer_sizes=[12, 32, 32, 3], T_sim=20, feature_scale=[1, 1, 1, 1, 12.6, 28.3])
+    save_checkpoint(str(tmp_path / "acro.pt"), DSQN(cfg))
+    runner = CliRunner()
+    rows = {}
+    for mode in ("per-layer", "global"):
+        r = runner.invoke(cli, ["convert", str(tmp_path / "acro.pt"), "-o", str(tmp_path / f"{mode}.qsnn"),
+                                "--lambda", "32", "--max", mode, "--json", "--check-observations", "0"])
+        assert r.exit_code == 0, r.output
+        doc = json.loads(r.output)
+        rows[mode] = [layer["clipped_fraction"] for layer in doc["layers"]]
+        assert any("readout (Q) layer fcs.2" in w for w in doc["warnings"])
+        q = read_qsnn(tmp_path / f"{mode}.qsnn").metadata.quantization
+        assert q.lam == [32.0] * 3 and q.clipped_fraction == rows[mode]
+    # lambda 32 per layer pushes every weight above |max|/32 out of range: most weights clip
+    assert all(f > 0.5 for f in rows["per-layer"])
+    # a global max clips no more than the per-layer max in any layer (its scales are never larger)
+    assert all(g <= p for g, p in zip(rows["global"], rows["per-layer"]))
