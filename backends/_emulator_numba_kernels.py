@@ -20,7 +20,7 @@ overwrites it — its spikes of the previous tick (one tick per projection).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, uint64
+from numba import njit, prange, uint64
 
 INPUT_OK = 0
 INPUT_NOT_FINITE = 1
@@ -128,11 +128,17 @@ def _step_spinnaker2(v, cur, thr, beta, lo, n, reset, spk):
 
 
 @njit(cache=True)
-def run_batch(rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, out, counts, spk_rec, trace):
-    """Simulate every raster of ``rasters`` (B, T_sim, n_in); fills out, counts and the records.
+def _max_layer_width(layer_cfg):
+    maxn = uint64(1)
+    for k in range(uint64(layer_cfg.shape[0])):
+        maxn = max(maxn, layer_cfg[k, LAYER_N_IN], layer_cfg[k, LAYER_N_OUT])
+    return maxn
 
-    Integer arrays are uint64. Returns an INPUT_* code; nothing is simulated unless it is INPUT_OK.
-    """
+
+@njit(cache=True)
+def _simulate_sample(b, rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, out, counts, spk_rec,
+                     trace, v, cur, spk, act, nact):
+    """Simulate sample b from rest; v, cur, spk, act, nact are scratch arrays (see run_batch)."""
     mode = run_cfg[CFG_MODE]
     reset_delay = run_cfg[CFG_RESET_DELAY] != 0
     analog = run_cfg[CFG_ANALOG] != 0
@@ -140,93 +146,125 @@ def run_batch(rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, o
     ticks = run_cfg[CFG_TICKS]
     rec_spikes = run_cfg[CFG_REC_SPIKES] != 0
     rec_trace = run_cfg[CFG_REC_TRACE] != 0
-    code = check_rasters(rasters, analog)
-    if code != INPUT_OK:
-        return code
-
     zero = np.float32(0.0)
     one_u = uint64(1)
-    B = uint64(rasters.shape[0])
     L = uint64(layer_cfg.shape[0])
+    maxn = uint64(cur.shape[0])
     n_total = n_off[L]
-    maxn = one_u
-    for k in range(L):
-        maxn = max(maxn, layer_cfg[k, LAYER_N_IN], layer_cfg[k, LAYER_N_OUT])
     thr = nparams[0]
     beta = nparams[1]
     bias = nparams[2]
-    v = np.zeros(n_total, np.float32)
-    cur = np.zeros(maxn, np.float32)
-    spk = np.zeros(maxn, np.bool_)
-    act = np.zeros(L * maxn, np.uint64)  # act[k*maxn:] = active inputs of layer k
-    nact = np.zeros(L, np.uint64)
     n_in0 = layer_cfg[0, LAYER_N_IN]
     out_lo = n_off[L - one_u]
     n_act = layer_cfg[L - one_u, LAYER_N_OUT]
 
-    for b in range(B):
-        for g in range(n_total):
-            v[g] = zero
-        for k in range(L):
-            nact[k] = 0
-        for c in range(uint64(counts.shape[1])):
-            counts[b, c] = 0
-        for t in range(T):
-            for i in range(n_in0):
-                if rasters[b, t, i] != 0:
-                    counts[b, 2] += 1
-                    if rec_spikes:
-                        spk_rec[b, t, i] = 1
-        events = uint64(0)
-        for t in range(ticks):
-            for step in range(L):
-                k = step if mode == 0 else L - one_u - step
-                n_out = layer_cfg[k, LAYER_N_OUT]
-                w_lo = w_off[k]
-                for j in range(n_out):
-                    cur[j] = zero
-                if k == 0:
-                    # snntorch: input tick t; spinnaker2: tick t-1 (one tick per projection)
-                    if mode == 0:
-                        n_active = _add_input(cur, wt, w_lo, n_out, rasters[b, t], analog)
-                    elif 1 <= t <= T:
-                        n_active = _add_input(cur, wt, w_lo, n_out, rasters[b, t - one_u], analog)
-                    else:
-                        n_active = uint64(0)
-                else:
-                    n_active = nact[k]
-                    _add_rows(cur, wt, w_lo, n_out, act, k * maxn, n_active)
-                events += n_active * n_out
-                lo = n_off[k]
-                if layer_cfg[k, LAYER_HAS_BIAS] != 0:
-                    for j in range(n_out):
-                        cur[j] += bias[lo + j]
-                if k == L - one_u:  # non-spiking readout: decay and integrate, no reset
-                    for j in range(n_out):
-                        v[lo + j] = beta[lo + j] * v[lo + j] + cur[j]
-                    continue
-                if mode == 0:
-                    _step_snntorch(v, cur, thr, beta, lo, n_out, layer_cfg[k, LAYER_RESET], reset_delay, spk)
-                else:
-                    _step_spinnaker2(v, cur, thr, beta, lo, n_out, layer_cfg[k, LAYER_RESET], spk)
-                a_lo = (k + one_u) * maxn
-                n_spk = uint64(0)
-                for j in range(n_out):  # compact the spike flags into the next layer's active list
-                    act[a_lo + n_spk] = j
-                    n_spk += one_u if spk[j] else uint64(0)
-                nact[k + one_u] = n_spk
-                counts[b, uint64(3) + k] += n_spk
+    for g in range(n_total):
+        v[g] = zero
+    for k in range(L):
+        nact[k] = 0
+    for c in range(uint64(counts.shape[1])):
+        counts[b, c] = 0
+    for t in range(T):
+        for i in range(n_in0):
+            if rasters[b, t, i] != 0:
+                counts[b, 2] += 1
                 if rec_spikes:
-                    r_lo = rec_off[k + one_u]
-                    for a in range(n_spk):
-                        spk_rec[b, t, r_lo + act[a_lo + a]] = 1
-            if rec_trace:
-                for j in range(n_act):
-                    trace[b, t, j] = v[out_lo + j]
-        for j in range(n_act):
-            out[b, j] = v[out_lo + j]
-        counts[b, 0] = events
-        counts[b, 1] = n_total * ticks
+                    spk_rec[b, t, i] = 1
+    events = uint64(0)
+    for t in range(ticks):
+        for step in range(L):
+            k = step if mode == 0 else L - one_u - step
+            n_out = layer_cfg[k, LAYER_N_OUT]
+            w_lo = w_off[k]
+            for j in range(n_out):
+                cur[j] = zero
+            if k == 0:
+                # snntorch: input tick t; spinnaker2: tick t-1 (one tick per projection)
+                if mode == 0:
+                    n_active = _add_input(cur, wt, w_lo, n_out, rasters[b, t], analog)
+                elif 1 <= t <= T:
+                    n_active = _add_input(cur, wt, w_lo, n_out, rasters[b, t - one_u], analog)
+                else:
+                    n_active = uint64(0)
+            else:
+                n_active = nact[k]
+                _add_rows(cur, wt, w_lo, n_out, act, k * maxn, n_active)
+            events += n_active * n_out
+            lo = n_off[k]
+            if layer_cfg[k, LAYER_HAS_BIAS] != 0:
+                for j in range(n_out):
+                    cur[j] += bias[lo + j]
+            if k == L - one_u:  # non-spiking readout: decay and integrate, no reset
+                for j in range(n_out):
+                    v[lo + j] = beta[lo + j] * v[lo + j] + cur[j]
+                continue
+            if mode == 0:
+                _step_snntorch(v, cur, thr, beta, lo, n_out, layer_cfg[k, LAYER_RESET], reset_delay, spk)
+            else:
+                _step_spinnaker2(v, cur, thr, beta, lo, n_out, layer_cfg[k, LAYER_RESET], spk)
+            a_lo = (k + one_u) * maxn
+            n_spk = uint64(0)
+            for j in range(n_out):  # compact the spike flags into the next layer's active list
+                act[a_lo + n_spk] = j
+                n_spk += one_u if spk[j] else uint64(0)
+            nact[k + one_u] = n_spk
+            counts[b, uint64(3) + k] += n_spk
+            if rec_spikes:
+                r_lo = rec_off[k + one_u]
+                for a in range(n_spk):
+                    spk_rec[b, t, r_lo + act[a_lo + a]] = 1
+        if rec_trace:
+            for j in range(n_act):
+                trace[b, t, j] = v[out_lo + j]
+    for j in range(n_act):
+        out[b, j] = v[out_lo + j]
+    counts[b, 0] = events
+    counts[b, 1] = n_total * ticks
+
+
+@njit(cache=True)
+def run_batch(rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, out, counts, spk_rec, trace):
+    """Simulate every raster of ``rasters`` (B, T_sim, n_in) in turn; fills out, counts and the records.
+
+    Integer arrays are uint64. Returns an INPUT_* code; nothing is simulated unless it is INPUT_OK.
+    """
+    code = check_rasters(rasters, run_cfg[CFG_ANALOG] != 0)
+    if code != INPUT_OK:
+        return code
+    maxn = _max_layer_width(layer_cfg)
+    L = layer_cfg.shape[0]
+    v = np.zeros(n_off[L], np.float32)
+    cur = np.zeros(maxn, np.float32)
+    spk = np.zeros(maxn, np.bool_)
+    act = np.zeros(L * maxn, np.uint64)  # act[k*maxn:] = active inputs of layer k
+    nact = np.zeros(L, np.uint64)
+    for b in range(uint64(rasters.shape[0])):
+        _simulate_sample(b, rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, out, counts, spk_rec,
+                         trace, v, cur, spk, act, nact)
+    return INPUT_OK
+
+
+@njit(cache=True, parallel=True)
+def run_batch_parallel(rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, out, counts, spk_rec,
+                       trace, n_chunks):
+    """As :func:`run_batch`, with the samples split into ``n_chunks`` contiguous chunks run on numba's
+    threads (each sample is independent and computed by the same code, so results are identical)."""
+    code = check_rasters(rasters, run_cfg[CFG_ANALOG] != 0)
+    if code != INPUT_OK:
+        return code
+    maxn = _max_layer_width(layer_cfg)
+    L = layer_cfg.shape[0]
+    B = rasters.shape[0]
+    n_chunks = max(1, min(B, n_chunks))
+    for c in prange(n_chunks):
+        v = np.zeros(n_off[L], np.float32)
+        cur = np.zeros(maxn, np.float32)
+        spk = np.zeros(maxn, np.bool_)
+        act = np.zeros(L * maxn, np.uint64)
+        nact = np.zeros(L, np.uint64)
+        for b in range(uint64(c * B // n_chunks), uint64((c + 1) * B // n_chunks)):
+            _simulate_sample(b, rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, out, counts,
+                             spk_rec, trace, v, cur, spk, act, nact)
     return INPUT_OK
 
 

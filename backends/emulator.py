@@ -48,6 +48,9 @@ from dsqn_sdk.spikes import InputLike, SpikeInputError, spike_lists_to_raster
 MAX_NEURONS_PER_LAYER = 4096
 """Per-layer limit: keeps every integer weight sum (<= 127 x 4096 < 2**24) exact in float32."""
 
+PARALLEL_MIN_BATCH = 256
+"""Batches at least this large run on all of numba's threads (NUMBA_NUM_THREADS); smaller ones serially."""
+
 RESET_CODES = {"subtract": 0, "zero": 1, "none": 2}
 MODE_CODES = {"snntorch": 0, "spinnaker2": 1}
 
@@ -301,10 +304,13 @@ class NumbaEngine:
     """Packs a plan into flat arrays once and runs the compiled kernel on them."""
 
     def __init__(self, plan: EmulatorPlan):
+        import numba
+
         from . import _emulator_numba_kernels as kernels
 
         self.kernels = kernels
         self.plan = plan
+        self.threads = numba.get_num_threads()
         L = plan.n_layers
         sizes = plan.sizes
         self.wt = np.ascontiguousarray(np.concatenate([w.ravel() for w in plan.weights_t]), dtype=np.float32)
@@ -334,8 +340,12 @@ class NumbaEngine:
         counts = np.empty((B, plan.n_counts), np.uint64)
         spk = np.zeros((B, plan.ticks, self.n_rec), np.uint8) if rs else self.no_spikes
         trace = np.empty((B, plan.ticks, plan.sizes[-1]), np.float32) if rt else self.no_trace
-        code = self.kernels.run_batch(rasters, self.wt, self.w_off, self.nparams, self.n_off, self.layer_cfg,
-                                      self.rec_off, self.run_cfg[rs, rt], out, counts, spk, trace)
+        args = (rasters, self.wt, self.w_off, self.nparams, self.n_off, self.layer_cfg, self.rec_off,
+                self.run_cfg[rs, rt], out, counts, spk, trace)
+        if B >= PARALLEL_MIN_BATCH and self.threads > 1:
+            code = self.kernels.run_batch_parallel(*args, 4 * self.threads)
+        else:
+            code = self.kernels.run_batch(*args)
         if code != self.kernels.INPUT_OK:
             raise SpikeInputError(INPUT_ERRORS[code])
         spikes = [spk[:, :, self.rec_off[k]:self.rec_off[k + 1]] for k in range(plan.n_layers)] if rs else None

@@ -89,3 +89,18 @@ def test_compiled_spike_list_path_matches_the_core(spikes):
         return
     np.testing.assert_array_equal(backend.infer(spikes).output, backend.infer(expected).output)
     np.testing.assert_array_equal(backend._raster(spikes), expected)
+
+
+def test_large_batches_on_threads_equal_single_calls():
+    from dsqn_backends.emulator import PARALLEL_MIN_BATCH
+
+    model, _ = random_case(1, "spinnaker2", "subtract", True, "poisson")
+    rng = np.random.default_rng(9)
+    rasters = (rng.random((PARALLEL_MIN_BATCH + 7, model.T_sim, model.input_size)) < 0.5).astype(np.float32)
+    backend = EmulatorBackend(engine="numba")
+    backend.prepare(model)
+    batch = backend.infer_batch(rasters)
+    for b in (0, 1, PARALLEL_MIN_BATCH // 2, PARALLEL_MIN_BATCH + 6):
+        one = backend.infer(rasters[b])
+        np.testing.assert_array_equal(batch.output[b], one.output)
+        assert batch.counts[b] == one.counts
