@@ -168,6 +168,14 @@ def quantize_network(net: FloatNetwork, *, lam: str | float | Sequence[float] = 
                             + ("clipping the readout distorts the Q-values and often breaks the policy; "
                                "use --max global or lambda 1 on the readout" if not layer.spiking
                                else "check the fidelity report"))
+        if rounding == "floor" and layer.spiking:
+            # floor lowers every weight by 0.5 LSB on average: a drive bias that grows with the fan-in
+            shift = 0.5 * layer.n_in
+            thr_min = float(np.min(thr_q))
+            if shift > 0.5 * thr_min:
+                warnings.append(f"layer {layer.name}: floor rounding lowers each weight by 0.5 on average; with all "
+                                f"{layer.n_in} inputs active that is -{shift:g} against a threshold of "
+                                f"{thr_min:.4g}; --rounding nearest has no such bias")
         if zero > 0.5:
             warnings.append(f"layer {layer.name}: {zero:.1%} of weights quantised to 0")
     quant = Quantization(lam=lams, max_mode=max_mode, rounding=rounding, clip_min=CLIP_MIN, clip_max=CLIP_MAX,

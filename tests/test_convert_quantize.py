@@ -118,3 +118,15 @@ def test_provenance_and_quantization_are_recorded_in_the_file(tmp_path):
     p = back.metadata.provenance
     assert (p.source_file, p.source_sha256, p.converter_name) == ("model.pt", "ab" * 32, "dsqn_converters")
     assert back.layers[0].meta.name == "fc1"
+
+
+def test_floor_bias_warning_for_wide_layers_only_with_floor():
+    rng = np.random.default_rng(0)
+    w1 = rng.uniform(-1, 1, size=(4, 64))
+    w1[0, 0] = 1.0  # scale 127, threshold 0.5 -> 63.5; 64 inputs x -0.5 = -32 > 63.5 / 2
+    net = small_net(w1=w1, w2=np.array([[0.5, -0.5, 0.25, 0.1]]))
+    net.feature_scale = np.ones(32)
+    _, _, warnings = quantize_network(net, lam=1, rounding="floor")
+    assert any("floor rounding lowers" in w and "fc1" in w for w in warnings)
+    _, _, warnings = quantize_network(net, lam=1, rounding="nearest")
+    assert not any("floor rounding" in w for w in warnings)
