@@ -3,8 +3,10 @@
 Every other backend is checked against this one. Two engines compute the same
 float32 arithmetic in the same order, so they agree exactly:
 
-* ``numba`` (default when numba imports): event-driven compiled kernels —
-  each input spike adds one weight column, analog input takes a dense path;
+* ``numba`` (default when numba imports): an event-driven compiled kernel —
+  each active input adds the row of weights it feeds, analog input adds
+  x·w for its nonzero inputs in input order; batches of at least
+  ``PARALLEL_MIN_BATCH`` are shared out over numba's threads;
 * ``numpy``: a plain per-tick NumPy loop, the fallback and the cross-check.
 
 Pick one with ``EmulatorBackend(engine=...)`` or the environment variable
@@ -422,6 +424,8 @@ class EmulatorBackend(Backend):
         if isinstance(spikes, np.ndarray):
             if spikes.shape != (T, n_in):
                 raise SpikeInputError(f"raster has shape {spikes.shape}, expected ({T}, {n_in})")
+            if spikes.dtype.kind not in "biuf":
+                raise SpikeInputError(f"raster has dtype {spikes.dtype}, expected numbers (float32)")
             return np.ascontiguousarray(spikes, dtype=np.float32)
         if self._fill_raster is not None:
             raster = self._fast_spike_lists_to_raster(spikes, n_in, T)
@@ -480,6 +484,8 @@ class EmulatorBackend(Backend):
         plan = self._plan()
         arr = np.asarray(rasters)
         expected = (plan.T_sim, plan.sizes[0])
+        if arr.dtype.kind not in "biuf":
+            raise SpikeInputError(f"batched rasters have dtype {arr.dtype}, expected numbers (float32)")
         if arr.ndim != 3 or arr.shape[1:] != expected:
             raise SpikeInputError(f"batched rasters have shape {arr.shape}, expected (B, {expected[0]}, "
                                   f"{expected[1]})")

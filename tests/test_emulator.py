@@ -255,6 +255,20 @@ def test_too_large_model_is_unsupported():
         EmulatorBackend(engine="numpy").prepare(big)
 
 
+def test_spiking_readout_is_unsupported():
+    model = random_model()
+    model.layers[-1].meta.spiking = True
+    with pytest.raises(UnsupportedModel, match="non-spiking readout"):
+        EmulatorBackend(engine="numpy").prepare(model)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_non_numeric_raster_is_refused(engine):
+    backend = emulator(random_model(), engine)
+    with pytest.raises(SpikeInputError, match="dtype"):
+        backend.infer(np.full((10, 8), "1"))
+
+
 def test_unknown_engine_is_refused():
     with pytest.raises(ValueError, match="unknown emulator engine"):
         EmulatorBackend(engine="fortran")
