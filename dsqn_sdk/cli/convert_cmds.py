@@ -238,8 +238,8 @@ def import_nir_cmd(source: str, output: str, T_sim: int | None, tick_s: float | 
     if as_json:
         click.echo(json.dumps(doc, indent=2))
         return
-    click.echo(f"imported {source} -> {output} ({'restored from' if report.restored_from_metadata else 'no'} "
-               "metadata['qsnn'])")
+    click.echo(f"imported {source} -> {output} (metadata['qsnn'] "
+               f"{'found' if report.restored_from_metadata else 'absent'})")
     assumed = [k for k, v in report.source.items() if v == "assumed"]
     if assumed:
         click.echo(f"assumed (not in the NIR file, not given): {', '.join(assumed)}")
