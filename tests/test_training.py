@@ -145,7 +145,8 @@ def test_resume_continues_the_step_count_and_matches_an_uninterrupted_run(tmp_pa
                     resume=first.last, progress=False).summary
     assert first.summary["episodes"] == 5 and resumed["episodes"] == 10
     assert resumed["steps"] > first.summary["steps"]
-    assert resumed["steps"] == full["steps"] and np.array_equal(resumed["loss_history"], full["loss_history"], equal_nan=True)
+    assert resumed["steps"] == full["steps"]
+    assert np.array_equal(resumed["loss_history"], full["loss_history"], equal_nan=True)
 
 
 def test_interrupt_leaves_the_last_checkpoint_intact(tmp_path):

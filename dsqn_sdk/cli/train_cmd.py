@@ -73,9 +73,13 @@ def _fail(msg: str, code: int = 2) -> None:
 @click.option("--max-episodes", type=int, default=None)
 @click.option("--max-steps", type=int, default=None)
 @click.option("--time-limit", "time_limit_s", type=float, default=None, help="Wall seconds of training.")
+@click.option("--cpu-limit", "cpu_limit_s", type=float, default=None,
+              help="CPU seconds of training (this process); on a shared machine this is the fair budget.")
 @click.option("--eval-every", type=int, default=10, show_default=True, help="Episodes between greedy evaluations.")
 @click.option("--eval-episodes", type=int, default=20, show_default=True)
 @click.option("--stop-reward", type=float, default=None, help="Stop once a greedy evaluation reaches this mean.")
+@click.option("--final-eval", type=int, default=0, show_default=True,
+              help="Afterwards, evaluate the best checkpoint greedily on this many fresh seeds.")
 @click.option("--resume", type=click.Path(exists=True, dir_okay=False), default=None,
               help="Continue from a <stem>.last.pt file (weights, target, optimizer, replay, counters, RNGs).")
 @click.option("--safetensors", is_flag=True, help="Also write <stem>.safetensors + <stem>.json.")
@@ -83,7 +87,7 @@ def _fail(msg: str, code: int = 2) -> None:
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @click.pass_context
 def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, feature_scale, resume, safetensors,
-              as_json, quiet, **opts) -> None:
+              as_json, quiet, final_eval, **opts) -> None:
     import torch
 
     from ..training.checkpoints import check_writable
@@ -128,6 +132,9 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
         sys.exit(130)
     for s in summaries:
         s.pop("loss_history", None)
+        if final_eval > 0:
+            from ..training.evaluation import evaluate_checkpoint
+            s["final_eval"] = evaluate_checkpoint(s["output"], final_eval, seed=s["seed"])
     if as_json:
         click.echo(json.dumps(summaries if seed_list else summaries[0], indent=2))
     else:
@@ -137,4 +144,6 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
                        f"{s['wall_s']:.0f} s; best greedy mean {s['best_eval_mean']} at episode "
                        f"{s['best_eval_episode']}"
                        + (f"; first >= threshold at episode {solved['episode']} ({solved['wall_s']:.0f} s)"
-                          if solved else "") + f" -> {s['output']}")
+                          if solved else "")
+                       + (f"; final greedy mean {s['final_eval']['mean']:.1f} over {final_eval} episodes"
+                          if final_eval > 0 else "") + f" -> {s['output']}")

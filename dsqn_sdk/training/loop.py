@@ -34,6 +34,7 @@ from pydantic import BaseModel, ConfigDict
 from ..torch_dsqn import DSQNConfig
 from .agent import DQNAgent, encode_one
 from .batch_encoding import encoder_for
+from .evaluation import greedy_returns
 from .checkpoints import last_checkpoint_path, write_checkpoint, write_safetensors
 from .presets import check_architecture, default_feature_scale, make_env, preset_for
 from .replay import ReplayMemory
@@ -42,8 +43,8 @@ TRAIN_SEED_STRIDE = 1_000_000
 EVAL_SEED_BASE = 10**9
 
 # fields a resumed run may change (budget and evaluation); everything else comes from the checkpoint
-RESUME_OVERRIDABLE = ("max_episodes", "max_steps", "time_limit_s", "eval_every", "eval_episodes",
-                      "stop_reward")
+RESUME_OVERRIDABLE = ("max_episodes", "max_steps", "time_limit_s", "cpu_limit_s", "eval_every",
+                      "eval_episodes", "stop_reward")
 
 
 class TrainConfig(BaseModel):
@@ -88,6 +89,7 @@ class TrainConfig(BaseModel):
     max_episodes: int | None = None
     max_steps: int | None = None
     time_limit_s: float | None = None
+    cpu_limit_s: float | None = None
     eval_every: int = 10
     eval_episodes: int = 20
     stop_reward: float | None = None
@@ -136,7 +138,7 @@ def resolve_config(cfg: TrainConfig, env) -> tuple[TrainConfig, DSQNConfig]:
             0.999 if unit == "step" else 0.97)
     if cfg.learning_starts is None:
         upd["learning_starts"] = cfg.batch_size
-    if cfg.max_episodes is None and cfg.max_steps is None and cfg.time_limit_s is None:
+    if all(v is None for v in (cfg.max_episodes, cfg.max_steps, cfg.time_limit_s, cfg.cpu_limit_s)):
         upd["max_episodes"] = preset.max_episodes
     cfg = cfg.model_copy(update=upd)
     check_architecture(cfg.layer_sizes, n_obs, n_act, cfg.env_id)
@@ -162,19 +164,8 @@ def epsilon(cfg: TrainConfig, step: int, episode: int) -> float:
 
 
 def evaluate(agent: DQNAgent, env, seeds: list[int], key_seed: int) -> list[float]:
-    """Greedy (eps = 0) returns, one episode per reset seed."""
-    returns = []
-    for i, s in enumerate(seeds):
-        obs, _ = env.reset(seed=int(s))
-        total, t, done = 0.0, 0, False
-        while not done:
-            a = agent.greedy_action(encode_one(agent.encoder, obs, key_seed, int(s), t))
-            obs, r, term, trunc, _ = env.step(a)
-            total += float(r)
-            t += 1
-            done = term or trunc
-        returns.append(total)
-    return returns
+    """Greedy (eps = 0) returns of the online network, one episode per reset seed."""
+    return greedy_returns(agent.online, agent.encoder, env, seeds, key_seed)
 
 
 def eval_seeds(cfg: TrainConfig, round_: int, n: int | None = None) -> list[int]:
@@ -316,6 +307,8 @@ def train(cfg: TrainConfig, output: str | Path, *, resume: str | Path | None = N
         if cfg.max_steps is not None and prog.step >= cfg.max_steps:
             return False
         if cfg.time_limit_s is not None and wall() >= cfg.time_limit_s:
+            return False
+        if cfg.cpu_limit_s is not None and cpu() >= cfg.cpu_limit_s:
             return False
         return True
 
