@@ -6,7 +6,7 @@ float32 arithmetic in the same order, so they agree exactly:
 * ``numba`` (default when numba imports): an event-driven compiled kernel —
   each active input adds the row of weights it feeds, analog input adds
   x·w for its nonzero inputs in input order; batches of at least
-  ``PARALLEL_MIN_BATCH`` are shared out over numba's threads;
+  ``PARALLEL_MIN_BATCH`` go through a prange kernel on ``batch_threads`` threads;
 * ``numpy``: a plain per-tick NumPy loop, the fallback and the cross-check.
 
 Pick one with ``EmulatorBackend(engine=...)`` or the environment variable
@@ -50,8 +50,8 @@ from dsqn_sdk.spikes import InputLike, SpikeInputError, spike_lists_to_raster
 MAX_NEURONS_PER_LAYER = 4096
 """Per-layer limit: keeps every integer weight sum (<= 127 x 4096 < 2**24) exact in float32."""
 
-PARALLEL_MIN_BATCH = 256
-"""Batches at least this large run on all of numba's threads (NUMBA_NUM_THREADS); smaller ones serially."""
+PARALLEL_MIN_BATCH = 64
+"""Batches at least this large run through the threaded batch kernel (on ``batch_threads`` threads)."""
 
 RESET_CODES = {"subtract": 0, "zero": 1, "none": 2}
 MODE_CODES = {"snntorch": 0, "spinnaker2": 1}
@@ -305,14 +305,15 @@ class NumpyEngine:
 class NumbaEngine:
     """Packs a plan into flat arrays once and runs the compiled kernel on them."""
 
-    def __init__(self, plan: EmulatorPlan):
+    def __init__(self, plan: EmulatorPlan, batch_threads: int = 1):
         import numba
 
         from . import _emulator_numba_kernels as kernels
 
+        self.numba = numba
         self.kernels = kernels
         self.plan = plan
-        self.threads = numba.get_num_threads()
+        self.batch_threads = max(1, min(int(batch_threads), numba.config.NUMBA_NUM_THREADS))
         L = plan.n_layers
         sizes = plan.sizes
         self.wt = np.ascontiguousarray(np.concatenate([w.ravel() for w in plan.weights_t]), dtype=np.float32)
@@ -344,8 +345,13 @@ class NumbaEngine:
         trace = np.empty((B, plan.ticks, plan.sizes[-1]), np.float32) if rt else self.no_trace
         args = (rasters, self.wt, self.w_off, self.nparams, self.n_off, self.layer_cfg, self.rec_off,
                 self.run_cfg[rs, rt], out, counts, spk, trace)
-        if B >= PARALLEL_MIN_BATCH and self.threads > 1:
-            code = self.kernels.run_batch_parallel(*args, 4 * self.threads)
+        if B >= PARALLEL_MIN_BATCH:
+            previous = self.numba.get_num_threads()
+            self.numba.set_num_threads(self.batch_threads)
+            try:
+                code = self.kernels.run_batch_parallel(*args, 4 * self.batch_threads)
+            finally:
+                self.numba.set_num_threads(previous)
         else:
             code = self.kernels.run_batch(*args)
         if code != self.kernels.INPUT_OK:
@@ -371,12 +377,17 @@ def _numba_importable() -> bool:
 
 
 class EmulatorBackend(Backend):
-    """Reference emulator of the .qsnn neuron dynamics (both timing modes) on the host CPU."""
+    """Reference emulator of the .qsnn neuron dynamics (both timing modes) on the host CPU.
+
+    ``engine``: 'numba' (default when importable) or 'numpy'. ``batch_threads``: threads a large
+    ``infer_batch`` may use (numba engine; default 1, since on a busy machine waking a second
+    thread can cost milliseconds; raise it on a dedicated multi-core machine).
+    """
 
     name = "emulator"
     description = "reference emulator of the .qsnn neuron dynamics (NumPy, numba-compiled when available)"
 
-    def __init__(self, engine: str | None = None):
+    def __init__(self, engine: str | None = None, batch_threads: int = 1):
         engine = engine or os.environ.get("DSQN_EMULATOR_ENGINE") or "auto"
         if engine not in ("auto", "numba", "numpy"):
             raise ValueError(f"unknown emulator engine {engine!r}; choose 'numba', 'numpy' or 'auto'")
@@ -385,6 +396,7 @@ class EmulatorBackend(Backend):
         elif engine == "numba" and not _numba_importable():
             raise BackendUnavailable("emulator engine 'numba' needs the numba package (pip install numba)")
         self.engine = engine
+        self.batch_threads = batch_threads
         self.plan: EmulatorPlan | None = None
         self._fill_raster = None
 
@@ -410,7 +422,7 @@ class EmulatorBackend(Backend):
     def _prepare(self, model: QSNNModel) -> None:
         self.plan = make_plan(model)
         if self.engine == "numba":
-            engine = NumbaEngine(self.plan)
+            engine = NumbaEngine(self.plan, self.batch_threads)
             self._run = engine.run
             self._fill_raster = engine.kernels.fill_raster_from_events
         else:

@@ -8,7 +8,8 @@ For each shape — CartPole [8,64,64,2] / T = 10 and Acrobot [12,256,256,3] / T 
   each timed on its own with ``time.perf_counter_ns`` (the whole call, input checks and result
   packaging included), after a warm-up;
 * the full step observation -> action: ``Encoder.raster`` (seeded poisson) + ``infer`` + ``decode_action``;
-* batched throughput: ``infer_batch`` of ``--batch`` rasters, best of 5, in inferences per second;
+* batched throughput: ``infer_batch`` of ``--batch`` rasters, best of 5, in inferences per second, on
+  one thread (the default) and with ``batch_threads`` = all of numba's threads;
 * the NumPy engine (the fallback) batch-1 median, for scale;
 * snnTorch: an ``nn.Linear`` + ``snn.Leaky`` network with the same weights on the same spikes, batch 1,
   ``torch.no_grad``, one thread; its outputs are checked equal to the emulator's before timing;
@@ -161,6 +162,7 @@ def time_calls(fn, args_list, calls: int, warmup: int = 200) -> list[int]:
 
 
 def bench_shape(name: str, args) -> dict:
+    import numba
     import torch
 
     from dsqn_backends.emulator import EmulatorBackend
@@ -208,8 +210,14 @@ def bench_shape(name: str, args) -> dict:
     batch = np.ascontiguousarray(np.resize(rasters, (args.batch,) + rasters.shape[1:]))
     backend.infer_batch(batch[:100])
     best = min(_timed(lambda: backend.infer_batch(batch)) for _ in range(5))
-    res["batch_per_s"] = args.batch / best
+    res["batch_per_s"] = args.batch / best  # default: one thread
     res["batch_size"] = args.batch
+    res["batch_threads"] = numba.config.NUMBA_NUM_THREADS
+    threaded = EmulatorBackend(engine="numba", batch_threads=res["batch_threads"])
+    threaded.prepare(model)
+    threaded.infer_batch(batch[:100])
+    best = min(_timed(lambda: threaded.infer_batch(batch)) for _ in range(5))
+    res["batch_all_threads_per_s"] = args.batch / best
 
     forward = snntorch_network(model)
     traster = [torch.tensor(r) for r in rasters[:args.torch_calls]]
@@ -262,8 +270,11 @@ def print_table(results: dict) -> None:
         if "speedup_vs_snntorch_spike_lists" in r:
             print(f"| {label} | speed-up vs snnTorch (spike lists) | {r['speedup_vs_snntorch_spike_lists']:,.0f}x | | "
                   f"{verdict(r['speedup_vs_snntorch_spike_lists'], t['speedup'], True)} |")
-        print(f"| {label} | batched infer_batch({r['batch_size']:,}) | {r['batch_per_s']:,.0f} /s | | "
-              f"{verdict(r['batch_per_s'], t['batch_per_s'], True)} |")
+        print(f"| {label} | batched infer_batch({r['batch_size']:,}), 1 thread (default) | "
+              f"{r['batch_per_s']:,.0f} /s | | {verdict(r['batch_per_s'], t['batch_per_s'], True)} |")
+        print(f"| {label} | batched infer_batch({r['batch_size']:,}), batch_threads={r['batch_threads']} | "
+              f"{r['batch_all_threads_per_s']:,.0f} /s | | "
+              f"{verdict(r['batch_all_threads_per_s'], t['batch_per_s'], True)} |")
 
 
 def machine() -> str:

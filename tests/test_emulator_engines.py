@@ -97,10 +97,11 @@ def test_large_batches_on_threads_equal_single_calls():
     model, _ = random_case(1, "spinnaker2", "subtract", True, "poisson")
     rng = np.random.default_rng(9)
     rasters = (rng.random((PARALLEL_MIN_BATCH + 7, model.T_sim, model.input_size)) < 0.5).astype(np.float32)
-    backend = EmulatorBackend(engine="numba")
-    backend.prepare(model)
-    batch = backend.infer_batch(rasters)
-    for b in (0, 1, PARALLEL_MIN_BATCH // 2, PARALLEL_MIN_BATCH + 6):
-        one = backend.infer(rasters[b])
-        np.testing.assert_array_equal(batch.output[b], one.output)
-        assert batch.counts[b] == one.counts
+    for threads in (1, 2):
+        backend = EmulatorBackend(engine="numba", batch_threads=threads)
+        backend.prepare(model)
+        batch = backend.infer_batch(rasters)
+        for b in (0, 1, PARALLEL_MIN_BATCH // 2, PARALLEL_MIN_BATCH + 6):
+            one = backend.infer(rasters[b])
+            np.testing.assert_array_equal(batch.output[b], one.output)
+            assert batch.counts[b] == one.counts
