@@ -23,6 +23,7 @@ import fnmatch
 import json
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
+from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
@@ -43,8 +44,8 @@ class ConformanceError(ValueError):
 
 
 def default_vectors_dir() -> Path:
-    """``spec/conformance`` of the source tree this package was installed from."""
-    return Path(__file__).resolve().parent.parent / "spec" / "conformance"
+    """The spec's vectors: ``spec/conformance``, installed as package ``dsqn_sdk.conformance_vectors``."""
+    return Path(str(files("dsqn_sdk.conformance_vectors")))
 
 
 @dataclass(frozen=True)
