@@ -29,7 +29,7 @@ INPUT_NOT_BINARY = 2
 # run_cfg entries
 CFG_MODE, CFG_RESET_DELAY, CFG_ANALOG, CFG_T_SIM, CFG_TICKS, CFG_REC_SPIKES, CFG_REC_TRACE = range(7)
 # layer_cfg columns
-LAYER_N_IN, LAYER_N_OUT, LAYER_RESET, LAYER_HAS_BIAS = range(4)
+LAYER_N_IN, LAYER_N_OUT, LAYER_RESET, LAYER_HAS_BIAS, LAYER_DENSE = range(5)
 
 
 @njit(cache=True)
@@ -56,6 +56,17 @@ def _add_rows(cur, wt, w_lo, n_out, act, a_lo, n_rows):
 
 
 @njit(cache=True, inline="always")
+def _add_dense(cur, wint, w_lo, n_in, n_out, spk, s_lo):
+    """cur[:n_out] = W @ spike flags spk[s_lo : s_lo + n_in], in int32 (exact, so equal to the row sums)."""
+    for j in range(n_out):
+        row = w_lo + j * n_in
+        acc = np.int32(0)
+        for i in range(n_in):
+            acc += spk[s_lo + i] * wint[row + i]
+        cur[j] = np.float32(acc)
+
+
+@njit(cache=True, inline="always")
 def _add_input(cur, wt, w_lo, n_out, x, analog):
     """cur[:n_out] += the weight rows of the nonzero inputs x (times x for analog input); returns their count."""
     n_active = uint64(0)
@@ -74,8 +85,9 @@ def _add_input(cur, wt, w_lo, n_out, x, analog):
 
 
 @njit(cache=True, inline="always")
-def _step_snntorch(v, cur, thr, beta, lo, n, reset, reset_delay, spk):
-    """One tick of snnTorch's Leaky on neurons lo..lo+n (same operations as the NumPy engine)."""
+def _step_snntorch(v, cur, thr, beta, lo, n, reset, reset_delay, spk, s_lo):
+    """One tick of snnTorch's Leaky on neurons lo..lo+n (same operations as the NumPy engine); spike
+    flags into spk[s_lo:]."""
     one = np.float32(1.0)
     zero = np.float32(0.0)
     if reset == 0:
@@ -89,7 +101,7 @@ def _step_snntorch(v, cur, thr, beta, lo, n, reset, reset_delay, spk):
             if not reset_delay:
                 u = u - ((one if s else zero) - r) * th
             v[g] = u
-            spk[j] = s
+            spk[s_lo + j] = s
     elif reset == 1:
         for j in range(n):
             g = lo + j
@@ -101,18 +113,19 @@ def _step_snntorch(v, cur, thr, beta, lo, n, reset, reset_delay, spk):
             if not reset_delay:
                 u = u - ((one if s else zero) - r) * u
             v[g] = u
-            spk[j] = s
+            spk[s_lo + j] = s
     else:
         for j in range(n):
             g = lo + j
             u = beta[g] * v[g] + cur[j]
             v[g] = u
-            spk[j] = u > thr[g]
+            spk[s_lo + j] = u > thr[g]
 
 
 @njit(cache=True, inline="always")
-def _step_spinnaker2(v, cur, thr, beta, lo, n, reset, spk):
-    """One tick of lif_no_delay on neurons lo..lo+n: decay, integrate, strict threshold, immediate reset."""
+def _step_spinnaker2(v, cur, thr, beta, lo, n, reset, spk, s_lo):
+    """One tick of lif_no_delay on neurons lo..lo+n: decay, integrate, strict threshold, immediate reset;
+    spike flags into spk[s_lo:]."""
     zero = np.float32(0.0)
     for j in range(n):
         g = lo + j
@@ -124,7 +137,7 @@ def _step_spinnaker2(v, cur, thr, beta, lo, n, reset, spk):
         elif reset == 1:
             u = zero if s else u
         v[g] = u
-        spk[j] = s
+        spk[s_lo + j] = s
 
 
 @njit(cache=True)
@@ -136,8 +149,8 @@ def _max_layer_width(layer_cfg):
 
 
 @njit(cache=True)
-def _simulate_sample(b, rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, out, counts, spk_rec,
-                     trace, v, cur, spk, act, nact):
+def _simulate_sample(b, rasters, wt, wint, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, out, counts,
+                     spk_rec, trace, v, cur, spk, act, nact):
     """Simulate sample b from rest; v, cur, spk, act, nact are scratch arrays (see run_batch)."""
     mode = run_cfg[CFG_MODE]
     reset_delay = run_cfg[CFG_RESET_DELAY] != 0
@@ -162,6 +175,8 @@ def _simulate_sample(b, rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, 
         v[g] = zero
     for k in range(L):
         nact[k] = 0
+    for g in range(uint64(spk.shape[0])):
+        spk[g] = 0
     for c in range(uint64(counts.shape[1])):
         counts[b, c] = 0
     for t in range(T):
@@ -188,7 +203,10 @@ def _simulate_sample(b, rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, 
                     n_active = uint64(0)
             else:
                 n_active = nact[k]
-                _add_rows(cur, wt, w_lo, n_out, act, k * maxn, n_active)
+                if layer_cfg[k, LAYER_DENSE] != 0:  # narrow layer: one int32 dot product per neuron
+                    _add_dense(cur, wint, w_lo, layer_cfg[k, LAYER_N_IN], n_out, spk, k * maxn)
+                else:
+                    _add_rows(cur, wt, w_lo, n_out, act, k * maxn, n_active)
             events += n_active * n_out
             lo = n_off[k]
             if layer_cfg[k, LAYER_HAS_BIAS] != 0:
@@ -198,15 +216,15 @@ def _simulate_sample(b, rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, 
                 for j in range(n_out):
                     v[lo + j] = beta[lo + j] * v[lo + j] + cur[j]
                 continue
-            if mode == 0:
-                _step_snntorch(v, cur, thr, beta, lo, n_out, layer_cfg[k, LAYER_RESET], reset_delay, spk)
-            else:
-                _step_spinnaker2(v, cur, thr, beta, lo, n_out, layer_cfg[k, LAYER_RESET], spk)
             a_lo = (k + one_u) * maxn
+            if mode == 0:
+                _step_snntorch(v, cur, thr, beta, lo, n_out, layer_cfg[k, LAYER_RESET], reset_delay, spk, a_lo)
+            else:
+                _step_spinnaker2(v, cur, thr, beta, lo, n_out, layer_cfg[k, LAYER_RESET], spk, a_lo)
             n_spk = uint64(0)
             for j in range(n_out):  # compact the spike flags into the next layer's active list
                 act[a_lo + n_spk] = j
-                n_spk += one_u if spk[j] else uint64(0)
+                n_spk += one_u if spk[a_lo + j] != 0 else uint64(0)
             nact[k + one_u] = n_spk
             counts[b, uint64(3) + k] += n_spk
             if rec_spikes:
@@ -223,7 +241,7 @@ def _simulate_sample(b, rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, 
 
 
 @njit(cache=True)
-def run_batch(rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, out, counts, spk_rec, trace):
+def run_batch(rasters, wt, wint, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, out, counts, spk_rec, trace):
     """Simulate every raster of ``rasters`` (B, T_sim, n_in) in turn; fills out, counts and the records.
 
     Integer arrays are uint64. Returns an INPUT_* code; nothing is simulated unless it is INPUT_OK.
@@ -235,18 +253,18 @@ def run_batch(rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, o
     L = layer_cfg.shape[0]
     v = np.zeros(n_off[L], np.float32)
     cur = np.zeros(maxn, np.float32)
-    spk = np.zeros(maxn, np.bool_)
+    spk = np.zeros(L * maxn, np.int32)  # spk[k*maxn:] = spike flags feeding layer k
     act = np.zeros(L * maxn, np.uint64)  # act[k*maxn:] = active inputs of layer k
     nact = np.zeros(L, np.uint64)
     for b in range(uint64(rasters.shape[0])):
-        _simulate_sample(b, rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, out, counts, spk_rec,
-                         trace, v, cur, spk, act, nact)
+        _simulate_sample(b, rasters, wt, wint, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, out, counts,
+                         spk_rec, trace, v, cur, spk, act, nact)
     return INPUT_OK
 
 
 @njit(cache=True, parallel=True)
-def run_batch_parallel(rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, out, counts, spk_rec,
-                       trace, n_chunks):
+def run_batch_parallel(rasters, wt, wint, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, out, counts,
+                       spk_rec, trace, n_chunks):
     """As :func:`run_batch`, with the samples split into ``n_chunks`` contiguous chunks run on numba's
     threads (each sample is independent and computed by the same code, so results are identical)."""
     code = check_rasters(rasters, run_cfg[CFG_ANALOG] != 0)
@@ -259,12 +277,12 @@ def run_batch_parallel(rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, r
     for c in prange(n_chunks):
         v = np.zeros(n_off[L], np.float32)
         cur = np.zeros(maxn, np.float32)
-        spk = np.zeros(maxn, np.bool_)
+        spk = np.zeros(L * maxn, np.int32)  # spk[k*maxn:] = spike flags feeding layer k
         act = np.zeros(L * maxn, np.uint64)
         nact = np.zeros(L, np.uint64)
         for b in range(uint64(c * B // n_chunks), uint64((c + 1) * B // n_chunks)):
-            _simulate_sample(b, rasters, wt, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, out, counts,
-                             spk_rec, trace, v, cur, spk, act, nact)
+            _simulate_sample(b, rasters, wt, wint, w_off, nparams, n_off, layer_cfg, rec_off, run_cfg, out,
+                             counts, spk_rec, trace, v, cur, spk, act, nact)
     return INPUT_OK
 
 

@@ -53,6 +53,10 @@ MAX_NEURONS_PER_LAYER = 4096
 PARALLEL_MIN_BATCH = 64
 """Batches at least this large run through the threaded batch kernel (on ``batch_threads`` threads)."""
 
+DENSE_MAX_OUTPUTS = 8
+"""numba engine: a spike-fed layer this narrow (the readout) sums its input as one int32 dot product
+per neuron instead of adding one weight row per spike (same exact integer sums, fewer loop starts)."""
+
 RESET_CODES = {"subtract": 0, "zero": 1, "none": 2}
 MODE_CODES = {"snntorch": 0, "spinnaker2": 1}
 
@@ -321,7 +325,9 @@ class NumbaEngine:
         self.nparams = np.ascontiguousarray(np.stack([np.concatenate(plan.thresholds), np.concatenate(plan.betas),
                                                       np.concatenate(plan.biases)]), dtype=np.float32)
         self.n_off = np.concatenate([[0], np.cumsum(sizes[1:])]).astype(np.uint64)
-        self.layer_cfg = np.array([[sizes[k], sizes[k + 1], plan.resets[k], int(plan.has_bias[k])]
+        self.wint = np.ascontiguousarray(np.concatenate([w.ravel() for w in plan.weights]), dtype=np.int32)
+        self.layer_cfg = np.array([[sizes[k], sizes[k + 1], plan.resets[k], int(plan.has_bias[k]),
+                                    int(k > 0 and sizes[k + 1] <= DENSE_MAX_OUTPUTS)]
                                    for k in range(L)], dtype=np.uint64)
         self.rec_off = np.concatenate([[0], np.cumsum(sizes[:-1])]).astype(np.uint64)
         self.n_rec = int(self.rec_off[-1])
@@ -343,7 +349,7 @@ class NumbaEngine:
         counts = np.empty((B, plan.n_counts), np.uint64)
         spk = np.zeros((B, plan.ticks, self.n_rec), np.uint8) if rs else self.no_spikes
         trace = np.empty((B, plan.ticks, plan.sizes[-1]), np.float32) if rt else self.no_trace
-        args = (rasters, self.wt, self.w_off, self.nparams, self.n_off, self.layer_cfg, self.rec_off,
+        args = (rasters, self.wt, self.wint, self.w_off, self.nparams, self.n_off, self.layer_cfg, self.rec_off,
                 self.run_cfg[rs, rt], out, counts, spk, trace)
         if B >= PARALLEL_MIN_BATCH:
             previous = self.numba.get_num_threads()
