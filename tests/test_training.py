@@ -219,3 +219,15 @@ def test_cli_unwritable_output_exits_2(tmp_path):
         locked.chmod(stat.S_IRWXU)
     r = _invoke(["--env", "CartPole-v0", "-o", str(tmp_path / "missing" / "m.pt"), "--quiet"])
     assert r.exit_code == 2 and "does not exist" in r.output
+
+
+@pytest.mark.slow
+def test_cli_seeds_run_in_parallel_processes(tmp_path):
+    out = tmp_path / "m.pt"
+    r = _invoke(["--env", "CartPole-v0", "-o", str(out), "--seeds", "0,1", "--arch", "8,8,2", "--T", "2",
+                 "--max-steps", "60", "--batch", "8", "--eval-episodes", "1", "--json"])
+    assert r.exit_code == 0, r.output
+    summaries = json.loads(r.output[r.output.index("["):])
+    assert [s["seed"] for s in summaries] == [0, 1]
+    a, b = (torch.load(tmp_path / f"m-s{s}.pt", weights_only=True) for s in (0, 1))
+    assert not torch.equal(a["state_dict"]["fcs.0.weight"], b["state_dict"]["fcs.0.weight"])
