@@ -482,6 +482,11 @@ class EmulatorBackend(Backend):
 
     # ---------------------------------------------------------------- inference
     def infer(self, spikes: InputLike, *, record: Collection[str] = ()) -> InferResult:
+        """One inference on spike lists or a (T_sim, n_inputs) raster; input is checked before anything runs.
+
+        ``latency_s`` times the simulation only; ``energy`` holds the two modelled SpiNNaker2 figures
+        (chip time = ticks simulated x tick_s) and the unavailable host figure.
+        """
         rec = check_record(record) if record else frozenset()
         raster = self._raster(spikes)
         plan = self.plan
@@ -498,6 +503,11 @@ class EmulatorBackend(Backend):
             output_trace=raw.output_trace[0] if raw.output_trace is not None else None)
 
     def infer_batch(self, rasters: np.ndarray, *, record: Collection[str] = ()) -> BatchInferResult:
+        """B independent inferences on rasters (B, T_sim, n_inputs), equal to B ``infer`` calls.
+
+        ``energy`` covers the whole batch: its summed counts over a chip time of B x ticks x tick_s
+        (the inferences one after another on one chip).
+        """
         rec = check_record(record) if record else frozenset()
         plan = self._plan()
         arr = np.asarray(rasters)
