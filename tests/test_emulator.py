@@ -218,6 +218,20 @@ def test_op_counts_follow_recorded_spikes(engine, mode):
 
 
 @pytest.mark.parametrize("engine", ENGINES)
+def test_batch_energy_covers_the_whole_batch(engine):
+    model = random_model(timing_mode="spinnaker2", generator="poisson", seed=3)
+    rasters = (np.random.default_rng(4).random((6, 10, 8)) < 0.5).astype(np.float32)
+    res = emulator(model, engine).infer_batch(rasters)
+    events = sum(c.synaptic_events for c in res.counts)
+    updates = sum(c.neuron_updates for c in res.counts)
+    assert updates == 6 * (16 + 16 + 2) * 13
+    expected = spinnaker2_model_energy(events, updates, 6 * 13 * 1e-3)
+    assert len(res.energy) == 3
+    assert [e.value for e in res.energy[:2]] == pytest.approx([e.value for e in expected])
+    assert res.energy[2].kind == "unavailable" and res.energy[2].value is None
+
+
+@pytest.mark.parametrize("engine", ENGINES)
 def test_analog_input_counts_dense_macs(engine):
     model = random_model(generator="current", seed=8)
     raster = np.zeros((10, 8), np.float32)
