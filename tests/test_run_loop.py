@@ -222,3 +222,22 @@ def test_a_known_good_controller_balances_and_its_inverse_falls():
     bad = run_model(hand_wired_cartpole(sign=-1), "emulator", episodes=3, seed=0)
     assert [e.reward for e in good.episodes] == [200.0, 200.0, 200.0]
     assert bad.summary.max_reward < 30
+
+
+def test_energy_tally_merges_like_one_tally_and_keeps_the_weakest_kind():
+    from dsqn_sdk.runner.report import EnergyTally
+    measured = EnergyEstimate(value=1.0, kind="measured", method="m", source="meter")
+    modelled = EnergyEstimate(value=3.0, kind="modelled", method="m", source="meter")
+    a, b, whole = EnergyTally(), EnergyTally(), EnergyTally()
+    for est, part in ((measured, a), (measured, a), (modelled, b)):
+        part.add([est])
+        whole.add([est])
+    a.merge(b)
+    assert a.figures("x") == whole.figures("x")
+    means, totals = whole.figures("x")
+    assert means[0].kind == "modelled" and means[0].value == pytest.approx(5.0 / 3)
+    assert totals[0].value == pytest.approx(5.0)
+    missing = EnergyTally()
+    missing.add([measured])
+    missing.add([])
+    assert missing.figures("x")[0][0].value is None

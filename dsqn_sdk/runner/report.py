@@ -152,40 +152,64 @@ def _weakest_kind(kinds: Sequence[str]) -> str:
     return max(kinds, key=lambda k: _KIND_RANK[k])
 
 
-def aggregate_energy(per_step: Sequence[Sequence[EnergyEstimate]], backend: str) -> tuple[
-        list[EnergyEstimate], list[EnergyEstimate]]:
-    """(per-inference means, totals) for each energy method, from one estimate list per inference.
+class EnergyTally:
+    """Running per-method energy sums over inferences (one :meth:`add` per inference).
 
-    A method missing a value at any step is reported as unavailable, with the reason; if the
-    backend reports no estimate at all, one unavailable figure says so.
+    A method that lacks a value at any inference, or is missing from one, comes out unavailable with
+    the reason; if the backend reports no estimate at all, one unavailable figure says so. The kind
+    of a method is the weakest seen (unavailable > modelled > measured).
     """
-    methods: dict[str, list[EnergyEstimate]] = {}
-    for estimates in per_step:
-        for est in estimates:
-            methods.setdefault(est.method, []).append(est)
-    n = len(per_step)
-    if not methods:
-        reason = f"backend '{backend}' reports no energy estimate"
-        none = EnergyEstimate.unavailable("none", reason)
-        return [none], [none]
-    means, totals = [], []
-    for method, ests in methods.items():
-        first = ests[0]
-        values = [e.value for e in ests]
-        if len(ests) != n or any(v is None for v in values):
-            reason = next((e.source for e in ests if e.value is None),
-                          "not reported for every inference")
-            un = EnergyEstimate.unavailable(method, reason)
-            means.append(un)
-            totals.append(un)
-            continue
-        kind = _weakest_kind([e.kind for e in ests])
-        total = float(np.sum(values))
-        common = dict(unit=first.unit, kind=kind, method=method, source=first.source,
-                      uncertainty=first.uncertainty)
-        means.append(EnergyEstimate(value=total / n if n else 0.0, **common))
-        totals.append(EnergyEstimate(value=total, **common))
-    return means, totals
+
+    def __init__(self) -> None:
+        self.inferences = 0
+        self._methods: dict[str, list] = {}   # method -> [first estimate, total, count, reason, kind]
+
+    def add(self, estimates: Sequence[EnergyEstimate]) -> None:
+        self.inferences += 1
+        for e in estimates:
+            acc = self._methods.get(e.method)
+            if acc is None:
+                acc = self._methods[e.method] = [e, 0.0, 0, None, e.kind]
+            if e.value is None:
+                acc[3] = acc[3] or e.source
+            else:
+                acc[1] += e.value
+            acc[2] += 1
+            if _KIND_RANK[e.kind] > _KIND_RANK[acc[4]]:
+                acc[4] = e.kind
+
+    def merge(self, other: "EnergyTally") -> None:
+        """Add ``other``'s inferences to this tally."""
+        self.inferences += other.inferences
+        for method, (first, total, count, reason, kind) in other._methods.items():
+            acc = self._methods.get(method)
+            if acc is None:
+                self._methods[method] = [first, total, count, reason, kind]
+                continue
+            acc[1] += total
+            acc[2] += count
+            acc[3] = acc[3] or reason
+            if _KIND_RANK[kind] > _KIND_RANK[acc[4]]:
+                acc[4] = kind
+
+    def figures(self, backend: str) -> tuple[list[EnergyEstimate], list[EnergyEstimate]]:
+        """(per-inference means, totals), one figure per method in the backend's order."""
+        if not self._methods:
+            none = EnergyEstimate.unavailable("none", f"backend '{backend}' reports no energy estimate")
+            return [none], [none]
+        means, totals = [], []
+        n = self.inferences
+        for method, (first, total, count, reason, kind) in self._methods.items():
+            if count != n or reason is not None or kind == "unavailable":
+                un = EnergyEstimate.unavailable(method, reason or "not reported for every inference")
+                means.append(un)
+                totals.append(un)
+                continue
+            common = dict(unit=first.unit, kind=kind, method=method, source=first.source,
+                          uncertainty=first.uncertainty)
+            means.append(EnergyEstimate(value=total / n if n else 0.0, **common))
+            totals.append(EnergyEstimate(value=total, **common))
+        return means, totals
 
 
 def deadline_stats(control_interval_s: float, inference_times: Sequence[float],
@@ -202,12 +226,12 @@ def deadline_stats(control_interval_s: float, inference_times: Sequence[float],
 
 
 def summarise(episodes: Sequence[EpisodeReport], *, latencies: Sequence[float],
-              energy_per_step: Sequence[Sequence[EnergyEstimate]], spikes: Sequence[Sequence[int]],
+              energy: EnergyTally, spikes: Sequence[Sequence[int]],
               deadline: DeadlineStats | None, backend: str, wall_time_s: float) -> Summary:
     """The summary over every episode (latency and energy over every inference of the run)."""
     rewards = np.asarray([e.reward for e in episodes], dtype=np.float64)
     total_steps = int(sum(e.steps for e in episodes))
-    per_inf, totals = aggregate_energy(energy_per_step, backend)
+    per_inf, totals = energy.figures(backend)
     primary, primary_total = per_inf[0], totals[0]
     if primary_total.value is not None and episodes:
         per_episode = primary_total.model_copy(update={"value": primary_total.value / len(episodes)})

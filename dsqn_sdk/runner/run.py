@@ -39,7 +39,7 @@ from .report import (
     EpisodeReport,
     ModelInfo,
     RunReport,
-    aggregate_energy,
+    EnergyTally,
     deadline_stats,
     latency_stats,
     spike_stats,
@@ -83,14 +83,14 @@ class _EpisodeLog:
     reward: float = 0.0
     steps: int = 0
     latencies: list[float] = field(default_factory=list)
-    energies: list[list[EnergyEstimate]] = field(default_factory=list)
+    energy: EnergyTally = field(default_factory=EnergyTally)
     spikes: list[list[int]] = field(default_factory=list)
     inference_times: list[float] = field(default_factory=list)
     delays: list[float] = field(default_factory=list)
     trace: EpisodeTrace | None = None
 
     def report(self, backend: str, control_interval_s: float | None) -> EpisodeReport:
-        per_inf, per_episode = aggregate_energy(self.energies, backend)
+        per_inf, per_episode = self.energy.figures(backend)
         deadline = (deadline_stats(control_interval_s, self.inference_times, self.delays)
                     if control_interval_s is not None else None)
         return EpisodeReport(index=self.index, env_seed=self.env_seed, reward=self.reward, steps=self.steps,
@@ -199,9 +199,12 @@ def run_model(
 
     logs.sort(key=lambda log: log.index)
     reports = [log.report(be.name, control_interval) for log in logs]
+    run_energy = EnergyTally()
+    for log in logs:
+        run_energy.merge(log.energy)
     summary = summarise(
         reports, latencies=[x for log in logs for x in log.latencies],
-        energy_per_step=[e for log in logs for e in log.energies], spikes=[s for log in logs for s in log.spikes],
+        energy=run_energy, spikes=[s for log in logs for s in log.spikes],
         # per control step (one batch is one step of K envs)
         deadline=deadline_stats(control_interval, pacer.inference_times, pacer.delays) if pacer else None,
         backend=be.name, wall_time_s=wall)
@@ -276,7 +279,7 @@ class _Loop:
                     log.reward += float(reward)
                     log.steps += 1
                     log.latencies.append(result.latency_s)
-                    log.energies.append(result.energy)
+                    log.energy.add(result.energy)
                     log.spikes.append(result.counts.spikes_per_layer)
                     if log.trace is not None:
                         log.trace.add_reward(reward)
@@ -324,7 +327,7 @@ class _Loop:
                     log.reward += float(rewards[j])
                     log.steps += 1
                     log.latencies.append(latency)
-                    log.energies.append(energy)
+                    log.energy.add(energy)
                     log.spikes.append(result.counts[b].spikes_per_layer)
                     if self.pacer:
                         log.inference_times.append(self.pacer.inference_times[-1])
