@@ -139,9 +139,10 @@ def test_spinnaker2_mode_by_hand(engine, reset):
     np.testing.assert_array_equal(res.spikes[0][:, 0], [1, 1, 1, 0, 0])
     np.testing.assert_array_equal(res.spikes[1][:, 0], [0, 0, 0, 1, 0])
     np.testing.assert_array_equal(res.output_trace[:, 0], [0, 0, 0, 0, 2])
-    # hidden membrane after the reset decides whether a second spike comes: a 4th input tick would
-    # arrive at tick 4 and give 0.125 + 3 (subtract) or 0 + 3 (zero), both below 5, so still one spike
     assert res.counts.spikes_per_layer == [3, 1]
+    # events: 3 input spikes x 1 target (arriving at ticks 1-3) + 1 hidden spike x 1 target (at tick 4)
+    assert res.counts.synaptic_events == 4
+    assert res.counts.neuron_updates == 2 * 5
 
 
 @pytest.mark.parametrize("engine", ENGINES)
