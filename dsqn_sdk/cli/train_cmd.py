@@ -26,6 +26,17 @@ def _ints(text: str | None) -> list[int] | None:
         raise click.BadParameter(f"expected comma-separated integers, got {text!r}") from None
 
 
+def _terminate_like_ctrl_c() -> dict:
+    """SIGTERM (and SIGINT, which background jobs inherit as ignored) end a run like Ctrl-C:
+    the last checkpoint is written before exit. Returns the previous handlers."""
+    import signal
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    return {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGINT)}
+
+
 def _fail(msg: str, code: int = 2) -> None:
     click.echo(f"error: {msg}", err=True)
     sys.exit(code)
@@ -120,6 +131,7 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
         from ..training.loop import RESUME_OVERRIDABLE
         cfg = TrainConfig(env_id=env_id, **{k: v for k, v in given.items() if k in RESUME_OVERRIDABLE})
     torch.set_num_threads(1)
+    previous_handlers = _terminate_like_ctrl_c()
     try:
         if seed_list:
             summaries = train_seeds(cfg, seed_list, output, safetensors=safetensors, jobs=jobs)
@@ -130,6 +142,10 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
     except KeyboardInterrupt:
         click.echo("interrupted: the last checkpoint is intact (resume with --resume <stem>.last.pt)", err=True)
         sys.exit(130)
+    finally:
+        import signal
+        for sig, old in previous_handlers.items():
+            signal.signal(sig, old)
     for s in summaries:
         s.pop("loss_history", None)
         if final_eval > 0:
