@@ -146,6 +146,21 @@ def test_spinnaker2_mode_by_hand(engine, reset):
 
 
 @pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("reset,spike_ticks,trace", [
+    # integrator (beta 1), w = 3, theta = 4.5; input ticks 0-5 arrive at 1-6
+    ("subtract", [2, 4, 5], [0, 0, 0, 2, 2, 4, 6, 6]),  # v: 3, 6->1.5, 4.5, 7.5->3, 6->1.5, 4.5
+    ("zero", [2, 4, 6], [0, 0, 0, 2, 2, 4, 4, 6]),      # v: 3, 6->0, 3, 6->0, 3, 6->0
+])
+def test_spinnaker2_reset_kinds_by_hand(engine, reset, spike_ticks, trace):
+    model = build_model([np.array([[3]], np.int8), np.array([[2]], np.int8)], [4.5], env_id="CartPole-v0",
+                        feature_scale=[1.0], T_sim=6, betas=[1.0, 1.0], resets=[reset, "none"],
+                        timing_mode="spinnaker2", generator="poisson")
+    res = emulator(model, engine).infer({0: [0, 1, 2, 3, 4, 5]}, record=("spikes", "output_trace"))
+    assert np.flatnonzero(res.spikes[1][:, 0]).tolist() == spike_ticks
+    np.testing.assert_array_equal(res.output_trace[:, 0], trace)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
 def test_spinnaker2_mode_adds_one_tick_per_hop(engine):
     sizes = (2, 4, 4, 4, 2)
     strong = [np.full((b, a), 100, np.int8) for a, b in zip(sizes[:-1], sizes[1:])]
