@@ -48,7 +48,7 @@ from dsqn_sdk.format.model import QSNNModel
 from dsqn_sdk.spikes import InputLike, SpikeInputError, spike_lists_to_raster
 
 MAX_NEURONS_PER_LAYER = 4096
-"""Per-layer limit: keeps every integer weight sum (<= 127 x 4096 < 2**24) exact in float32."""
+"""Per-layer limit: keeps every integer weight sum (|sum| <= 128 x 4096 < 2**24) exact in float32."""
 
 PARALLEL_MIN_BATCH = 64
 """Batches at least this large run through the threaded batch kernel (on ``batch_threads`` threads)."""
