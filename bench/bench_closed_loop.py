@@ -60,7 +60,9 @@ def main() -> None:
     args = ap.parse_args()
 
     model, label = args.model, args.model
-    if args.model == "cartpole" and not shipped_model_path("cartpole").exists():
+    if args.model == "cartpole" and shipped_model_path("cartpole").exists():
+        label = f"shipped cartpole.qsnn ({shipped_model_path('cartpole')})"
+    elif args.model == "cartpole":
         model, label = stand_in_model(), "hand-wired 8-64-64-2 stand-in (shipped cartpole.qsnn not built yet)"
     run_model(model, "emulator", episodes=2, num_envs=2, seed=args.seed)   # JIT warm-up
     best = {1: 0.0, args.num_envs: 0.0}
