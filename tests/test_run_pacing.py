@@ -60,3 +60,15 @@ def test_wait_before_start_and_bad_interval_are_errors():
         RealtimePacer(0.0)
     with pytest.raises(RuntimeError):
         RealtimePacer(0.01).wait()
+
+
+def test_step_starts_are_recorded_for_the_achieved_period():
+    c = FakeClock()
+    pacer = RealtimePacer(0.010, clock=c.clock, sleep=c.sleep)
+    for _ in range(3):
+        pacer.start()
+        c.work(0.002)
+        pacer.wait()
+        c.work(0.001)   # env.step after the wait
+    stats = deadline_stats(0.010, pacer.inference_times, pacer.delays, pacer.starts)
+    assert stats.median_period_s == pytest.approx(0.011, abs=1e-4)

@@ -77,7 +77,8 @@ def format_report(report) -> str:
         d = s.deadline
         lines.append(f"real-time: T_ctrl {_si(d.control_interval_s, 's')}, {d.missed}/{d.steps} steps missed the "
                      f"deadline (max overrun {_si(d.max_overrun_s, 's')}, mean overrun {_si(d.mean_overrun_s, 's')}),"
-                     f" mean delay {_si(d.mean_delay_s, 's')}")
+                     f" mean delay {_si(d.mean_delay_s, 's')}"
+                     + (f", median control period {_si(d.median_period_s, 's')}" if d.median_period_s else ""))
     lines.append(f"throughput: {s.total_steps} env steps in {s.wall_time_s:.2f} s "
                  f"({s.env_steps_per_s:,.0f} steps/s)")
     if report.record:

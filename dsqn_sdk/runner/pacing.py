@@ -27,10 +27,13 @@ class RealtimePacer:
         self._t0: float | None = None
         self.inference_times: list[float] = []
         self.delays: list[float] = []
+        self.starts: list[float] = []
+        """clock reading at the start of every step (the achieved control period is their spacing)"""
 
     def start(self) -> None:
         """Mark the moment the step's observation is in hand."""
         self._t0 = self._clock()
+        self.starts.append(self._t0)
 
     def wait(self) -> float:
         """Record T_inf since :meth:`start`, wait T_delay = max(0, T_ctrl - T_inf); return T_delay."""

@@ -54,6 +54,9 @@ class DeadlineStats(_Report):
     """mean T_inf - T_ctrl over the missed steps (0 when none missed)"""
     mean_delay_s: float
     """mean artificial delay T_delay = max(0, T_ctrl - T_inf) actually waited"""
+    median_period_s: float | None = None
+    """median spacing of consecutive step starts: T_ctrl plus the env step and bookkeeping after the
+    wait (summary only)"""
 
 
 class EpisodeReport(_Report):
@@ -213,7 +216,7 @@ class EnergyTally:
 
 
 def deadline_stats(control_interval_s: float, inference_times: Sequence[float],
-                   delays: Sequence[float]) -> DeadlineStats:
+                   delays: Sequence[float], starts: Sequence[float] | None = None) -> DeadlineStats:
     """Deadline figures from each step's measured T_inf and the delay waited after it."""
     t = np.asarray(inference_times, dtype=np.float64)
     over = t - control_interval_s
@@ -222,7 +225,8 @@ def deadline_stats(control_interval_s: float, inference_times: Sequence[float],
         control_interval_s=control_interval_s, steps=int(t.size), missed=int(missed.size),
         max_overrun_s=float(missed.max()) if missed.size else 0.0,
         mean_overrun_s=float(missed.mean()) if missed.size else 0.0,
-        mean_delay_s=float(np.mean(delays)) if len(delays) else 0.0)
+        mean_delay_s=float(np.mean(delays)) if len(delays) else 0.0,
+        median_period_s=float(np.median(np.diff(starts))) if starts is not None and len(starts) > 1 else None)
 
 
 def summarise(episodes: Sequence[EpisodeReport], *, latencies: Sequence[float],

@@ -206,7 +206,7 @@ def run_model(
         reports, latencies=[x for log in logs for x in log.latencies],
         energy=run_energy, spikes=[s for log in logs for s in log.spikes],
         # per control step (one batch is one step of K envs)
-        deadline=deadline_stats(control_interval, pacer.inference_times, pacer.delays) if pacer else None,
+        deadline=deadline_stats(control_interval, pacer.inference_times, pacer.delays, pacer.starts) if pacer else None,
         backend=be.name, wall_time_s=wall)
     info = ModelInfo(path=model_path, model_name=meta.root.model_name, content_sha256=meta.root.content_sha256,
                      env_id=file_env, T_sim=meta.timing.T_sim, tick_s=meta.timing.tick_s,
