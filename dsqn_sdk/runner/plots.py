@@ -1,8 +1,8 @@
 """PNG figures of a recorded run (matplotlib, Agg): the paper's two kinds of figure.
 
 * ``output_voltage.png``: readout membrane potential of every action neuron over the episode,
-  tick by tick, with the action chosen at each step marked at its decision tick, and the chosen
-  action as a step line below.
+  tick by tick (whole episode, and zoomed on its first steps), with the action chosen at each step
+  marked at its decision tick, and the chosen action as a step line below.
 * ``spike_activity.png``: one column per layer (input, hidden 1, hidden 2, ...): spike count per
   environment step over the episode (top) and the spike raster, neuron x time (bottom).
 """
@@ -18,6 +18,8 @@ from .traces import EpisodeTrace, RunTraces
 
 RASTER_MAX_STEPS = 50
 """the raster shows at most this many steps, so single spikes stay visible"""
+ZOOM_STEPS = 20
+"""the zoomed voltage panel shows this many steps"""
 
 
 def _pyplot():
@@ -35,7 +37,11 @@ def _save(fig, path: Path) -> Path:
 
 
 def plot_output_voltage(traces: RunTraces, episode: EpisodeTrace, path: Path) -> Path:
-    """Readout membrane over the episode with each step's chosen action marked."""
+    """Readout membrane over the episode with each step's chosen action marked.
+
+    Panels: the whole episode; the first :data:`ZOOM_STEPS` steps, where single ticks show; the
+    chosen action over the episode.
+    """
     plt = _pyplot()
     trace = np.asarray(episode.output_trace, dtype=np.float64)  # (steps, ticks, n_actions)
     steps, ticks, n_actions = trace.shape
@@ -44,24 +50,30 @@ def plot_output_voltage(traces: RunTraces, episode: EpisodeTrace, path: Path) ->
     flat = trace.reshape(steps * ticks, n_actions)
     labels = list(traces.attrs.get("action_labels") or range(n_actions))
     actions = np.asarray(episode.action)
-    fig, (ax, ax_act) = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True, height_ratios=[3, 1])
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for a in range(n_actions):
-        ax.plot(t, flat[:, a], lw=0.9, color=colours[a % len(colours)], label=f"output {a} ({labels[a]})")
     decision_t = (np.arange(steps) * ticks + ticks - 1) * tick_ms
     decision_v = trace[np.arange(steps), -1, actions]
-    for a in range(n_actions):
-        sel = actions == a
-        ax.scatter(decision_t[sel], decision_v[sel], s=14, marker="v", color=colours[a % len(colours)],
-                   edgecolor="black", linewidth=0.4, zorder=3)
-    ax.set_ylabel("readout membrane (integer-weight domain)")
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, (ax, ax_zoom, ax_act) = plt.subplots(3, 1, figsize=(10, 8), height_ratios=[3, 3, 1.2])
+    zoom = min(steps, ZOOM_STEPS)
+    for axis, end in ((ax, steps), (ax_zoom, zoom)):
+        for a in range(n_actions):
+            axis.plot(t[:end * ticks], flat[:end * ticks, a], lw=0.9 if axis is ax_zoom else 0.6,
+                      color=colours[a % len(colours)], label=f"output {a} ({labels[a]})")
+        for a in range(n_actions):
+            sel = actions[:end] == a
+            axis.scatter(decision_t[:end][sel], decision_v[:end][sel], s=16 if axis is ax_zoom else 8, marker="v",
+                         color=colours[a % len(colours)], edgecolor="black", linewidth=0.4, zorder=3)
+        axis.set_ylabel("readout membrane")
+        axis.grid(alpha=0.3)
     ax.set_title(f"{traces.attrs.get('env_id', '')} episode {episode.index} (env seed {episode.env_seed}): "
-                 f"reward {episode.total_reward:g}, {steps} steps; markers = chosen action at decision tick")
+                 f"reward {episode.total_reward:g}, {steps} steps; triangles = chosen action at its decision tick")
     ax.legend(loc="upper right", fontsize=8)
-    ax.grid(alpha=0.3)
-    ax_act.step(decision_t, actions, where="post", color="black", lw=1.0)
+    ax_zoom.set_title(f"first {zoom} steps ({ticks} ticks each; integer-weight domain)", fontsize=9)
+    ax_zoom.set_xlabel("time (ms)")
+    ax_act.step(decision_t, actions, where="post", color="black", lw=0.8)
     ax_act.set_yticks(range(n_actions), [str(lbl) for lbl in labels], fontsize=8)
     ax_act.set_ylim(-0.5, n_actions - 0.5)
+    ax_act.set_xlim(ax.get_xlim())
     ax_act.set_ylabel("action")
     ax_act.set_xlabel("time (ms)")
     fig.tight_layout()
