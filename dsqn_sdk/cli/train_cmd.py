@@ -99,6 +99,8 @@ def _fail(msg: str, code: int = 2) -> None:
 @click.pass_context
 def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, feature_scale, resume, safetensors,
               as_json, quiet, final_eval, **opts) -> None:
+    from concurrent.futures.process import BrokenProcessPool
+
     import torch
 
     from ..training.checkpoints import check_writable
@@ -139,6 +141,8 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
             summaries = [train(cfg, output, resume=resume, safetensors=safetensors, progress=not quiet).summary]
     except TrainingInputError as exc:
         _fail(str(exc))
+    except BrokenProcessPool as exc:
+        _fail(f"a seed's training process died ({exc}); its <stem>-s<seed>.last.pt holds its last state", 1)
     except KeyboardInterrupt:
         click.echo("interrupted: the last checkpoint is intact (resume with --resume <stem>.last.pt)", err=True)
         sys.exit(130)
