@@ -32,7 +32,7 @@ from dsqn_sdk.format.build import build_model
 from dsqn_sdk.format.model import Metadata, QSNNModel, Quantization
 
 from .float_network import ConversionError, FloatLayer, FloatNetwork
-from .quantize import CONVERTER_NAME, converter_version, quantize_network
+from .quantize import CONVERTER_NAME, quantize_network
 
 SNNTORCH_DT = 1e-4
 """the dt snnTorch's NIR export and import assume (snntorch/export_nir.py, import_nir.py)"""
