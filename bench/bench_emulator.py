@@ -9,7 +9,9 @@ For each shape — CartPole [8,64,64,2] / T = 10 and Acrobot [12,256,256,3] / T 
   packaging included), after a warm-up;
 * the full step observation -> action: ``Encoder.raster`` (seeded poisson) + ``infer`` + ``decode_action``;
 * batched throughput: ``infer_batch`` of ``--batch`` rasters, best of 5, in inferences per second, on
-  one thread (the default) and with ``batch_threads`` = all of numba's threads;
+  one thread (the default) and with ``batch_threads`` = all of numba's threads; the one-thread figure
+  also per second of this process's CPU time (``time.process_time``), which shows what the wall-clock
+  figure loses to other jobs on a shared machine;
 * the NumPy engine (the fallback) batch-1 median, for scale;
 * snnTorch: an ``nn.Linear`` + ``snn.Leaky`` network with the same weights on the same spikes, batch 1,
   ``torch.no_grad``, one thread; its outputs are checked equal to the emulator's before timing;
@@ -209,8 +211,9 @@ def bench_shape(name: str, args) -> dict:
 
     batch = np.ascontiguousarray(np.resize(rasters, (args.batch,) + rasters.shape[1:]))
     backend.infer_batch(batch[:100])
-    best = min(_timed(lambda: backend.infer_batch(batch)) for _ in range(5))
-    res["batch_per_s"] = args.batch / best  # default: one thread
+    wall, cpu = zip(*(_timed_wall_cpu(lambda: backend.infer_batch(batch)) for _ in range(5)))
+    res["batch_per_s"] = args.batch / min(wall)  # default: one thread
+    res["batch_per_cpu_s"] = args.batch / min(cpu)
     res["batch_size"] = args.batch
     res["batch_threads"] = numba.config.NUMBA_NUM_THREADS
     threaded = EmulatorBackend(engine="numba", batch_threads=res["batch_threads"])
@@ -239,6 +242,13 @@ def _timed(fn) -> float:
     t0 = time.perf_counter()
     fn()
     return time.perf_counter() - t0
+
+
+def _timed_wall_cpu(fn) -> tuple[float, float]:
+    """Wall-clock and this process's CPU time of one call (they differ when other jobs take the cores)."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    fn()
+    return time.perf_counter() - w0, time.process_time() - c0
 
 
 def verdict(value: float, target: float | None, higher_is_better: bool) -> str:
@@ -272,6 +282,8 @@ def print_table(results: dict) -> None:
                   f"{verdict(r['speedup_vs_snntorch_spike_lists'], t['speedup'], True)} |")
         print(f"| {label} | batched infer_batch({r['batch_size']:,}), 1 thread (default) | "
               f"{r['batch_per_s']:,.0f} /s | | {verdict(r['batch_per_s'], t['batch_per_s'], True)} |")
+        print(f"| {label} | batched infer_batch({r['batch_size']:,}), 1 thread, per CPU-second of this process | "
+              f"{r['batch_per_cpu_s']:,.0f} /s | | (for scale on a shared machine) |")
         print(f"| {label} | batched infer_batch({r['batch_size']:,}), batch_threads={r['batch_threads']} | "
               f"{r['batch_all_threads_per_s']:,.0f} /s | | "
               f"{verdict(r['batch_all_threads_per_s'], t['batch_per_s'], True)} |")
