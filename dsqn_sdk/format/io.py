@@ -384,7 +384,7 @@ def content_sha256(model: QSNNModel) -> str:
     h = hashlib.sha256()
 
     def feed(name: str, arr: np.ndarray) -> None:
-        a = np.ascontiguousarray(arr)
+        a = np.ascontiguousarray(np.atleast_1d(arr))  # a scalar is hashed as shape [1] (spec)
         a = a.astype(a.dtype.newbyteorder("<"), copy=False)
         h.update(f"{name}|{a.dtype.str}|{list(a.shape)}|".encode())
         h.update(a.tobytes())

@@ -115,7 +115,7 @@ def scan_container(f: h5py.File) -> list[FormatIssue]:
     count = 0
     _check_attributes(f, "/", issues)
     stack: list[tuple[h5py.Group, str, int]] = [(f, "", 0)]
-    seen: set[tuple[int, int]] = set()
+    seen: set[tuple[int, int]] = {(h5py.h5o.get_info(f.id).fileno, h5py.h5o.get_info(f.id).addr)}
     while stack:
         group, gpath, depth = stack.pop()
         for name in group:
@@ -143,14 +143,14 @@ def scan_container(f: h5py.File) -> list[FormatIssue]:
                 issues.append(FormatIssue("QSNN-E006", path, "link cannot be resolved",
                                           "remove the dangling link"))
                 continue
-            key = (obj.id.fileno, obj.id.addr) if hasattr(obj.id, "addr") else None
             if isinstance(obj, h5py.Group):
-                if key is not None and key in seen:
+                info = h5py.h5o.get_info(obj.id)
+                key = (info.fileno, info.addr)
+                if key in seen:
                     issues.append(FormatIssue("QSNN-E006", path, "group reached twice (hard-link alias or cycle)",
                                               "store each group once"))
                     continue
-                if key is not None:
-                    seen.add(key)
+                seen.add(key)
                 if depth + 1 > MAX_DEPTH:
                     issues.append(FormatIssue("QSNN-E011", path, f"groups nested deeper than {MAX_DEPTH}",
                                               "flatten the group structure"))
