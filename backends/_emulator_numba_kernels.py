@@ -221,16 +221,26 @@ def _simulate_sample(b, rasters, wt, wint, w_off, nparams, n_off, layer_cfg, rec
                 _step_snntorch(v, cur, thr, beta, lo, n_out, layer_cfg[k, LAYER_RESET], reset_delay, spk, a_lo)
             else:
                 _step_spinnaker2(v, cur, thr, beta, lo, n_out, layer_cfg[k, LAYER_RESET], spk, a_lo)
-            n_spk = uint64(0)
-            for j in range(n_out):  # compact the spike flags into the next layer's active list
-                act[a_lo + n_spk] = j
-                n_spk += one_u if spk[a_lo + j] != 0 else uint64(0)
+            r_lo = rec_off[k + one_u]
+            if layer_cfg[k + one_u, LAYER_DENSE] != 0:  # the next layer reads the flags: just count them
+                n_flags = np.int32(0)
+                for j in range(n_out):
+                    n_flags += spk[a_lo + j]
+                n_spk = uint64(n_flags)
+                if rec_spikes:
+                    for j in range(n_out):
+                        if spk[a_lo + j] != 0:
+                            spk_rec[b, t, r_lo + j] = 1
+            else:
+                n_spk = uint64(0)
+                for j in range(n_out):  # compact the spike flags into the next layer's active list
+                    act[a_lo + n_spk] = j
+                    n_spk += one_u if spk[a_lo + j] != 0 else uint64(0)
+                if rec_spikes:
+                    for a in range(n_spk):
+                        spk_rec[b, t, r_lo + act[a_lo + a]] = 1
             nact[k + one_u] = n_spk
             counts[b, uint64(3) + k] += n_spk
-            if rec_spikes:
-                r_lo = rec_off[k + one_u]
-                for a in range(n_spk):
-                    spk_rec[b, t, r_lo + act[a_lo + a]] = 1
         if rec_trace:
             for j in range(n_act):
                 trace[b, t, j] = v[out_lo + j]
