@@ -231,3 +231,20 @@ def test_cli_seeds_run_in_parallel_processes(tmp_path):
     assert [s["seed"] for s in summaries] == [0, 1]
     a, b = (torch.load(tmp_path / f"m-s{s}.pt", weights_only=True) for s in (0, 1))
     assert not torch.equal(a["state_dict"]["fcs.0.weight"], b["state_dict"]["fcs.0.weight"])
+
+
+def test_cli_resume_checks(tmp_path):
+    first = train(_short_cfg(max_steps=None, max_episodes=5), tmp_path / "p.pt", progress=False)
+    r = _invoke(["--env", "Acrobot-v1", "-o", str(tmp_path / "p.pt"), "--resume", str(first.last), "--quiet"])
+    assert r.exit_code == 2 and "was trained on CartPole-v0" in r.output
+    r = _invoke(["--env", "CartPole-v0", "-o", str(tmp_path / "p.pt"), "--resume", str(first.last),
+                 "--seeds", "0,1", "--quiet"])
+    assert r.exit_code == 2 and "cannot be combined" in r.output
+    r = _invoke(["--env", "CartPole-v0", "-o", str(tmp_path / "q.pt"), "--resume", str(tmp_path / "p.pt"),
+                 "--quiet"])
+    assert r.exit_code == 2 and "no training state" in r.output
+    r = _invoke(["--env", "CartPole-v0", "-o", str(tmp_path / "p.pt"), "--resume", str(first.last),
+                 "--max-episodes", "7", "--json", "--quiet"])
+    assert r.exit_code == 0, r.output
+    s = json.loads(r.output[r.output.index("{"):])
+    assert s["episodes"] == 7 and s["steps"] > first.summary["steps"]

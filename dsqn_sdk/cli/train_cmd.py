@@ -116,6 +116,8 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
     except Exception as exc:
         _fail(f"invalid option: {exc}")
     seed_list = _ints(seeds)
+    if seed_list and resume is not None:
+        _fail("--resume continues one run; it cannot be combined with --seeds")
     outputs = [seed_output(output, s) for s in seed_list] if seed_list else [output]
     try:
         if resume is None:

@@ -199,6 +199,9 @@ def train(cfg: TrainConfig, output: str | Path, *, resume: str | Path | None = N
             from .presets import TrainingInputError
             raise TrainingInputError(f"{resume} holds no training state (use the run's .last.pt file)")
         stored = TrainConfig.model_validate(resume_payload["resume"]["train_config"])
+        if stored.env_id != cfg.env_id:
+            from .presets import TrainingInputError
+            raise TrainingInputError(f"{resume} was trained on {stored.env_id}, not {cfg.env_id}")
         overrides = {k: getattr(cfg, k) for k in RESUME_OVERRIDABLE if k in cfg.model_fields_set}
         cfg = stored.model_copy(update=overrides)
     env = make_env(cfg.env_id)
