@@ -384,3 +384,16 @@ def test_written_file_gets_normal_permissions(tmp_path):
     umask = os.umask(0)
     os.umask(umask)
     assert path.stat().st_mode & 0o777 == 0o666 & ~umask
+
+
+def test_non_utf8_string_attribute_is_a_wrong_type(valid_file):
+    _edit(valid_file, lambda f: f["task"].attrs.__setitem__("env_id", np.bytes_(b"\xff\xfeCartPole")))
+    codes, err = _codes(valid_file)
+    assert codes == ["QSNN-E013"] and err.path == "/task@env_id"
+
+
+@pytest.mark.parametrize("bad", ["a\0b.qsnn", "x" * 5000])
+def test_unusable_path_strings_are_E001(bad):
+    with pytest.raises(QSNNFormatError) as info:
+        read_qsnn(bad)
+    assert info.value.code == "QSNN-E001"

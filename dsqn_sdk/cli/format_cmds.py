@@ -45,17 +45,18 @@ def _render(path: str, s: dict[str, Any]) -> str:
     lines.append(f"quantization max|w| {q['max_mode']}, rounding {q['rounding']}, clip {q['clip']}")
     lines.append(f"layers       {' -> '.join(str(n) for n in s['layer_sizes'])}")
     header = ("  #  op     shape (out,in)  spk reset     lambda   scale     theta_int         theta_float  "
-              "beta          bias       w[min,max]  zero%  clip%  rec.clip%")
+              "beta          bias       w[min,max]  zero%  at-clip% rec.clip%")
     lines.append(header)
     for lay in s["layers"]:
         w = lay["weights"]
         lines.append(
             f"  {lay['index']:<2} {lay['op']:<6} {str(tuple(lay['weight_shape'])):<15} "
             f"{'yes' if lay['spiking'] else 'no':<3} {lay['reset']:<9} {lay['lambda']:<8.4g} {lay['scale']:<9.4g} "
-            f"{_fmt_range(lay['threshold_integer']):<17} {_fmt_range(lay['threshold_float']):<12} "
+            f"{_fmt_range(lay['threshold_integer']) if lay['spiking'] else 'unused':<17} "
+            f"{_fmt_range(lay['threshold_float']) if lay['spiking'] else 'unused':<12} "
             f"{_fmt_range(lay['beta']):<13} {_fmt_range(lay['bias_integer']):<10} "
             f"{'[' + str(w['min']) + ',' + str(w['max']) + ']':<11}"
-            f" {100 * w['zero_fraction']:5.1f}  {100 * w['at_clip_fraction']:5.1f}  "
+            f" {100 * w['zero_fraction']:5.1f}  {100 * w['at_clip_fraction']:6.1f}   "
             f"{100 * w['recorded_clipped_fraction']:5.1f}")
     p = s["provenance"]
     lines.append(f"provenance   source {p['source_file'] or '-'} (sha256 {p['source_sha256'] or '-'}), "

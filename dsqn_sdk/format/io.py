@@ -60,7 +60,10 @@ INTERNAL_ERROR_PREFIX = "internal reader error"
 # ----------------------------------------------------------------------------- attributes
 def _attr_to_py(value: Any) -> Any:
     if isinstance(value, bytes):
-        return value.decode("utf-8")
+        try:
+            return value.decode("utf-8")
+        except UnicodeDecodeError:
+            return bytes(value)  # not text: strict validation reports it as a wrong type (QSNN-E013)
     if isinstance(value, np.ndarray):
         return [_attr_to_py(v) for v in value.tolist()]
     if isinstance(value, np.generic):
@@ -351,11 +354,14 @@ def read_qsnn(path: str | os.PathLike[str], *, verify_hash: bool = True) -> QSNN
     """
     path = Path(path)
     fname = str(path)
-    problem = _open_problem(path)
-    if problem is not None:
-        raise QSNNFormatError(problem, fname)
     issues: list[FormatIssue] = []
     try:
+        try:
+            problem = _open_problem(path)
+        except (OSError, ValueError) as exc:  # e.g. a NUL byte in the path, a name too long
+            problem = FormatIssue("QSNN-E001", "/", _short(f"cannot open path: {exc}"), "check the path")
+        if problem is not None:
+            raise QSNNFormatError(problem, fname)
         try:
             with h5py.File(path, "r", locking=False) as f:
                 issues.extend(scan_container(f))

@@ -50,7 +50,7 @@ def layer_summary(model: QSNNModel, i: int) -> dict[str, Any]:
             "max": int(w.max()),
             "mean_abs": float(np.abs(w.astype(np.float64)).mean()),
             "zero_fraction": float(np.mean(w == 0)),
-            "at_clip_fraction": float(np.mean(at_clip)),
+            "at_clip_fraction": float(np.mean(at_clip)),  # at clip_min/clip_max, saturated or exactly there
             "recorded_clipped_fraction": float(q.clipped_fraction[i]),
             "recorded_zero_fraction": float(q.zero_fraction[i]),
         },
