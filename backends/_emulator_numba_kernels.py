@@ -179,12 +179,6 @@ def _simulate_sample(b, rasters, wt, wint, w_off, nparams, n_off, layer_cfg, rec
         spk[g] = 0
     for c in range(uint64(counts.shape[1])):
         counts[b, c] = 0
-    for t in range(T):
-        for i in range(n_in0):
-            if rasters[b, t, i] != 0:
-                counts[b, 2] += 1
-                if rec_spikes:
-                    spk_rec[b, t, i] = 1
     events = uint64(0)
     for t in range(ticks):
         for step in range(L):
@@ -194,11 +188,16 @@ def _simulate_sample(b, rasters, wt, wint, w_off, nparams, n_off, layer_cfg, rec
             for j in range(n_out):
                 cur[j] = zero
             if k == 0:
-                # snntorch: input tick t; spinnaker2: tick t-1 (one tick per projection)
-                if mode == 0:
-                    n_active = _add_input(cur, wt, w_lo, n_out, rasters[b, t], analog)
-                elif 1 <= t <= T:
-                    n_active = _add_input(cur, wt, w_lo, n_out, rasters[b, t - one_u], analog)
+                # snntorch: input tick t; spinnaker2: tick t-1 (one tick per projection). Either way
+                # every input tick is read exactly once, so the input spikes are counted here.
+                t_in = t if mode == 0 else t - one_u
+                if (mode == 0 or t >= one_u) and t_in < T:
+                    n_active = _add_input(cur, wt, w_lo, n_out, rasters[b, t_in], analog)
+                    counts[b, 2] += n_active
+                    if rec_spikes:
+                        for i in range(n_in0):
+                            if rasters[b, t_in, i] != 0:
+                                spk_rec[b, t_in, i] = 1
                 else:
                     n_active = uint64(0)
             else:
