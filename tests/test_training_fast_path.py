@@ -49,7 +49,8 @@ def test_outputs_and_gradients_match_snntorch_modules(sizes, T):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5 * float(b.abs().max()))
 
 
-@pytest.mark.parametrize("reset,beta_out,bias", [("zero", 1.0, False), ("subtract", 0.7, True), ("zero", 0.9, True)])
+@pytest.mark.parametrize("reset,beta_out,bias", [("zero", 1.0, False), ("subtract", 1.0, True), ("subtract", 0.7, True),
+                                             ("zero", 0.9, True)])
 def test_variants_match_snntorch_modules(reset, beta_out, bias):
     net = _net((8, 48, 40, 3), 9, reset=reset, beta_out=beta_out, bias=bias, seed=3)
     q_ref, q_fast, g_ref, g_fast = _compare(net, _raster(16, 9, 8, seed=4))

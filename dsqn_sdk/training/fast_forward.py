@@ -95,11 +95,16 @@ def fast_q_values(net: DSQN, raster: torch.Tensor) -> torch.Tensor:
         x = spikes.reshape(T * B, fc.out_features)
     out = net.fcs[-1]
     beta_out = float(min(max(cfg.beta_out, 0.0), 1.0))
-    decay = torch.tensor([beta_out ** (T - 1 - t) for t in range(T)], dtype=raster.dtype)
-    weighted = torch.einsum("t,tbn->bn", decay, x.reshape(T, B, -1))
+    if beta_out == 1.0:  # integrating readout: Q = W (sum_t s_t) + T b
+        weighted = x.reshape(T, B, -1).sum(0)
+        n_bias = float(T)
+    else:
+        decay = torch.tensor([beta_out ** (T - 1 - t) for t in range(T)], dtype=raster.dtype)
+        weighted = torch.einsum("t,tbn->bn", decay, x.reshape(T, B, -1))
+        n_bias = decay.sum()
     q = F.linear(weighted, out.weight)
     if out.bias is not None:
-        q = q + decay.sum() * out.bias
+        q = q + n_bias * out.bias
     return q
 
 
