@@ -34,15 +34,19 @@ LAYER_N_IN, LAYER_N_OUT, LAYER_RESET, LAYER_HAS_BIAS, LAYER_DENSE = range(5)
 
 @njit(cache=True)
 def check_rasters(rasters, analog):
-    """INPUT_OK, or why the rasters cannot be run (non-finite, or non-0/1 for spike input)."""
-    flat = rasters.ravel()
-    for x in flat:
-        if not np.isfinite(x):
-            return INPUT_NOT_FINITE
-    if not analog:
-        for x in flat:
-            if x != 0 and x != 1:
-                return INPUT_NOT_BINARY
+    """INPUT_OK, or why the rasters cannot be run (non-finite, or non-0/1 for spike input).
+
+    One branch-free pass (so it vectorises): x - x is 0 exactly when x is finite.
+    """
+    not_finite = 0
+    not_binary = 0
+    for x in rasters.ravel():
+        not_finite += (x - x) != 0
+        not_binary += (x != 0) & (x != 1)
+    if not_finite:
+        return INPUT_NOT_FINITE
+    if not analog and not_binary:
+        return INPUT_NOT_BINARY
     return INPUT_OK
 
 
