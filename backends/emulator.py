@@ -198,7 +198,7 @@ class RawRun:
     output: np.ndarray
     """(B, n_actions) float32 readout membrane at the final tick"""
     counts: np.ndarray
-    """(B, 2 + n_layers) int64: synaptic events, neuron updates, input spikes, spikes per hidden layer"""
+    """(B, 2 + n_layers) integers: synaptic events, neuron updates, input spikes, spikes per hidden layer"""
     spikes: list[np.ndarray] | None = None
     """per layer, input first, (B, ticks, n) uint8"""
     output_trace: np.ndarray | None = None
@@ -423,6 +423,11 @@ class EmulatorBackend(Backend):
                 problems.append(f"layer {k}: only the last layer may be non-spiking")
             if layer.n_in > MAX_NEURONS_PER_LAYER:
                 problems.append(f"layer {k}: {layer.n_in} inputs exceed the limit of {MAX_NEURONS_PER_LAYER}")
+            beta = np.asarray(layer.beta)
+            if not (np.all(np.isfinite(beta)) and np.all((beta >= 0) & (beta <= 1))):
+                problems.append(f"layer {k}: beta outside [0, 1] (snnTorch would clamp it; the format forbids it)")
+            if not np.all(np.isfinite(np.asarray(layer.threshold))):
+                problems.append(f"layer {k}: threshold not finite")
         return problems
 
     def _prepare(self, model: QSNNModel) -> None:

@@ -285,6 +285,12 @@ def test_too_large_model_is_unsupported():
         EmulatorBackend(engine="numpy").prepare(big)
 
 
+def test_beta_above_one_is_unsupported():
+    model = random_model(betas=[0.8, 1.5, 1.0])
+    with pytest.raises(UnsupportedModel, match=r"layer 1: beta outside \[0, 1\]"):
+        EmulatorBackend(engine="numpy").prepare(model)
+
+
 def test_spiking_readout_is_unsupported():
     model = random_model()
     model.layers[-1].meta.spiking = True
