@@ -90,6 +90,25 @@ def test_snntorch_mode_matches_real_snntorch(engine, reset_delay, reset, per_neu
 
 
 @pytest.mark.parametrize("engine", ENGINES)
+def test_snntorch_reset_delay_false_undo_path(engine):
+    # a large input leaves v > theta after the subtraction, so the next tick has r = 1 and s = 0:
+    # snnTorch's do_reset = s - r = -1 adds theta back, and v (70, 55, 47.5, ...) stays above theta
+    # without spiking, because its spike test sees beta*v + I - theta
+    weights = [np.array([[100, 20]], np.int8), np.array([[1]], np.int8)]
+    raster = np.zeros((6, 2), np.float32)
+    raster[0, 0] = 1
+    raster[1:, 1] = 1
+    model = build_model(weights, [30.0], env_id="CartPole-v0", feature_scale=[1.0], T_sim=6, betas=[0.5, 1.0],
+                        reset_delay=False, generator="poisson")
+    res = emulator(model, engine).infer(raster, record=("spikes", "output_trace"))
+    ref_trace, ref_spikes = snntorch_reference(weights, [None, None], [np.float32(30), np.float32(1)],
+                                               [np.float32(0.5), np.float32(1.0)], "subtract", False, raster)
+    np.testing.assert_array_equal(ref_spikes[0][:, 0], [1, 0, 0, 0, 0, 0])  # the case is what it claims
+    np.testing.assert_array_equal(res.spikes[1], ref_spikes[0])
+    np.testing.assert_array_equal(res.output_trace, ref_trace)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
 def test_snntorch_mode_matches_project_dsqn(engine):
     cfg = DSQNConfig(env_id="CartPole-v0", layer_sizes=[8, 32, 32, 2], T_sim=10, beta=0.8, threshold=50.0,
                      beta_out=0.95, feature_scale=[1.0] * 4)
