@@ -203,6 +203,8 @@ class RawRun:
     """per layer, input first, (B, ticks, n) uint8"""
     output_trace: np.ndarray | None = None
     """(B, ticks, n_actions) float32"""
+    latency_s: float = 0.0
+    """perf_counter_ns time of the simulation alone (the numba kernel includes its value check)"""
 
 
 # ----------------------------------------------------------------------------- NumPy engine
@@ -302,7 +304,10 @@ class NumpyEngine:
             raise SpikeInputError(INPUT_ERRORS[1])
         if not self.plan.analog_input and not np.all((rasters == 0) | (rasters == 1)):
             raise SpikeInputError(INPUT_ERRORS[2])
-        return run_numpy(self.plan, rasters, record)
+        t0 = time.perf_counter_ns()
+        raw = run_numpy(self.plan, rasters, record)
+        raw.latency_s = (time.perf_counter_ns() - t0) * 1e-9
+        return raw
 
 
 # ----------------------------------------------------------------------------- numba engine
@@ -351,6 +356,7 @@ class NumbaEngine:
         trace = np.empty((B, plan.ticks, plan.sizes[-1]), np.float32) if rt else self.no_trace
         args = (rasters, self.wt, self.wint, self.w_off, self.nparams, self.n_off, self.layer_cfg, self.rec_off,
                 self.run_cfg[rs, rt], out, counts, spk, trace)
+        t0 = time.perf_counter_ns()
         if B >= PARALLEL_MIN_BATCH:
             previous = self.numba.get_num_threads()
             self.numba.set_num_threads(self.batch_threads)
@@ -360,10 +366,12 @@ class NumbaEngine:
                 self.numba.set_num_threads(previous)
         else:
             code = self.kernels.run_batch(*args)
+        latency_s = (time.perf_counter_ns() - t0) * 1e-9
         if code != self.kernels.INPUT_OK:
             raise SpikeInputError(INPUT_ERRORS[code])
         spikes = [spk[:, :, self.rec_off[k]:self.rec_off[k + 1]] for k in range(plan.n_layers)] if rs else None
-        return RawRun(output=out, counts=counts, spikes=spikes, output_trace=trace if rt else None)
+        return RawRun(output=out, counts=counts, spikes=spikes, output_trace=trace if rt else None,
+                      latency_s=latency_s)
 
 
 INPUT_ERRORS = {
@@ -489,20 +497,19 @@ class EmulatorBackend(Backend):
     def infer(self, spikes: InputLike, *, record: Collection[str] = ()) -> InferResult:
         """One inference on spike lists or a (T_sim, n_inputs) raster; input is checked before anything runs.
 
-        ``latency_s`` times the simulation only; ``energy`` holds the two modelled SpiNNaker2 figures
+        ``latency_s`` times the simulation only (perf_counter_ns; input conversion and result packaging
+        excluded); ``energy`` holds the two modelled SpiNNaker2 figures
         (chip time = ticks simulated x tick_s) and the unavailable host figure.
         """
         rec = check_record(record) if record else frozenset()
         raster = self._raster(spikes)
         plan = self.plan
-        t0 = time.perf_counter_ns()
         raw = self._run(raster[None], rec)
-        latency = (time.perf_counter_ns() - t0) * 1e-9
         out = raw.output[0]
         c = raw.counts[0]
         counts = OpCounts(int(c[0]), int(c[1]), c[2:].tolist())
         return InferResult(
-            output=out, action=decode_action(out), counts=counts, latency_s=latency,
+            output=out, action=decode_action(out), counts=counts, latency_s=raw.latency_s,
             energy=self._energy(counts.synaptic_events, counts.neuron_updates, plan.ticks),
             spikes=[s[0] for s in raw.spikes] if raw.spikes is not None else None,
             output_trace=raw.output_trace[0] if raw.output_trace is not None else None)
@@ -523,14 +530,12 @@ class EmulatorBackend(Backend):
             raise SpikeInputError(f"batched rasters have shape {arr.shape}, expected (B, {expected[0]}, "
                                   f"{expected[1]})")
         arr = np.ascontiguousarray(arr, dtype=np.float32)
-        t0 = time.perf_counter_ns()
         raw = self._run(arr, rec)
-        latency = (time.perf_counter_ns() - t0) * 1e-9
         counts = BatchOpCounts(raw.counts)
         total = raw.counts[:, :2].sum(axis=0)
         return BatchInferResult(
             output=raw.output, actions=np.asarray(decode_action(raw.output), dtype=np.int64), counts=counts,
-            latency_s=latency, energy=self._energy(int(total[0]), int(total[1]), plan.ticks * arr.shape[0]),
+            latency_s=raw.latency_s, energy=self._energy(int(total[0]), int(total[1]), plan.ticks * arr.shape[0]),
             spikes=raw.spikes, output_trace=raw.output_trace)
 
     def _energy(self, events: int, updates: int, ticks: int) -> EmulatorEnergy:

@@ -81,7 +81,8 @@ def random_model_at_rate(shape: dict, rasters: np.ndarray, seed: int = 0):
 
     rng = np.random.default_rng(seed)
     sizes = shape["sizes"]
-    weights = [np.clip(rng.normal(5, 40, size=(b, a)), -128, 127).astype(np.int8) for a, b in zip(sizes[:-1], sizes[1:])]
+    weights = [np.clip(rng.normal(5, 40, size=(b, a)), -128, 127).astype(np.int8)
+               for a, b in zip(sizes[:-1], sizes[1:])]
 
     def build(theta):
         return build_model(weights, [theta] * (len(sizes) - 2), env_id=shape["env_id"],
@@ -264,7 +265,8 @@ def print_table(results: dict) -> None:
     for name, r in results.items():
         t = TARGETS[name]
         label = f"{name} {r['shape']} T={r['T_sim']}"
-        rows = [("emulator infer, raster (us)", r["infer_raster_us"], verdict(r["infer_raster_us"][0], t["infer_us"], False))]
+        rows = [("emulator infer, raster (us)", r["infer_raster_us"],
+                 verdict(r["infer_raster_us"][0], t["infer_us"], False))]
         if "infer_spike_lists_us" in r:
             rows.append(("emulator infer, spike lists (us)", r["infer_spike_lists_us"],
                          verdict(r["infer_spike_lists_us"][0], t["infer_us"], False)))
