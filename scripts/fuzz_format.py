@@ -1,22 +1,25 @@
 #!/usr/bin/env python3
 """Long fuzz run of the .qsnn reader: mutate the valid v1.0 fixtures, read each result.
 
-Every case must end in a model or a QSNNFormatError; anything else -- another
-exception, or the reader's last-resort 'internal reader error' issue -- is a
-crash. Run outside the test suite, at low priority:
+Every case must end in a model or a QSNNFormatError. Anything else is counted:
+``crash`` (another exception, or the reader's last-resort 'internal reader
+error' issue), ``hang`` (no answer within --case-timeout seconds; the case
+file is kept under --keep) and ``died`` (the process was killed by a signal,
+e.g. a segfault in the HDF5 C library). Cases run in a worker process so a
+hang or a death is recorded and the run goes on. Run outside the test suite:
 
-    nice -n 10 .venv/bin/python scripts/fuzz_format.py --cases 10000 --seed 0
+    nice -n 10 .venv/bin/python scripts/fuzz_format.py --cases 10000 --seed 2026
 
-Prints counts per outcome and exits 1 if there was any crash. Each case is
-reproducible from (seed, case index).
+Prints counts per outcome; exits 1 if any case crashed, hung or died. Each
+case is reproducible from (seed, case index).
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing as mp
 import random
 import shutil
-import signal
 import sys
 import tempfile
 import time
@@ -41,7 +44,7 @@ def run_case(base: Path, work: Path, rng: random.Random) -> tuple[str, list[str]
     except QSNNFormatError as exc:
         internal = [i for i in exc.issues if i.message.startswith(INTERNAL_ERROR_PREFIX)]
         if internal:
-            return f"CRASH {internal[0].message}", done
+            return f"crash {internal[0].message}", done
         return f"error {exc.issues[0].code}", done
     # anything the reader accepts must also be writable and readable again
     out = work.with_suffix(".out.qsnn")
@@ -50,51 +53,79 @@ def run_case(base: Path, work: Path, rng: random.Random) -> tuple[str, list[str]
     return "model", done
 
 
-class CaseTimeout(Exception):
-    """A case ran longer than --case-timeout seconds (counted as a crash: a hang)."""
-
-
-def _on_alarm(signum, frame):
-    raise CaseTimeout("case exceeded its time limit")
+def _worker(conn, seed: int, bases: list[Path], work: Path) -> None:
+    while True:
+        i = conn.recv()
+        if i is None:
+            return
+        rng = random.Random(f"{seed}:{i}")
+        try:
+            outcome, done = run_case(bases[i % len(bases)], work, rng)
+        except Exception as exc:  # noqa: BLE001 - this is what the fuzzer looks for
+            outcome, done = f"crash {type(exc).__name__}: {exc}", [traceback.format_exc()]
+        conn.send((outcome, done))
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", type=int, default=10_000)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--case-timeout", type=int, default=60, help="seconds before a case counts as a hang")
+    parser.add_argument("--case-timeout", type=float, default=30.0, help="seconds before a case counts as a hang")
+    parser.add_argument("--keep", type=Path, default=Path(tempfile.gettempdir()) / "qsnn-fuzz-findings",
+                        help="folder for the files of cases that hung or died")
     args = parser.parse_args(argv)
-    signal.signal(signal.SIGALRM, _on_alarm)
     bases = sorted(FIXTURES.glob("*.qsnn"))
     counts: Counter[str] = Counter()
-    crashes: list[str] = []
+    findings: list[str] = []
+    ctx = mp.get_context("fork")
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp) / "case.qsnn"
+
+        def start():
+            parent, child = ctx.Pipe()
+            proc = ctx.Process(target=_worker, args=(child, args.seed, bases, work), daemon=True)
+            proc.start()
+            return parent, proc
+
+        conn, proc = start()
         for i in range(args.cases):
-            rng = random.Random(f"{args.seed}:{i}")
-            base = bases[i % len(bases)]
-            signal.alarm(args.case_timeout)
-            try:
-                outcome, done = run_case(base, work, rng)
-            except Exception as exc:  # noqa: BLE001 - this is what the fuzzer looks for
-                outcome, done = f"CRASH {type(exc).__name__}: {exc}", ["(see traceback)"]
-                crashes.append(f"case {i} base {base.name}: {traceback.format_exc()}")
-            finally:
-                signal.alarm(0)
-            if outcome.startswith("CRASH"):
-                crashes.append(f"case {i} base {base.name} mutations {done}: {outcome}")
+            conn.send(i)
+            outcome, done = None, []
+            if conn.poll(args.case_timeout):
+                try:
+                    outcome, done = conn.recv()
+                except EOFError:
+                    outcome = "died"
+            else:
+                outcome = "hang"
+            if outcome in ("hang", "died") or not conn or not proc.is_alive():
+                if outcome not in ("hang", "died"):
+                    outcome = "died"
+                args.keep.mkdir(parents=True, exist_ok=True)
+                kept = args.keep / f"seed{args.seed}_case{i}_{outcome}.qsnn"
+                if work.exists():
+                    shutil.copyfile(work, kept)
+                findings.append(f"case {i}: {outcome} (exit code {proc.exitcode}); file kept at {kept}")
+                proc.kill()
+                proc.join()
+                conn, proc = start()
+                counts[outcome] += 1
+            elif outcome.startswith("crash"):
+                findings.append(f"case {i} {done}: {outcome}")
                 counts["crash"] += 1
             else:
                 counts[outcome] += 1
+        conn.send(None)
+        proc.join(timeout=10)
     dt = time.perf_counter() - t0
-    print(f"fuzz_format: {args.cases} cases, seed {args.seed}, {dt:.1f} s ({args.cases / dt:.0f} cases/s)")
+    print(f"fuzz_format: {args.cases} cases, seed {args.seed}, {dt:.1f} s ({args.cases / dt:.1f} cases/s)")
     for outcome, n in sorted(counts.items(), key=lambda kv: -kv[1]):
         print(f"  {outcome:<18} {n}")
-    print(f"crashes: {counts['crash']}")
-    for line in crashes[:20]:
+    print(f"crashes: {counts['crash']}, hangs: {counts['hang']}, deaths: {counts['died']}")
+    for line in findings[:20]:
         print(line, file=sys.stderr)
-    return 1 if counts["crash"] else 0
+    return 1 if counts["crash"] or counts["hang"] or counts["died"] else 0
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ import pytest
 from click.testing import CliRunner
 
 from dsqn_sdk.cli.main import cli
-from dsqn_sdk.format import read_qsnn, write_qsnn
+from dsqn_sdk.format import check_file, read_qsnn, write_qsnn
 
 from conftest import random_model
 
@@ -27,8 +27,11 @@ def run(*args):
     return CliRunner().invoke(cli, list(args))
 
 
+HANG = Path(__file__).parent / "fixtures" / "fuzz_found" / "hdf5_vlen_heap_hang.qsnn"
+
+
 def test_check_valid_file_exits_0():
-    result = run("check", str(ACROBOT))
+    result = run("check", str(ACROBOT))  # default: isolated in a child process
     assert result.exit_code == 0 and "OK" in result.output
 
 
@@ -38,7 +41,7 @@ def test_check_lists_all_problems_with_code_path_hint(tmp_path):
         f["timing"].attrs["mode"] = "fast"
         f["network/layers/1"].attrs["reset"] = "sometimes"
         del f["task"].attrs["env_id"]
-    result = run("check", str(path))
+    result = run("check", "--timeout", "0", str(path))
     assert result.exit_code == 1
     lines = [ln for ln in result.output.splitlines() if "QSNN-E" in ln]
     assert len(lines) == 3
@@ -52,7 +55,7 @@ def test_check_json(tmp_path):
     ok = json.loads(run("check", "--json", str(ACROBOT)).output)
     assert ok == {"file": str(ACROBOT), "valid": True, "issues": []}
     bad = FIXTURES / "invalid" / "E017_beta_above_one.qsnn"
-    result = run("check", "--json", str(bad))
+    result = run("check", "--json", "--timeout", "0", str(bad))
     data = json.loads(result.output)
     assert result.exit_code == 1 and data["valid"] is False
     assert data["issues"][0]["code"] == "QSNN-E017" and data["issues"][0]["path"] == "/network/layers/0/beta"
@@ -120,3 +123,15 @@ def test_installed_qsnn_console_script(tmp_path):
     assert "Traceback" not in bad.stdout + bad.stderr
     usage = subprocess.run([exe, "check"], capture_output=True, text=True, cwd=tmp_path, timeout=120)
     assert usage.returncode == 2
+
+
+def test_isolated_check_reports_the_same_issues_as_in_process():
+    bad = FIXTURES / "invalid" / "E021_threshold_wrong_shape.qsnn"
+    assert check_file(bad, timeout_s=60) == check_file(bad)
+    assert check_file(ACROBOT, timeout_s=60) == []
+
+
+def test_isolated_check_survives_a_file_that_makes_hdf5_hang():
+    """Found by scripts/fuzz_format.py: corrupt variable-length strings make HDF5 2.0.0 loop forever."""
+    result = run("check", "--timeout", "3", str(HANG))
+    assert result.exit_code == 1 and "QSNN-E002 at /" in result.output and "did not finish" in result.output

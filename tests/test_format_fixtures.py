@@ -79,7 +79,7 @@ def test_invalid_fixture_has_its_exact_code(rel):
 @pytest.mark.parametrize("rel", INVALID)
 def test_qsnn_check_on_invalid_fixture_exits_1_with_code_and_path(rel):
     code = MANIFEST[rel]["expect"]
-    result = CliRunner().invoke(cli, ["check", str(FIXTURES / rel)])
+    result = CliRunner().invoke(cli, ["check", "--timeout", "0", str(FIXTURES / rel)])
     assert result.exit_code == 1, result.output
     assert re.search(rf"{code} at /\S*", result.output), result.output
 
@@ -89,7 +89,7 @@ def test_E001_missing_file_and_directory(tmp_path):
         with pytest.raises(QSNNFormatError) as info:
             read_qsnn(path)
         assert info.value.code == "QSNN-E001" and info.value.path == "/"
-        result = CliRunner().invoke(cli, ["check", str(path)])
+        result = CliRunner().invoke(cli, ["check", "--timeout", "0", str(path)])
         assert result.exit_code == 1 and "QSNN-E001 at /" in result.output
 
 

@@ -16,7 +16,11 @@ from dsqn_sdk.format.mutations import KINDS, mutate
 BASES = sorted((Path(__file__).parent / "fixtures" / "v1.0" / "valid").glob("*.qsnn"))
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+# derandomize: the same 150 cases on every run. Random byte flips can (rarely) hit corrupt
+# variable-length strings on which the HDF5 C library itself loops forever (see
+# tests/fixtures/fuzz_found/); the unbounded random search is scripts/fuzz_format.py, which survives hangs.
+@settings(max_examples=150, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(base=st.sampled_from(BASES), kinds=st.lists(st.sampled_from(KINDS), min_size=1, max_size=3),
        seed=st.integers(0, 2**32 - 1))
 def test_reader_returns_a_model_or_a_format_error(tmp_path, base, kinds, seed):

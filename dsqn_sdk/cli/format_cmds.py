@@ -110,13 +110,16 @@ def inspect_cmd(file: str, as_json: bool) -> None:
 @click.command(name="check")
 @click.argument("file", type=click.Path(dir_okay=True, path_type=str))
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
-def check_cmd(file: str, as_json: bool) -> None:
+@click.option("--timeout", "timeout_s", type=click.FloatRange(min=0), default=60.0, show_default=True,
+              help="Check in a child process and give up after this many seconds (a corrupt file can make "
+                   "the HDF5 library hang); 0 checks in this process.")
+def check_cmd(file: str, as_json: bool, timeout_s: float) -> None:
     """Validate a .qsnn FILE against spec/qsnn-format.md.
 
     Prints every problem found (error code, HDF5 path, message, fix hint).
     Exit status: 0 valid, 1 invalid, 2 usage error.
     """
-    issues = check_file(file)
+    issues = check_file(file, timeout_s=timeout_s or None)
     if as_json:
         click.echo(json.dumps({"file": file, "valid": not issues, "issues": [i.to_dict() for i in issues]},
                               indent=2))

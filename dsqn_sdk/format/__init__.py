@@ -1,5 +1,6 @@
 """The .qsnn v1 format core: models, reader, writer, checks. Imports no backend, torch or gymnasium."""
 
+from .check import check_file
 from .errors import ERROR_CODES, FormatIssue, QSNNFormatError
 from .io import content_sha256, read_qsnn, write_qsnn
 from .model import (
@@ -23,5 +24,5 @@ from .model import (
 __all__ = [
     "ERROR_CODES", "FORMAT_VERSION", "SUPPORTED_MAJOR", "Decoding", "Encoding", "FormatIssue", "Layer",
     "LayerMeta", "Metadata", "Provenance", "QSNNFormatError", "QSNNModel", "Quantization", "RootMeta", "Task",
-    "Timing", "TuningRecord", "content_sha256", "read_qsnn", "utc_now", "write_qsnn",
+    "Timing", "TuningRecord", "check_file", "content_sha256", "read_qsnn", "utc_now", "write_qsnn",
 ]
