@@ -44,7 +44,7 @@ EVAL_SEED_BASE = 10**9
 
 # fields a resumed run may change (budget and evaluation); everything else comes from the checkpoint
 RESUME_OVERRIDABLE = ("max_episodes", "max_steps", "time_limit_s", "cpu_limit_s", "eval_every",
-                      "eval_episodes", "stop_reward")
+                      "eval_episodes", "stop_reward", "lr")
 
 
 class TrainConfig(BaseModel):
@@ -219,6 +219,8 @@ def train(cfg: TrainConfig, output: str | Path, *, resume: str | Path | None = N
         agent.online.load_state_dict(resume_payload["state_dict"])
         agent.target.load_state_dict(st["target_state_dict"])
         agent.optimizer.load_state_dict(st["optimizer"])
+        for group in agent.optimizer.param_groups:  # a resumed run may lower the learning rate
+            group["lr"] = cfg.lr
         memory.load_state_dict(st["replay"])
         c = st["counters"]
         prog = _Progress(episode=c["episode"], step=c["step"], updates=c["updates"], eval_round=c["eval_round"],
