@@ -65,7 +65,8 @@ def _fail(msg: str, code: int = 2) -> None:
 @click.option("--clip-max", type=float, default=1.0, show_default=True)
 @click.option("--replay", "replay_size", type=int, default=10_000, show_default=True)
 @click.option("--gamma", type=float, default=0.999, show_default=True)
-@click.option("--lr", type=float, default=1e-3, show_default=True, help="Adam learning rate (may be lowered on --resume).")
+@click.option("--lr", type=float, default=1e-3, show_default=True,
+              help="Adam learning rate (may be lowered on --resume).")
 @click.option("--batch", "batch_size", type=int, default=128, show_default=True)
 @click.option("--loss", type=click.Choice(["mse", "huber"]), default="mse", show_default=True)
 @click.option("--double-dqn/--no-double-dqn", default=False, show_default=True)
