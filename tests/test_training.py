@@ -248,3 +248,26 @@ def test_cli_resume_checks(tmp_path):
     assert r.exit_code == 0, r.output
     s = json.loads(r.output[r.output.index("{"):])
     assert s["episodes"] == 7 and s["steps"] > first.summary["steps"]
+
+
+def test_presets_paper_defaults_and_overrides():
+    from dsqn_sdk.training.loop import resolve_config
+    from dsqn_sdk.training.presets import make_env
+
+    env = make_env("CartPole-v0")
+    cfg, net_cfg = resolve_config(TrainConfig(env_id="CartPole-v0"), env)
+    assert (cfg.replay_size, cfg.gamma, cfg.lr, cfg.batch_size, cfg.loss) == (10_000, 0.999, 1e-3, 128, "mse")
+    assert (cfg.target_update, cfg.target_update_unit, cfg.train_every) == (10, "episode", 1)
+    assert (cfg.eps_start, cfg.eps_end, cfg.eps_decay, cfg.eps_decay_unit) == (0.5, 0.05, 0.999, "step")
+    assert net_cfg.layer_sizes == [8, 64, 64, 2] and net_cfg.T_sim == 10
+    assert (net_cfg.beta, net_cfg.threshold, net_cfg.reset) == (0.8, 0.5, "subtract")
+    assert net_cfg.feature_scale == SCALE
+    env = make_env("Acrobot-v1")
+    cfg, net_cfg = resolve_config(TrainConfig(env_id="Acrobot-v1"), env)
+    assert net_cfg.layer_sizes == [12, 256, 256, 3] and net_cfg.T_sim == 20
+    assert (cfg.gamma, cfg.target_update, cfg.target_update_unit, cfg.train_every) == (0.99, 250, "step", 4)
+    assert cfg.eps_decay_unit == "episode"
+    assert net_cfg.feature_scale[4:] == pytest.approx([2 * math.pi, 4 * math.pi])
+    cfg, _ = resolve_config(TrainConfig(env_id="Acrobot-v1", gamma=0.999, target_update=10,
+                                        target_update_unit="episode"), env)
+    assert (cfg.gamma, cfg.target_update, cfg.target_update_unit) == (0.999, 10, "episode")

@@ -64,22 +64,24 @@ def _fail(msg: str, code: int = 2) -> None:
 @click.option("--feature-scale", default=None, help="Per observation feature divisor, comma list (default per task).")
 @click.option("--clip-max", type=float, default=1.0, show_default=True)
 @click.option("--replay", "replay_size", type=int, default=10_000, show_default=True)
-@click.option("--gamma", type=float, default=0.999, show_default=True)
+@click.option("--gamma", type=float, default=None, help="Discount (default 0.999; Acrobot preset 0.99).")
 @click.option("--lr", type=float, default=1e-3, show_default=True,
               help="Adam learning rate (may be lowered on --resume).")
 @click.option("--batch", "batch_size", type=int, default=128, show_default=True)
 @click.option("--loss", type=click.Choice(["mse", "huber"]), default="mse", show_default=True)
 @click.option("--double-dqn/--no-double-dqn", default=False, show_default=True)
 @click.option("--grad-clip", type=float, default=None, help="Clip the gradient norm (off by default).")
-@click.option("--target-update", type=int, default=10, show_default=True)
-@click.option("--target-update-unit", type=click.Choice(["episode", "step"]), default="episode", show_default=True)
+@click.option("--target-update", type=int, default=None,
+              help="Target-network copy interval (default 10 episodes; Acrobot preset 250 steps).")
+@click.option("--target-update-unit", type=click.Choice(["episode", "step"]), default=None)
 @click.option("--eps-start", type=float, default=0.5, show_default=True)
 @click.option("--eps-end", type=float, default=0.05, show_default=True)
 @click.option("--eps-decay", type=float, default=None,
               help="Multiplicative decay per unit (default 0.999/step; Acrobot 0.97/episode).")
 @click.option("--eps-decay-unit", type=click.Choice(["step", "episode"]), default=None)
 @click.option("--learning-starts", type=int, default=None, help="Transitions before the first update (default batch).")
-@click.option("--train-every", type=int, default=1, show_default=True, help="Env steps per gradient update.")
+@click.option("--train-every", type=int, default=None,
+              help="Env steps per gradient update (default 1; Acrobot preset 4).")
 @click.option("--fast-path/--module-path", default=True, show_default=True,
               help="Layer-wise fast forward/backward (tested equal to the snnTorch modules) or the module loop.")
 @click.option("--max-episodes", type=int, default=None)

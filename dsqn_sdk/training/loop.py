@@ -13,7 +13,8 @@ Bookkeeping decisions (README 'Training'):
   deployment encoding (identical for regular/current; the documented key stream for poisson).
 * **Epsilon**: ``max(eps_end, eps_start * eps_decay ** n)``, n = env steps so far (unit 'step',
   paper-style x0.999 per step) or episodes so far (unit 'episode').
-* **Target network**: hard copy every ``target_update`` episodes (unit 'episode', default) or steps.
+* **Target network**: hard copy every ``target_update`` episodes (unit 'episode', paper default) or steps
+  (Acrobot preset: every 250 steps).
 * **Checkpoints**: the output file holds the best greedy evaluation so far (DQN forgets); the
   ``<stem>.last.pt`` file holds the latest state needed to resume.
 """
@@ -70,20 +71,20 @@ class TrainConfig(BaseModel):
     clip_max: float = 1.0
     # DQN (paper: replay 10 000, gamma 0.999, Adam 1e-3, target every 10, eps 0.5 -> 0.05, batch 128, MSE)
     replay_size: int = 10_000
-    gamma: float = 0.999
+    gamma: float | None = None
     lr: float = 1e-3
     batch_size: int = 128
     loss: Literal["mse", "huber"] = "mse"
     double_dqn: bool = False
     grad_clip: float | None = None
-    target_update: int = 10
-    target_update_unit: Literal["episode", "step"] = "episode"
+    target_update: int | None = None
+    target_update_unit: Literal["episode", "step"] | None = None
     eps_start: float = 0.5
     eps_end: float = 0.05
     eps_decay: float | None = None
     eps_decay_unit: Literal["step", "episode"] | None = None
     learning_starts: int | None = None
-    train_every: int = 1
+    train_every: int | None = None
     fast_path: bool = True
     # budget and evaluation
     max_episodes: int | None = None
@@ -138,6 +139,9 @@ def resolve_config(cfg: TrainConfig, env) -> tuple[TrainConfig, DSQNConfig]:
             0.999 if unit == "step" else 0.97)
     if cfg.learning_starts is None:
         upd["learning_starts"] = cfg.batch_size
+    for name in ("gamma", "target_update", "target_update_unit", "train_every"):
+        if getattr(cfg, name) is None:
+            upd[name] = getattr(preset, name)
     if all(v is None for v in (cfg.max_episodes, cfg.max_steps, cfg.time_limit_s, cfg.cpu_limit_s)):
         upd["max_episodes"] = preset.max_episodes
     cfg = cfg.model_copy(update=upd)

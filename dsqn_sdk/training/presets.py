@@ -21,16 +21,25 @@ class TaskPreset:
     eps_decay_unit: str = "step"
     eps_decay: float = 0.999
     max_episodes: int = 1000
+    gamma: float = 0.999
+    target_update: int = 10
+    target_update_unit: str = "episode"
+    train_every: int = 1
 
 
-# CartPole: x in +-2.4 (termination), v ~ +-3, theta in +-0.21 rad (termination), omega ~ +-3;
-# Acrobot: cos/sin in [-1, 1]; the angular velocities are bounded by 4 pi and 9 pi (the space's bounds).
+# CartPole: x in +-2.4 (termination), v ~ +-3, theta in +-0.21 rad (termination), omega ~ +-3 (the paper's
+# DQN settings). Acrobot: cos/sin in [-1, 1]; the angular velocities are bounded by 4 pi and 9 pi, but even
+# swinging they stay mostly below 2 pi and 4 pi (random policy: 99th percentile 3.4 and 5.6-10.5 rad/s), so
+# 2 pi / 4 pi give twice the spike resolution. With 500-step episodes the paper's target copy every 10
+# episodes (= every 5 000 steps) learned nothing in 15 k steps; the Acrobot preset copies every 250 steps,
+# updates every 4 env steps, decays epsilon per episode and uses gamma 0.99 (README 'Training').
 PRESETS: dict[str, TaskPreset] = {
     "CartPole-v0": TaskPreset(hidden=(64, 64), T_sim=10, feature_scale=(2.4, 3.0, 0.21, 3.0), max_episodes=1000),
     "CartPole-v1": TaskPreset(hidden=(64, 64), T_sim=10, feature_scale=(2.4, 3.0, 0.21, 3.0), max_episodes=1000),
     "Acrobot-v1": TaskPreset(hidden=(256, 256), T_sim=20,
-                             feature_scale=(1.0, 1.0, 1.0, 1.0, 4 * math.pi, 9 * math.pi),
-                             eps_decay_unit="episode", eps_decay=0.97, max_episodes=1000),
+                             feature_scale=(1.0, 1.0, 1.0, 1.0, 2 * math.pi, 4 * math.pi),
+                             eps_decay_unit="episode", eps_decay=0.97, max_episodes=1000,
+                             gamma=0.99, target_update=250, target_update_unit="step", train_every=4),
 }
 GENERIC = TaskPreset(hidden=(64, 64), T_sim=10, feature_scale=())
 
