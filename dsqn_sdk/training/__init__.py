@@ -1,0 +1,13 @@
+"""DQN training of DSQNs with snnTorch (``qsnn train``).
+
+Modules: ``loop`` (TrainConfig, train), ``agent`` (online/target nets, one DQN update),
+``fast_forward`` + ``lif_kernels`` (the layer-wise fast path, tested equal to the snnTorch
+modules), ``batch_encoding`` (training rasters, equal to dsqn_sdk.encoding.Encoder),
+``replay``, ``presets`` (per-task defaults, environment checks), ``evaluation``,
+``checkpoints`` (atomic model.pt / safetensors writes), ``parallel`` (several seeds).
+"""
+
+from .evaluation import evaluate_checkpoint
+from .loop import TrainConfig, TrainResult, train
+
+__all__ = ["TrainConfig", "TrainResult", "train", "evaluate_checkpoint"]
