@@ -16,7 +16,7 @@ MODELS = Path(__file__).resolve().parents[1] / "dsqn_sdk" / "models"
 # the settings README "Converting models" records for each shipped file
 SHIPPED_SETTINGS = {
     "cartpole": {"lam": 1, "max_mode": "per-layer", "rounding": "nearest"},
-    "acrobot": {"lam": 1.3, "max_mode": "per-layer", "rounding": "nearest"},
+    "acrobot": {"lam": 1, "max_mode": "per-layer", "rounding": "nearest"},
 }
 
 
