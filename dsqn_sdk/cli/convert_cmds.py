@@ -11,28 +11,12 @@ import click
 
 from dsqn_sdk.format.errors import QSNNFormatError
 
+from .params import comma_list
+
 
 def _fail(message: str) -> None:
     click.echo(f"error: {message}", err=True)
     sys.exit(1)
-
-
-def _floats(text: str | None, what: str) -> list[float] | None:
-    if text is None:
-        return None
-    try:
-        return [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise click.BadParameter(f"{what} must be a comma-separated list of numbers, got {text!r}") from None
-
-
-def _ints(text: str | None, what: str) -> list[int] | None:
-    if text is None:
-        return None
-    try:
-        return [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise click.BadParameter(f"{what} must be a comma-separated list of integers, got {text!r}") from None
 
 
 def _fmt_thr(value: Any) -> str:
@@ -125,9 +109,10 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
     out = Path(output) if output else Path(source).with_suffix(".qsnn")
     try:
         base = load_architecture(arch) if arch else Architecture()
-        opts = Architecture(env_id=env_id, layer_sizes=_ints(layer_sizes, "--layer-sizes"), T_sim=T_sim,
+        opts = Architecture(env_id=env_id, layer_sizes=comma_list(layer_sizes, int, "--layer-sizes"),
+                            T_sim=T_sim,
                             beta=beta, threshold=threshold, beta_out=beta_out, reset=reset,
-                            feature_scale=_floats(feature_scale, "--feature-scale"))
+                            feature_scale=comma_list(feature_scale, float, "--feature-scale"))
         model, report, net = convert_checkpoint(
             source, arch=base.merged(opts), lam=lam, max_mode=max_mode, rounding=rounding, timing_mode=timing_mode,
             generator=generator, trust_pickle=trust_pickle, model_name=model_name)
@@ -224,7 +209,7 @@ def import_nir_cmd(source: str, output: str, T_sim: int | None, tick_s: float | 
         graph = read_nir(source)
         model, report = import_nir(
             graph, T_sim=T_sim, tick_s=tick_s, generator=generator, lam=lam, max_mode=max_mode, rounding=rounding,
-            env_id=env_id, feature_scale=_floats(feature_scale, "--feature-scale"), dt=dt, reset=reset,
+            env_id=env_id, feature_scale=comma_list(feature_scale, float, "--feature-scale"), dt=dt, reset=reset,
             reset_delay=reset_delay, timing_mode=timing_mode, source_file=Path(source).name,
             source_sha256=file_sha256(source))
         write_qsnn(model, output)

@@ -7,23 +7,7 @@ import sys
 
 import click
 
-
-def _floats(text: str | None) -> list[float] | None:
-    if text is None:
-        return None
-    try:
-        return [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise click.BadParameter(f"expected comma-separated numbers, got {text!r}") from None
-
-
-def _ints(text: str | None) -> list[int] | None:
-    if text is None:
-        return None
-    try:
-        return [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise click.BadParameter(f"expected comma-separated integers, got {text!r}") from None
+from .params import comma_list
 
 
 def _terminate_like_ctrl_c() -> dict:
@@ -113,12 +97,13 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
 
     given = {k: v for k, v in opts.items()
              if ctx.get_parameter_source(k) is not click.core.ParameterSource.DEFAULT}
-    fields = dict(opts, env_id=env_id, seed=seed, layer_sizes=_ints(arch), feature_scale=_floats(feature_scale))
+    fields = dict(opts, env_id=env_id, seed=seed, layer_sizes=comma_list(arch, int, "--arch"),
+                  feature_scale=comma_list(feature_scale, float, "--feature-scale"))
     try:
         cfg = TrainConfig(**fields)
     except Exception as exc:
         _fail(f"invalid option: {exc}")
-    seed_list = _ints(seeds)
+    seed_list = comma_list(seeds, int, "--seeds")
     if seed_list and resume is not None:
         _fail("--resume continues one run; it cannot be combined with --seeds")
     outputs = [seed_output(output, s) for s in seed_list] if seed_list else [output]

@@ -1,0 +1,16 @@
+"""Option-value parsing shared by the ``qsnn`` sub-commands."""
+
+from __future__ import annotations
+
+import click
+
+
+def comma_list(text: str | None, kind: type[int] | type[float], option: str) -> list | None:
+    """``"8,64,2"`` -> ``[8, 64, 2]`` (None stays None); a bad item is a usage error (exit 2)."""
+    if text is None:
+        return None
+    try:
+        return [kind(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        noun = "integers" if kind is int else "numbers"
+        raise click.BadParameter(f"{option} must be a comma-separated list of {noun}, got {text!r}") from None
