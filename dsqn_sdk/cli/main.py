@@ -49,9 +49,12 @@ class LazyGroup(click.Group):
         try:
             return getattr(importlib.import_module(module), attr)
         except (ImportError, AttributeError) as exc:
-            @click.command(name=name, help=SHORT_HELP[name])
+            reason = f"{type(exc).__name__}: {exc}"  # 'exc' itself is unbound once the except block ends
+
+            @click.command(name=name, help=SHORT_HELP[name],
+                           context_settings={"ignore_unknown_options": True, "allow_extra_args": True})
             def unavailable() -> None:
-                raise click.ClickException(f"command '{name}' is not available: {exc}")
+                raise click.ClickException(f"command '{name}' is not available: {reason}")
             return unavailable
 
     def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
