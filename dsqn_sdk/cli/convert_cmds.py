@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-import sys
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -11,12 +11,23 @@ import click
 
 from dsqn_sdk.format.errors import QSNNFormatError
 
+from .errors import EXIT_INVALID, fail
 from .params import comma_list
 
 
-def _fail(message: str) -> None:
-    click.echo(f"error: {message}", err=True)
-    sys.exit(1)
+@contextmanager
+def _one_line_errors(output: str | Path, invalid_model: str = ""):
+    """Turn conversion, format and write errors into one line and exit 1 (nothing half-written)."""
+    from dsqn_converters import ConversionError
+
+    try:
+        yield
+    except ConversionError as exc:
+        fail(str(exc), EXIT_INVALID)
+    except QSNNFormatError as exc:
+        fail(f"{invalid_model}{exc}", EXIT_INVALID)
+    except OSError as exc:
+        fail(f"cannot write {output}: {exc.strerror or exc}", EXIT_INVALID)
 
 
 def _fmt_thr(value: Any) -> str:
@@ -101,13 +112,13 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
                 timing_mode: str | None, generator: str | None, model_name: str | None, check_observations: int,
                 check_episodes: int, seed: int, plot_dir: str | None, trust_pickle: bool, as_json: bool) -> None:
     """Quantise an snnTorch checkpoint (qsnn train model.pt, a state_dict, or .safetensors) into a .qsnn file."""
-    from dsqn_converters import Architecture, ConversionError, convert_checkpoint, load_architecture
+    from dsqn_converters import Architecture, convert_checkpoint, load_architecture
     from dsqn_sdk.format import write_qsnn
 
     if check_observations < 0 or check_episodes < 0:
         raise click.UsageError("--check-observations and --check-episodes must be >= 0")
     out = Path(output) if output else Path(source).with_suffix(".qsnn")
-    try:
+    with _one_line_errors(out, "the converted model is invalid, nothing written: "):
         base = load_architecture(arch) if arch else Architecture()
         opts = Architecture(env_id=env_id, layer_sizes=comma_list(layer_sizes, int, "--layer-sizes"),
                             T_sim=T_sim,
@@ -117,12 +128,6 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
             source, arch=base.merged(opts), lam=lam, max_mode=max_mode, rounding=rounding, timing_mode=timing_mode,
             generator=generator, trust_pickle=trust_pickle, model_name=model_name)
         write_qsnn(model, out)
-    except ConversionError as exc:
-        _fail(str(exc))
-    except QSNNFormatError as exc:
-        _fail(f"the converted model is invalid, nothing written: {exc}")
-    except OSError as exc:
-        _fail(f"cannot write {out}: {exc.strerror or exc}")
     report.output = str(out)
     if check_observations > 0:
         from dsqn_converters.fidelity import check_fidelity
@@ -152,20 +157,13 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
 @click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
 def export_nir_cmd(source: str, output: str, dt: float, weights: str, readout: str, as_json: bool) -> None:
     """Export a .qsnn file to a NIR graph; lists what NIR cannot express (kept in metadata['qsnn'])."""
-    from dsqn_converters import ConversionError
     from dsqn_converters.nir_bridge import export_nir, write_nir_atomic
     from dsqn_sdk.format import read_qsnn
 
-    try:
+    with _one_line_errors(output):
         model = read_qsnn(source)
         graph, report = export_nir(model, dt=dt, weights=weights, readout=readout)
         write_nir_atomic(graph, output)
-    except QSNNFormatError as exc:
-        _fail(str(exc))
-    except ConversionError as exc:
-        _fail(str(exc))
-    except OSError as exc:
-        _fail(f"cannot write {output}: {exc.strerror or exc}")
     doc = {"source": source, "output": output, **report.to_dict()}
     if as_json:
         click.echo(json.dumps(doc, indent=2))
@@ -200,12 +198,11 @@ def import_nir_cmd(source: str, output: str, T_sim: int | None, tick_s: float | 
                    reset: str | None, reset_delay: bool | None, lam: str | None, max_mode: str | None,
                    rounding: str | None, as_json: bool) -> None:
     """Import a NIR graph (e.g. from snnTorch's export_to_nir) into a .qsnn file."""
-    from dsqn_converters import ConversionError
     from dsqn_converters.nir_bridge import import_nir, read_nir
     from dsqn_converters.snntorch_checkpoint import file_sha256
     from dsqn_sdk.format import write_qsnn
 
-    try:
+    with _one_line_errors(output, "the imported model is invalid, nothing written: "):
         graph = read_nir(source)
         model, report = import_nir(
             graph, T_sim=T_sim, tick_s=tick_s, generator=generator, lam=lam, max_mode=max_mode, rounding=rounding,
@@ -213,12 +210,6 @@ def import_nir_cmd(source: str, output: str, T_sim: int | None, tick_s: float | 
             reset_delay=reset_delay, timing_mode=timing_mode, source_file=Path(source).name,
             source_sha256=file_sha256(source))
         write_qsnn(model, output)
-    except ConversionError as exc:
-        _fail(str(exc))
-    except QSNNFormatError as exc:
-        _fail(f"the imported model is invalid, nothing written: {exc}")
-    except OSError as exc:
-        _fail(f"cannot write {output}: {exc.strerror or exc}")
     doc = {"source": source, "output": output, **report.to_dict()}
     if as_json:
         click.echo(json.dumps(doc, indent=2))

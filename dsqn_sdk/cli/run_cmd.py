@@ -11,9 +11,7 @@ from pathlib import Path
 import click
 
 from ..energy import EnergyEstimate
-
-EXIT_INVALID = 1
-EXIT_USAGE = 2
+from .errors import EXIT_INVALID, EXIT_USAGE, fail
 
 
 def _si(value: float, unit: str) -> str:
@@ -86,11 +84,6 @@ def format_report(report) -> str:
     return "\n".join(lines)
 
 
-def _fail(message: str, code: int) -> None:
-    click.echo(f"error: {message}", err=True)
-    sys.exit(code)
-
-
 def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bool, num_envs: int,
              record: Path | None, plot: Path | None, env_id: str | None, as_json: bool):
     from ..backend import BackendError, BackendUnavailable, UnsupportedModel
@@ -118,21 +111,21 @@ def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bo
             if not as_json:
                 click.echo("plots: " + ", ".join(str(p) for p in paths), err=True)
     except QSNNFormatError as exc:
-        _fail(str(exc), EXIT_INVALID)
+        fail(str(exc), EXIT_INVALID)
     except UnknownBackend as exc:
         usable = [b.name for b in list_backends() if b.available]
-        _fail(f"{exc}; available here: {', '.join(usable) or 'none'} (see 'qsnn backends')", EXIT_USAGE)
+        fail(f"{exc}; available here: {', '.join(usable) or 'none'} (see 'qsnn backends')", EXIT_USAGE)
     except (UnsupportedModel, BackendUnavailable) as exc:
-        _fail(str(exc), EXIT_INVALID)
+        fail(str(exc), EXIT_INVALID)
     except EnvMismatch as exc:
-        _fail(str(exc), EXIT_USAGE)
+        fail(str(exc), EXIT_USAGE)
     except (BackendError, ValueError, OSError) as exc:
-        _fail(f"{type(exc).__name__}: {exc}", EXIT_INVALID)
+        fail(f"{type(exc).__name__}: {exc}", EXIT_INVALID)
     except Exception as exc:  # a backend's own bug: one line, the traceback on request
         if os.environ.get("QSNN_DEBUG") == "1":
             raise
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-        _fail(f"unexpected {type(exc).__name__} while running on backend '{backend}': {first} "
+        fail(f"unexpected {type(exc).__name__} while running on backend '{backend}': {first} "
               "(set QSNN_DEBUG=1 for the traceback)", EXIT_INVALID)
     finally:
         if bar is not None:
@@ -167,9 +160,9 @@ def run_cmd(model, backend, episodes, seed, realtime, num_envs, record, plot, as
     from ..models import SHIPPED, shipped_model_path
 
     if record is not None and not record.parent.resolve().is_dir():
-        _fail(f"--record: folder {record.parent} does not exist", EXIT_USAGE)
+        fail(f"--record: folder {record.parent} does not exist", EXIT_USAGE)
     if model is None and (record is not None or env_id is not None):
-        _fail("--record and --env need an explicit MODEL", EXIT_USAGE)
+        fail("--record and --env need an explicit MODEL", EXIT_USAGE)
     if model is not None:
         models = [model]
     else:
@@ -179,7 +172,7 @@ def run_cmd(model, backend, episodes, seed, realtime, num_envs, record, plot, as
                 click.echo(f"warning: shipped model '{name}' is not built ({shipped_model_path(name)}); skipped",
                            err=True)
         if not models:
-            _fail("no shipped model is built yet; pass a .qsnn file", EXIT_INVALID)
+            fail("no shipped model is built yet; pass a .qsnn file", EXIT_INVALID)
     reports = []
     for name in models:
         sub_plot = plot / name if plot is not None and model is None else plot

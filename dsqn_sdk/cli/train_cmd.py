@@ -7,6 +7,7 @@ import sys
 
 import click
 
+from .errors import EXIT_INVALID, EXIT_USAGE, fail
 from .params import comma_list
 
 
@@ -19,11 +20,6 @@ def _terminate_like_ctrl_c() -> dict:
         raise KeyboardInterrupt
 
     return {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGINT)}
-
-
-def _fail(msg: str, code: int = 2) -> None:
-    click.echo(f"error: {msg}", err=True)
-    sys.exit(code)
 
 
 @click.command(name="train", help="Train a DSQN with snnTorch on a gymnasium task (DQN, paper defaults).")
@@ -102,10 +98,10 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
     try:
         cfg = TrainConfig(**fields)
     except Exception as exc:
-        _fail(f"invalid option: {exc}")
+        fail(f"invalid option: {exc}", EXIT_USAGE)
     seed_list = comma_list(seeds, int, "--seeds")
     if seed_list and resume is not None:
-        _fail("--resume continues one run; it cannot be combined with --seeds")
+        fail("--resume continues one run; it cannot be combined with --seeds", EXIT_USAGE)
     outputs = [seed_output(output, s) for s in seed_list] if seed_list else [output]
     try:
         if resume is None:
@@ -115,9 +111,9 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
         for path in outputs:
             check_writable(path)
     except TrainingInputError as exc:
-        _fail(str(exc))
+        fail(str(exc), EXIT_USAGE)
     except OSError as exc:
-        _fail(str(exc))
+        fail(str(exc), EXIT_USAGE)
     if resume is not None:
         # only the budget/evaluation options a user actually gave override the stored run
         from ..training.loop import RESUME_OVERRIDABLE
@@ -130,9 +126,10 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
         else:
             summaries = [train(cfg, output, resume=resume, safetensors=safetensors, progress=not quiet).summary]
     except TrainingInputError as exc:
-        _fail(str(exc))
+        fail(str(exc), EXIT_USAGE)
     except BrokenProcessPool as exc:
-        _fail(f"a seed's training process died ({exc}); its <stem>-s<seed>.last.pt holds its last state", 1)
+        fail(f"a seed's training process died ({exc}); its <stem>-s<seed>.last.pt holds its last state",
+             EXIT_INVALID)
     except KeyboardInterrupt:
         click.echo("interrupted: the last checkpoint is intact (resume with --resume <stem>.last.pt)", err=True)
         sys.exit(130)
