@@ -42,7 +42,7 @@ from dsqn_sdk.backend import (
     check_record,
 )
 from dsqn_sdk.decoding import decode_action
-from dsqn_sdk.energy import EnergyCounter, EnergyEstimate, EnergyWindow, NvmlCounter, RaplCounter
+from dsqn_sdk.energy import EnergyCounter, EnergyWindow, NvmlCounter, RaplCounter
 from dsqn_sdk.format.model import QSNNModel
 from dsqn_sdk.spikes import InputLike, SpikeInputError, as_raster
 
