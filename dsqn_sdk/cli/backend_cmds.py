@@ -10,6 +10,7 @@ import click
 from ..backend import BackendError
 from ..conformance import ConformanceError, ConformanceReport, run_conformance
 from ..registry import UnknownBackend, get_backend, list_backends
+from .errors import EXIT_USAGE, fail
 
 
 def _table(rows: list[list[str]], headers: list[str]) -> str:
@@ -69,17 +70,14 @@ def conformance_cmd(backend_name: str, vectors_dir: str | None, include: tuple[s
         backend = get_backend(backend_name)
     except UnknownBackend:
         names = [i.name for i in list_backends() if i.available]
-        click.echo(f"error: unknown backend '{backend_name}'; available: {', '.join(names) or 'none'}", err=True)
-        sys.exit(2)
+        fail(f"unknown backend '{backend_name}'; available: {', '.join(names) or 'none'}", EXIT_USAGE)
     except BackendError as exc:
-        click.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+        fail(str(exc), EXIT_USAGE)
     try:
         report = run_conformance(backend, vectors_dir, include=include, exclude=exclude,
                                  tolerance_class=tolerance_class)
     except ConformanceError as exc:
-        click.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+        fail(str(exc), EXIT_USAGE)
     if as_json:
         click.echo(json.dumps(report.to_dict(), indent=2))
     else:
