@@ -2,7 +2,8 @@
 
 from .check import check_file
 from .errors import ERROR_CODES, FormatIssue, QSNNFormatError
-from .io import content_sha256, read_qsnn, write_qsnn
+from .content_hash import content_sha256
+from .io import read_qsnn, write_qsnn
 from .model import (
     FORMAT_VERSION,
     SUPPORTED_MAJOR,

@@ -8,7 +8,6 @@ escapes :func:`read_qsnn`. Writing is atomic and stamps :data:`FORMAT_VERSION`.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import tempfile
@@ -19,9 +18,11 @@ import h5py
 import numpy as np
 from pydantic import BaseModel, ValidationError
 
+from .content_hash import content_sha256
 from .errors import FormatIssue, QSNNFormatError
 from .model import (
     FORMAT_VERSION,
+    LAYER_DATASETS,
     SUPPORTED_MAJOR,
     Decoding,
     Encoding,
@@ -48,7 +49,6 @@ _GROUPS: dict[str, type[BaseModel]] = {
     "/provenance": Provenance,
 }
 _REQUIRED_GROUPS = ("/network", "/network/layers", "/quantization", "/timing", "/encoding", "/task")
-_LAYER_DATASETS = ("weight", "threshold", "beta", "bias")
 _JSON_ATTRS = {"tuning": "tuning_json"}  # list-of-records fields stored as one JSON string
 #: exceptions that h5py/numpy raise on damaged or odd files; mapped to QSNN-E002
 _HDF5_ERRORS = (OSError, RuntimeError, KeyError, ValueError, TypeError, IndexError, AttributeError,
@@ -289,15 +289,15 @@ def _read_open(f: h5py.File, issues: list[FormatIssue]) -> QSNNModel:
                                       "store each layer as a group"))
             continue
         meta = _parse_group(lgroup, LayerMeta, lpath, extras, issues)
-        arrays = {n: _read_array(lgroup, n, lpath, issues) for n in _LAYER_DATASETS}
+        arrays = {n: _read_array(lgroup, n, lpath, issues) for n in LAYER_DATASETS}
         for required in ("weight", "threshold", "beta"):
             if arrays[required] is None and not any(i.path == f"{lpath}/{required}" for i in issues):
                 issues.append(FormatIssue("QSNN-E012", f"{lpath}/{required}", "required dataset missing",
                                           f"add the dataset {required}"))
-        for dname in _LAYER_DATASETS:
+        for dname in LAYER_DATASETS:
             if isinstance(lgroup.get(dname), h5py.Dataset):
                 _collect_attrs(lgroup[dname], f"{lpath}/{dname}", extras)
-        _collect_unknown(lgroup, lpath, set(_LAYER_DATASETS), extras)
+        _collect_unknown(lgroup, lpath, set(LAYER_DATASETS), extras)
         if meta is not None and all(arrays[r] is not None for r in ("weight", "threshold", "beta")):
             layers.append(Layer(meta=meta, weight=arrays["weight"], threshold=arrays["threshold"],
                                 beta=arrays["beta"], bias=arrays["bias"]))
@@ -385,25 +385,6 @@ def read_qsnn(path: str | os.PathLike[str], *, verify_hash: bool = True) -> QSNN
 
 
 # ----------------------------------------------------------------------------- writing
-def content_sha256(model: QSNNModel) -> str:
-    """sha256 over the canonical bytes of every array (spec: 'Content hash')."""
-    h = hashlib.sha256()
-
-    def feed(name: str, arr: np.ndarray) -> None:
-        a = np.ascontiguousarray(np.atleast_1d(arr))  # a scalar is hashed as shape [1] (spec)
-        a = a.astype(a.dtype.newbyteorder("<"), copy=False)
-        h.update(f"{name}|{a.dtype.str}|{list(a.shape)}|".encode())
-        h.update(a.tobytes())
-
-    for i, layer in enumerate(model.layers):
-        for name in _LAYER_DATASETS:
-            arr = getattr(layer, name)
-            if arr is not None:
-                feed(f"network/layers/{i}/{name}", arr)
-    feed("encoding/feature_scale", model.feature_scale)
-    return h.hexdigest()
-
-
 def _write_attrs(obj: h5py.HLObject, attrs: dict[str, Any]) -> None:
     for key, value in attrs.items():
         obj.attrs[key] = value

@@ -143,6 +143,10 @@ class Metadata(_Meta):
     provenance: Provenance = Field(default_factory=Provenance)
 
 
+LAYER_DATASETS = ("weight", "threshold", "beta", "bias")
+"""Array fields of :class:`Layer`, one HDF5 dataset each, in canonical (hashing) order."""
+
+
 @dataclass
 class Layer:
     """One dense LIF layer in the integer-weight domain.

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .content_hash import content_sha256
 from .errors import FormatIssue
 from .model import QSNNModel
 
@@ -173,8 +174,6 @@ def validate_model(model: QSNNModel, *, verify_hash: bool = True) -> list[Format
                                   "use positive per-feature scales"))
     _check_quantization(model, issues)
     if verify_hash and md.root.content_sha256 is not None and not issues:
-        from .io import content_sha256
-
         if content_sha256(model) != md.root.content_sha256:
             issues.append(FormatIssue("QSNN-E023", "/@content_sha256", "arrays do not match the stored hash",
                                       "the file was modified after writing; rewrite it with write_qsnn"))
