@@ -35,9 +35,9 @@ from pydantic import BaseModel, ConfigDict
 from ..torch_dsqn import DSQNConfig
 from .agent import DQNAgent, encode_one
 from .batch_encoding import encoder_for
-from .evaluation import greedy_returns
 from .checkpoints import last_checkpoint_path, write_checkpoint, write_safetensors
-from .presets import check_architecture, default_feature_scale, make_env, preset_for
+from .evaluation import greedy_returns
+from .presets import TrainingInputError, check_architecture, default_feature_scale, make_env, preset_for
 from .replay import ReplayMemory
 
 TRAIN_SEED_STRIDE = 1_000_000
@@ -147,7 +147,6 @@ def resolve_config(cfg: TrainConfig, env) -> tuple[TrainConfig, DSQNConfig]:
     cfg = cfg.model_copy(update=upd)
     check_architecture(cfg.layer_sizes, n_obs, n_act, cfg.env_id)
     if len(cfg.feature_scale) != n_obs or any(not (s > 0) for s in cfg.feature_scale):
-        from .presets import TrainingInputError
         raise TrainingInputError(f"feature scale needs {n_obs} positive values for {cfg.env_id}, "
                                  f"got {cfg.feature_scale}")
     labels = None
@@ -200,11 +199,9 @@ def train(cfg: TrainConfig, output: str | Path, *, resume: str | Path | None = N
     if resume is not None:
         resume_payload = torch.load(str(resume), map_location="cpu", weights_only=True)
         if not isinstance(resume_payload, dict) or "resume" not in resume_payload:
-            from .presets import TrainingInputError
             raise TrainingInputError(f"{resume} holds no training state (use the run's .last.pt file)")
         stored = TrainConfig.model_validate(resume_payload["resume"]["train_config"])
         if stored.env_id != cfg.env_id:
-            from .presets import TrainingInputError
             raise TrainingInputError(f"{resume} was trained on {stored.env_id}, not {cfg.env_id}")
         overrides = {k: getattr(cfg, k) for k in RESUME_OVERRIDABLE if k in cfg.model_fields_set}
         cfg = stored.model_copy(update=overrides)
