@@ -32,15 +32,21 @@ class ConversionReport:
                 "notes": list(self.notes), "fidelity": self.fidelity}
 
 
-def convert_network(net: FloatNetwork, *, lam: str | float | Sequence[float] = 1.0, max_mode: str = "per-layer",
-                    rounding: str = "floor", timing_mode: str | None = None, generator: str | None = None,
-                    source: str = "", model_name: str | None = None) -> tuple[QSNNModel, ConversionReport]:
-    """Quantise an already loaded float network and describe what happened."""
+def convert_network(net: FloatNetwork, *, lam: str | float | Sequence[float] | None = None,
+                    max_mode: str | None = None, rounding: str | None = None, timing_mode: str | None = None,
+                    generator: str | None = None, source: str = "", model_name: str | None = None) -> tuple[QSNNModel, ConversionReport]:
+    """Quantise an already loaded float network and describe what happened (None: see ``quantize_network``)."""
     model, stats, warnings = quantize_network(net, lam=lam, max_mode=max_mode, rounding=rounding,
                                               timing_mode=timing_mode, generator=generator, model_name=model_name)
-    settings = {"lambda": model.metadata.quantization.lam, "max_mode": max_mode, "rounding": rounding,
+    quant = model.metadata.quantization
+    settings = {"lambda": quant.lam, "max_mode": quant.max_mode, "rounding": quant.rounding,
                 "timing_mode": model.metadata.timing.mode, "generator": model.metadata.encoding.generator,
                 "T_sim": model.T_sim, "env_id": net.env_id, "layer_sizes": net.layer_sizes}
+    tuned = net.fine_tuned_for
+    if tuned and (quant.max_mode, quant.rounding) == (tuned["max_mode"], tuned["rounding"]) \
+            and all(v == float(tuned["lam"]) for v in quant.lam):
+        net.notes.append("the weights were fine-tuned quantisation-aware for these settings: they lie on the int8 "
+                         "grid, so the float network and the file compute the same thing")
     if timing_mode and timing_mode != net.timing_mode:
         net.notes.append(f"timing mode changed from '{net.timing_mode}' (source) to '{timing_mode}'; the "
                          "thresholds are scaled, not re-tuned, for the new mode: check the fidelity report")
@@ -49,8 +55,9 @@ def convert_network(net: FloatNetwork, *, lam: str | float | Sequence[float] = 1
 
 
 def convert_checkpoint(path: str | Path, *, arch: Architecture | None = None,
-                       lam: str | float | Sequence[float] = 1.0, max_mode: str = "per-layer", rounding: str = "floor",
-                       timing_mode: str | None = None, generator: str | None = None, trust_pickle: bool = False,
+                       lam: str | float | Sequence[float] | None = None, max_mode: str | None = None,
+                       rounding: str | None = None, timing_mode: str | None = None, generator: str | None = None,
+                       trust_pickle: bool = False,
                        model_name: str | None = None) -> tuple[QSNNModel, ConversionReport, FloatNetwork]:
     """Load ``path`` safely, quantise it; returns (model, report, the float network it came from)."""
     net = load_float_network(path, arch=arch, trust_pickle=trust_pickle)

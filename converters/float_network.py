@@ -62,6 +62,8 @@ class FloatNetwork:
     action_labels: list[str] | None = None
     source_file: str | None = None
     source_sha256: str | None = None
+    fine_tuned_for: dict | None = None
+    """conversion settings {lam, max_mode, rounding} the weights were fine-tuned for (quantisation-aware), if any"""
     notes: list[str] = field(default_factory=list)
     """conversion notes carried to the report (assumptions, dropped fields)"""
 

@@ -5,7 +5,9 @@ For layer k with spread factor lambda_k:
 * per-layer max:  scale_k = lambda_k * 127 / max|W_k|
 * global max:     scale_k = lambda_k * 127 / max_j max|W_j|
 * w_q = clip(R(w * scale_k), -128, 127), R = floor (the paper's formula) or
-  round-half-to-even ('nearest');
+  round-half-to-even ('nearest'); a product within GRID_TOLERANCE of an integer
+  counts as that integer, so weights already on the grid (quantisation-aware
+  fine-tuning stores W_int / scale in float32) convert back to themselves;
 * threshold and bias of layer k are stored as theta * scale_k and b * scale_k
   (float32, not rounded), so with lambda = 1 the integer network reproduces the
   float one up to the weight rounding: every membrane is the float membrane
@@ -22,8 +24,10 @@ import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from importlib.metadata import PackageNotFoundError, version
+from typing import Literal
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict
 
 from dsqn_sdk.format.build import build_model
 from dsqn_sdk.format.model import Provenance, QSNNModel, Quantization
@@ -31,6 +35,23 @@ from dsqn_sdk.format.model import Provenance, QSNNModel, Quantization
 from .float_network import ConversionError, FloatNetwork
 
 CLIP_MIN, CLIP_MAX = -128, 127
+FINE_TUNED_FOR_KEY = "quantization_aware"
+"""checkpoint key (and safetensors sidecar key) of the conversion settings a quantisation-aware
+fine-tuning run trained the weights for: {"lam": 1.0, "max_mode": ..., "rounding": ...}"""
+DEFAULT_SETTINGS = {"lam": 1.0, "max_mode": "per-layer", "rounding": "floor"}
+
+
+class QuantAwareSettings(BaseModel):
+    """The conversion a network was fine-tuned for (quantisation-aware): its ``FINE_TUNED_FOR_KEY`` record."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    lam: float = 1.0
+    max_mode: Literal["per-layer", "global"] = "per-layer"
+    rounding: Literal["floor", "nearest"] = "nearest"
+GRID_TOLERANCE = 1e-3
+"""|w * scale - n| below this (in LSB) is taken as n before rounding; float32 storage of n / scale
+is off by at most ~1e-5 LSB for |n| <= 128, a random weight lands this close with probability 0.2 %"""
 CLIP_WARN_FRACTION = 0.05
 """warn when more than this fraction of a layer's weights is clipped"""
 CONVERTER_NAME = "dsqn_converters"
@@ -112,9 +133,31 @@ def layer_scales(weights: Sequence[np.ndarray], lam: Sequence[float], max_mode: 
     return [float(l_k) * 127.0 / m for l_k, m in zip(lam, used)], used
 
 
+def resolve_settings(net: FloatNetwork, lam, max_mode: str | None, rounding: str | None
+                     ) -> tuple[object, str, str, str | None]:
+    """(lam, max_mode, rounding, mismatch): unset ones from what ``net`` was fine-tuned for, else the defaults;
+    ``mismatch`` is a warning when ``net`` was fine-tuned for other settings than these."""
+    tuned = net.fine_tuned_for or {}
+    base = {**DEFAULT_SETTINGS, **tuned}
+    lam = base["lam"] if lam is None else lam
+    max_mode = base["max_mode"] if max_mode is None else max_mode
+    rounding = base["rounding"] if rounding is None else rounding
+    mismatch = None
+    if tuned:
+        lams = parse_lambda(lam, len(net.layers), [layer.name for layer in net.layers])
+        if (any(v != float(tuned["lam"]) for v in lams) or max_mode != tuned["max_mode"]
+                or rounding != tuned["rounding"]):
+            mismatch = (f"the weights were fine-tuned quantisation-aware for lambda {tuned['lam']:g}, "
+                        f"max {tuned['max_mode']}, rounding {tuned['rounding']}; these settings give other "
+                        "integers than the ones it was tuned on (check the fidelity report)")
+    return lam, max_mode, rounding, mismatch
+
+
 def quantize_matrix(w: np.ndarray, scale: float, rounding: str) -> tuple[np.ndarray, float, float]:
     """(int8 weights, clipped fraction, zero fraction) of one matrix at ``scale``."""
     x = np.asarray(w, dtype=np.float64) * scale
+    nearest = np.rint(x)
+    x = np.where(np.abs(x - nearest) < GRID_TOLERANCE, nearest, x)
     if rounding == "floor":
         r = np.floor(x)
     elif rounding == "nearest":
@@ -134,18 +177,25 @@ def _as_list(arr: np.ndarray | None) -> list[float] | float | None:
     return float(a) if a.ndim == 0 else [float(v) for v in a]
 
 
-def quantize_network(net: FloatNetwork, *, lam: str | float | Sequence[float] = 1.0, max_mode: str = "per-layer",
-                     rounding: str = "floor", timing_mode: str | None = None, generator: str | None = None,
-                     converter: str = CONVERTER_NAME, model_name: str | None = None
+def quantize_network(net: FloatNetwork, *, lam: str | float | Sequence[float] | None = None,
+                     max_mode: str | None = None, rounding: str | None = None, timing_mode: str | None = None,
+                     generator: str | None = None, converter: str = CONVERTER_NAME, model_name: str | None = None
                      ) -> tuple[QSNNModel, list[LayerQuantStats], list[str]]:
-    """Quantise ``net``; returns (model, per-layer stats, warnings). Raises ConversionError."""
+    """Quantise ``net``; returns (model, per-layer stats, warnings). Raises ConversionError.
+
+    ``lam``, ``max_mode`` and ``rounding`` left None are what ``net`` was fine-tuned for
+    (``net.fine_tuned_for``), else lambda 1, per-layer max, floor.
+    """
     net.check()
+    lam, max_mode, rounding, mismatch = resolve_settings(net, lam, max_mode, rounding)
+    warnings = [mismatch] if mismatch else []
+    tuned_here = bool(net.fine_tuned_for) and mismatch is None
     n = len(net.layers)
     names = [layer.name for layer in net.layers]
     lams = parse_lambda(lam, n, names)
     weights = [np.asarray(layer.weight, dtype=np.float64) for layer in net.layers]
     scales, used = layer_scales(weights, lams, max_mode, names)
-    q_weights, thresholds, biases, stats, warnings = [], [], [], [], []
+    q_weights, thresholds, biases, stats = [], [], [], []
     for k, layer in enumerate(net.layers):
         q, clipped, zero = quantize_matrix(weights[k], scales[k], rounding)
         q_weights.append(q)
@@ -168,7 +218,7 @@ def quantize_network(net: FloatNetwork, *, lam: str | float | Sequence[float] = 
                             + ("clipping the readout distorts the Q-values and often breaks the policy; "
                                "use --max global or lambda 1 on the readout" if not layer.spiking
                                else "check the fidelity report"))
-        if rounding == "floor" and layer.spiking:
+        if rounding == "floor" and layer.spiking and not tuned_here:
             # floor lowers every weight by 0.5 LSB on average: a drive bias that grows with the fan-in
             shift = 0.5 * layer.n_in
             thr_min = float(np.min(thr_q))

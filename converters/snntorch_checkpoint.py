@@ -30,6 +30,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from .float_network import ConversionError, FloatLayer, FloatNetwork
+from .quantize import FINE_TUNED_FOR_KEY, QuantAwareSettings
 
 _RESET_BY_VAL = {0: "subtract", 1: "zero", 2: "none"}
 DEFAULT_BETA, DEFAULT_THRESHOLD = 0.8, 0.5
@@ -141,9 +142,20 @@ def _torch_load(path: Path, trust_pickle: bool) -> Any:
         raise ConversionError(f"{path} cannot be read as a torch checkpoint: {exc}") from None
 
 
+def _fine_tuned_for(container: Any, where: str) -> dict | None:
+    record = container.get(FINE_TUNED_FOR_KEY) if isinstance(container, dict) else None
+    if record is None:
+        return None
+    try:
+        return QuantAwareSettings.model_validate(record).model_dump()
+    except ValidationError as exc:
+        raise ConversionError(f"{where}: '{FINE_TUNED_FOR_KEY}' record is invalid: {exc.errors()[0]['msg']}") \
+            from None
+
+
 def read_source(path: str | Path, *, arch: Architecture | None = None, trust_pickle: bool = False
-                ) -> tuple[dict[str, np.ndarray], Architecture, str]:
-    """(tensors, architecture from the file merged with ``arch``, kind) for any accepted input."""
+                ) -> tuple[dict[str, np.ndarray], Architecture, str, dict | None]:
+    """(tensors, architecture from the file merged with ``arch``, kind, fine-tuned-for record) for any input."""
     path = Path(path)
     if not path.is_file():
         raise ConversionError(f"{path}: no such file")
@@ -158,8 +170,14 @@ def read_source(path: str | Path, *, arch: Architecture | None = None, trust_pic
             raise ConversionError(f"{path} is not a valid .safetensors file: {exc}") from None
         tensors = {k: v.astype(np.float64) if np.issubdtype(v.dtype, np.floating) else v for k, v in tensors.items()}
         sidecar = path.with_suffix(".json")
-        base = load_architecture(sidecar, lenient=True) if sidecar.is_file() else Architecture()
-        return tensors, base.merged(arch), "safetensors"
+        base, tuned = Architecture(), None
+        if sidecar.is_file():
+            base = load_architecture(sidecar, lenient=True)
+            try:
+                tuned = _fine_tuned_for(json.loads(sidecar.read_bytes()), str(sidecar))
+            except ValueError as exc:
+                raise ConversionError(f"{sidecar} is not valid JSON: {exc}") from None
+        return tensors, base.merged(arch), "safetensors", tuned
     payload = _torch_load(path, trust_pickle)
     import torch
 
@@ -167,7 +185,7 @@ def read_source(path: str | Path, *, arch: Architecture | None = None, trust_pic
         cfg = getattr(payload, "cfg", None)
         base = (_validate_arch(cfg.model_dump(), str(path), lenient=True) if isinstance(cfg, BaseModel)
                 else Architecture())
-        return _tensor_dict(payload.state_dict()), base.merged(arch), "pickled module"
+        return _tensor_dict(payload.state_dict()), base.merged(arch), "pickled module", None
     if not isinstance(payload, dict):
         raise ConversionError(f"{path} holds a {type(payload).__name__}, not a state_dict or checkpoint dict")
     if payload.get("format") == "dsqn-checkpoint":
@@ -176,14 +194,14 @@ def read_source(path: str | Path, *, arch: Architecture | None = None, trust_pic
         if not isinstance(sd, dict):
             raise ConversionError(f"{path}: dsqn checkpoint without a state_dict")
         base = base.merged(Architecture(layers=[f"fcs.{k}" for k in range(len(base.layer_sizes or []) - 1)] or None))
-        return _tensor_dict(sd), base.merged(arch), "dsqn checkpoint"
+        return _tensor_dict(sd), base.merged(arch), "dsqn checkpoint", _fine_tuned_for(payload, str(path))
     for key in ("state_dict", "model_state_dict", "model"):
         if isinstance(payload.get(key), dict):
             base = Architecture()
             if isinstance(payload.get("config"), dict):
                 base = _validate_arch(payload["config"], f"{path} (config)", lenient=True)
-            return _tensor_dict(payload[key]), base.merged(arch), "state_dict"
-    return _tensor_dict(payload), arch, "state_dict"
+            return _tensor_dict(payload[key]), base.merged(arch), "state_dict", _fine_tuned_for(payload, str(path))
+    return _tensor_dict(payload), arch, "state_dict", None
 
 
 # ----------------------------------------------------------------------------- state_dict -> layers
@@ -206,8 +224,8 @@ def _scalar_or_vector(v: np.ndarray, n: int, what: str, layer: str) -> np.ndarra
     raise ConversionError(f"{what} has shape {a.shape}, expected a scalar or ({n},)", layer=layer)
 
 
-def network_from_tensors(tensors: dict[str, np.ndarray], arch: Architecture, *, source: Path | None = None
-                         ) -> FloatNetwork:
+def network_from_tensors(tensors: dict[str, np.ndarray], arch: Architecture, *, source: Path | None = None,
+                         fine_tuned_for: dict | None = None) -> FloatNetwork:
     """Match the tensors to the architecture and build the float network (ConversionError on mismatch)."""
     notes: list[str] = []
     if arch.layers:
@@ -304,7 +322,7 @@ def network_from_tensors(tensors: dict[str, np.ndarray], arch: Architecture, *, 
         timing_mode=arch.timing_mode or "snntorch",
         reset_delay=True if arch.reset_delay is None else arch.reset_delay,
         generator=arch.generator or "regular", clip_max=1.0 if arch.clip_max is None else arch.clip_max,
-        action_labels=arch.action_labels, notes=notes)
+        action_labels=arch.action_labels, notes=notes, fine_tuned_for=fine_tuned_for)
     if source is not None:
         net.source_file, net.source_sha256 = source.name, file_sha256(source)
     net.check()
@@ -314,5 +332,5 @@ def network_from_tensors(tensors: dict[str, np.ndarray], arch: Architecture, *, 
 def load_float_network(path: str | Path, *, arch: Architecture | None = None, trust_pickle: bool = False
                        ) -> FloatNetwork:
     """Any accepted input file (see the module docstring) -> a checked :class:`FloatNetwork`."""
-    tensors, merged, _kind = read_source(path, arch=arch, trust_pickle=trust_pickle)
-    return network_from_tensors(tensors, merged, source=Path(path))
+    tensors, merged, _kind, tuned = read_source(path, arch=arch, trust_pickle=trust_pickle)
+    return network_from_tensors(tensors, merged, source=Path(path), fine_tuned_for=tuned)

@@ -11,10 +11,12 @@ The readout ``Leaky`` (beta_out, reset 'none') never spikes; Q = its membrane at
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, Literal
 
 import torch
 import torch.nn as nn
+import torch.nn.functional as F
 from pydantic import BaseModel, ConfigDict, Field
 
 import snntorch as snn
@@ -60,6 +62,13 @@ class DSQN(nn.Module):
         ]
         lifs.append(snn.Leaky(beta=cfg.beta_out, threshold=1.0, reset_mechanism="none"))
         self.lifs = nn.ModuleList(lifs)
+        self.weight_transform: Callable[[list[torch.Tensor]], list[torch.Tensor]] | None = None
+        """maps the stored weights to the ones the forward pass uses (quantisation-aware fine-tuning)"""
+
+    def effective_weights(self) -> list[torch.Tensor]:
+        """The weight of each layer as the forward pass uses it: stored, or through ``weight_transform``."""
+        stored = [fc.weight for fc in self.fcs]
+        return stored if self.weight_transform is None else self.weight_transform(stored)
 
     def forward(self, raster: torch.Tensor, record: bool = False) -> torch.Tensor | tuple[torch.Tensor, dict]:
         """raster (B, T, n_in) -> Q (B, n_actions); with ``record``, also per-layer spikes and the trace."""
@@ -68,10 +77,11 @@ class DSQN(nn.Module):
         spikes: list[list[torch.Tensor]] = [[] for _ in self.fcs[:-1]]
         trace = []
         last = len(self.fcs) - 1
+        weights = self.effective_weights()
         for t in range(T):
             x = raster[:, t]
             for k, (fc, lif) in enumerate(zip(self.fcs, self.lifs)):
-                spk, mems[k] = lif(fc(x), mems[k])
+                spk, mems[k] = lif(F.linear(x, weights[k], fc.bias), mems[k])
                 if k < last:
                     x = spk
                     if record:
@@ -84,13 +94,21 @@ class DSQN(nn.Module):
         return q
 
 
+def deployable_state_dict(model: DSQN) -> dict[str, torch.Tensor]:
+    """The state_dict with each weight as the forward pass uses it (what a converter must see)."""
+    sd = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+    for k, w in enumerate(model.effective_weights()):
+        sd[f"fcs.{k}.weight"] = w.detach().cpu().clone()
+    return sd
+
+
 def save_checkpoint(path: str, model: DSQN, extra: dict[str, Any] | None = None) -> None:
     """Write a checkpoint that loads with ``torch.load(weights_only=True)``."""
     payload: dict[str, Any] = {
         "format": CHECKPOINT_FORMAT,
         "format_version": CHECKPOINT_VERSION,
         "config": model.cfg.model_dump(),
-        "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
+        "state_dict": deployable_state_dict(model),
     }
     if extra:
         payload.update(extra)

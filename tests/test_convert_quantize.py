@@ -72,6 +72,27 @@ def test_nearest_is_round_half_to_even_and_floor_goes_down():
     assert zero == pytest.approx(2 / 8)
 
 
+@pytest.mark.parametrize("rounding", ["floor", "nearest"])
+def test_weights_on_the_grid_convert_back_to_their_integers(rounding):
+    # W_int / scale stored in float32 (what quantisation-aware fine-tuning saves): without the grid guard
+    # floor() turns every product that float32 puts a hair below n into n - 1
+    rng = np.random.default_rng(3)
+    w_int = rng.integers(-127, 128, size=(64, 64))
+    w_int[0, 0] = 127
+    scale = 127 / 0.7317
+    stored = (w_int / scale).astype(np.float32).astype(np.float64)
+    scale_again = 127 / np.max(np.abs(stored))
+    assert np.any(np.floor(stored * scale_again) != w_int)  # the trap the guard closes
+    q, _, _ = quantize_matrix(stored, scale_again, rounding)
+    assert np.array_equal(q, w_int)
+
+
+def test_grid_guard_leaves_weights_off_the_grid_alone():
+    w = np.array([[2.0 - 2e-3, 2.0 - 5e-4, -1.0 + 5e-4, 0.9995]])
+    q_floor, _, _ = quantize_matrix(w, 1.0, "floor")
+    assert q_floor.tolist() == [[1, 2, -1, 1]]
+
+
 def test_bias_is_scaled_into_the_integer_domain():
     model, _, _ = quantize_network(small_net(bias=np.array([0.1, -0.2])), lam=1)
     assert model.layers[0].bias.tolist() == pytest.approx([12.7, -25.4], rel=1e-6)

@@ -64,6 +64,14 @@ def _terminate_like_ctrl_c() -> dict:
               help="Env steps per gradient update (default 1; Acrobot preset 4).")
 @click.option("--fast-path/--module-path", default=True, show_default=True,
               help="Layer-wise fast forward/backward (tested equal to the snnTorch modules) or the module loop.")
+@click.option("--init-from", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="Fine-tune this qsnn train checkpoint (network, encoding and weights come from it).")
+@click.option("--quant-aware", is_flag=True,
+              help="Quantisation-aware: the forward pass uses the int8 grid weights of a lambda-1 conversion.")
+@click.option("--quant-max", type=click.Choice(["per-layer", "global"]), default="per-layer", show_default=True,
+              help="With --quant-aware: the qsnn convert --max the network is fine-tuned for.")
+@click.option("--quant-rounding", type=click.Choice(["floor", "nearest"]), default="nearest", show_default=True,
+              help="With --quant-aware: the qsnn convert --rounding the network is fine-tuned for.")
 @click.option("--max-episodes", type=int, default=None)
 @click.option("--max-steps", type=int, default=None)
 @click.option("--time-limit", "time_limit_s", type=float, default=None, help="Wall seconds of training.")
@@ -87,7 +95,7 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
     import torch
 
     from ..training.checkpoints import check_writable
-    from ..training.loop import TrainConfig, resolve_config, train
+    from ..training.loop import TrainConfig, load_init_from, resolve_config, train
     from ..training.parallel import seed_output, train_seeds
     from ..training.presets import TrainingInputError, make_env
 
@@ -106,7 +114,7 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
     try:
         if resume is None:
             env = make_env(env_id)
-            resolve_config(cfg, env)
+            resolve_config(load_init_from(cfg)[0] if cfg.init_from else cfg, env)
             env.close()
         for path in outputs:
             check_writable(path)

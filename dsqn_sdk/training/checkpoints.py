@@ -8,7 +8,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from ..torch_dsqn import DSQN, save_checkpoint
+from ..torch_dsqn import DSQN, deployable_state_dict, save_checkpoint
 
 
 def _atomic(path: Path, write) -> None:
@@ -40,7 +40,7 @@ def write_safetensors(path: str | Path, net: DSQN, extra: dict[str, Any] | None 
 
     path = Path(path)
     st_path, json_path = path.with_suffix(".safetensors"), path.with_suffix(".json")
-    tensors = {k: v.detach().cpu().contiguous().clone() for k, v in net.state_dict().items()}
+    tensors = {k: v.contiguous() for k, v in deployable_state_dict(net).items()}
     _atomic(st_path, lambda tmp: save_file(tensors, tmp))
     meta = {"format": "dsqn-checkpoint", "format_version": 1, "config": net.cfg.model_dump()}
     if extra:

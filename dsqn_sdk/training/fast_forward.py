@@ -90,8 +90,9 @@ def fast_q_values(net: DSQN, raster: torch.Tensor) -> torch.Tensor:
     x = raster.transpose(0, 1).reshape(T * B, n_in)
     beta = float(min(max(cfg.beta, 0.0), 1.0))
     zero_reset = cfg.reset == "zero"
-    for fc in net.fcs[:-1]:
-        spikes = LinearLIF.apply(x, fc.weight, fc.bias, T, beta, float(cfg.threshold), zero_reset)
+    weights = net.effective_weights()
+    for fc, w in zip(net.fcs[:-1], weights[:-1]):
+        spikes = LinearLIF.apply(x, w, fc.bias, T, beta, float(cfg.threshold), zero_reset)
         x = spikes.reshape(T * B, fc.out_features)
     out = net.fcs[-1]
     beta_out = float(min(max(cfg.beta_out, 0.0), 1.0))
@@ -102,7 +103,7 @@ def fast_q_values(net: DSQN, raster: torch.Tensor) -> torch.Tensor:
         decay = torch.tensor([beta_out ** (T - 1 - t) for t in range(T)], dtype=raster.dtype)
         weighted = torch.einsum("t,tbn->bn", decay, x.reshape(T, B, -1))
         n_bias = decay.sum()
-    q = F.linear(weighted, out.weight)
+    q = F.linear(weighted, weights[-1])
     if out.bias is not None:
         q = q + n_bias * out.bias
     return q

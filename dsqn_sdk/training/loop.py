@@ -17,6 +17,10 @@ Bookkeeping decisions (README 'Training'):
   (Acrobot preset: every 250 steps).
 * **Checkpoints**: the output file holds the best greedy evaluation so far (DQN forgets); the
   ``<stem>.last.pt`` file holds the latest state needed to resume.
+* **Fine-tuning** (``init_from``): the network, its encoding and its weights come from a trained
+  checkpoint; the replay memory starts empty. With ``quant_aware`` the forward pass (acting,
+  learning, evaluation) uses the int8 grid weights of the conversion (:mod:`.quant_aware`), the
+  checkpoints store those grid weights, and ``<stem>.last.pt`` also keeps the float weights behind them.
 """
 
 from __future__ import annotations
@@ -86,6 +90,11 @@ class TrainConfig(BaseModel):
     learning_starts: int | None = None
     train_every: int | None = None
     fast_path: bool = True
+    # fine-tuning
+    init_from: str | None = None
+    quant_aware: bool = False
+    quant_max: Literal["per-layer", "global"] = "per-layer"
+    quant_rounding: Literal["floor", "nearest"] = "nearest"
     # budget and evaluation
     max_episodes: int | None = None
     max_steps: int | None = None
@@ -161,6 +170,38 @@ def resolve_config(cfg: TrainConfig, env) -> tuple[TrainConfig, DSQNConfig]:
     return cfg, net_cfg
 
 
+# DSQNConfig fields a fine-tuning run takes from its init_from checkpoint, with their TrainConfig names
+INIT_FROM_FIELDS = {"layer_sizes": "layer_sizes", "T_sim": "T_sim", "beta": "beta", "threshold": "threshold",
+                    "reset": "reset", "beta_out": "beta_out", "bias": "bias", "generator": "generator",
+                    "feature_scale": "feature_scale", "clip_max": "clip_max"}
+
+
+def load_init_from(cfg: TrainConfig) -> tuple[TrainConfig, dict[str, torch.Tensor]]:
+    """(cfg with the checkpoint's network and encoding fields, its state_dict) for a fine-tuning run."""
+    from ..torch_dsqn import load_checkpoint
+
+    try:
+        net, _ = load_checkpoint(cfg.init_from)
+    except (OSError, ValueError, RuntimeError, KeyError) as exc:
+        raise TrainingInputError(f"--init-from {cfg.init_from}: cannot load a qsnn train checkpoint: {exc}") \
+            from None
+    if net.cfg.env_id != cfg.env_id:
+        raise TrainingInputError(f"--init-from {cfg.init_from} was trained on {net.cfg.env_id}, not {cfg.env_id}")
+    if not net.cfg.reset_delay:
+        raise TrainingInputError(f"--init-from {cfg.init_from}: reset_delay=False networks cannot be trained here")
+    upd = {field: getattr(net.cfg, name) for name, field in INIT_FROM_FIELDS.items()}
+    return cfg.model_copy(update=upd), {k: v.clone() for k, v in net.state_dict().items()}
+
+
+def quantizer_for(cfg: TrainConfig):
+    """The forward-pass weight transform of a quant-aware run, else None."""
+    if not cfg.quant_aware:
+        return None
+    from .quant_aware import FakeQuantizer, QuantAwareSettings
+
+    return FakeQuantizer(QuantAwareSettings(max_mode=cfg.quant_max, rounding=cfg.quant_rounding))
+
+
 def epsilon(cfg: TrainConfig, step: int, episode: int) -> float:
     n = step if cfg.eps_decay_unit == "step" else episode
     return max(cfg.eps_end, cfg.eps_start * cfg.eps_decay ** n)
@@ -207,17 +248,25 @@ def train(cfg: TrainConfig, output: str | Path, *, resume: str | Path | None = N
         cfg = stored.model_copy(update=overrides)
     env = make_env(cfg.env_id)
     eval_env = make_env(cfg.env_id)
+    init_state = None
+    if cfg.init_from is not None and resume_payload is None:
+        cfg, init_state = load_init_from(cfg)
     cfg, net_cfg = resolve_config(cfg, env)
     encoder = encoder_for(cfg.generator, cfg.feature_scale, cfg.clip_max, cfg.T_sim)
     gen, explore_rng, replay_rng = _seed_everything(cfg.seed, env)
     agent = DQNAgent(net_cfg, encoder, lr=cfg.lr, gamma=cfg.gamma, loss=cfg.loss, double_dqn=cfg.double_dqn,
                      grad_clip=cfg.grad_clip, fast_path=cfg.fast_path, init=cfg.init, init_gain=cfg.init_gain,
                      torch_generator=gen)
+    if init_state is not None:
+        agent.online.load_state_dict(init_state)
+        agent.sync_target()
+    quantizer = quantizer_for(cfg)
+    agent.online.weight_transform = agent.target.weight_transform = quantizer
     memory = ReplayMemory(cfg.replay_size, int(env.observation_space.shape[0]))
     prog = _Progress()
     if resume_payload is not None:
         st = resume_payload["resume"]
-        agent.online.load_state_dict(resume_payload["state_dict"])
+        agent.online.load_state_dict(st.get("latent_state_dict", resume_payload["state_dict"]))
         agent.target.load_state_dict(st["target_state_dict"])
         agent.optimizer.load_state_dict(st["optimizer"])
         for group in agent.optimizer.param_groups:  # a resumed run may lower the learning rate
@@ -262,15 +311,21 @@ def train(cfg: TrainConfig, output: str | Path, *, resume: str | Path | None = N
                 "output": str(output), "last_checkpoint": str(last_path)}
 
     def training_extra() -> dict[str, Any]:
-        return {"training": {"summary": summary(), "train_config": cfg.model_dump(),
-                             "eval_history": [list(map(float, e)) for e in prog.evals],
-                             "returns": [float(r) for r in prog.returns]}}
+        extra: dict[str, Any] = {"training": {"summary": summary(), "train_config": cfg.model_dump(),
+                                              "eval_history": [list(map(float, e)) for e in prog.evals],
+                                              "returns": [float(r) for r in prog.returns]}}
+        if quantizer is not None:
+            from .quant_aware import FINE_TUNED_FOR_KEY
+
+            extra[FINE_TUNED_FOR_KEY] = quantizer.settings.model_dump()
+        return extra
 
     def save_last() -> None:
         extra = training_extra()
         extra["resume"] = {
             "train_config": cfg.model_dump(),
             "target_state_dict": {k: v.clone() for k, v in agent.target.state_dict().items()},
+            "latent_state_dict": {k: v.detach().clone() for k, v in agent.online.state_dict().items()},
             "optimizer": agent.optimizer.state_dict(),
             "replay": memory.state_dict(),
             "counters": {"episode": prog.episode, "step": prog.step, "updates": prog.updates,
@@ -319,6 +374,8 @@ def train(cfg: TrainConfig, output: str | Path, *, resume: str | Path | None = N
         return True
 
     last_eval_mean = prog.evals[-1][2] if prog.evals else float("nan")
+    if init_state is not None and cfg.eval_every > 0:
+        last_eval_mean = run_eval()  # the starting point: it stays the output unless an evaluation beats it
     stopped_by_reward = False
     try:
         while budget_left() and not stopped_by_reward:
