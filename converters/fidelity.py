@@ -14,6 +14,12 @@
    second-best Q (same normalisation) and the agreement on the 'clear'
    decisions, whose gap exceeds twice that observation's potential error: a
    DQN whose Q-values nearly tie flips actions under any small perturbation.
+4. Ties: float Q-values closer than ``TIE_TOLERANCE`` x max|Q| count as tied and the
+   float action is the lowest tied index, the decoder's rule for the integer readout
+   (spec 'Decoding'). An integrating readout of spike counts ties exactly now and then;
+   float32 rounding of the float weights (~1e-7 of max|Q|) would otherwise break such a
+   tie at random. ``action_agreement_raw`` is the plain argmax comparison, ``float_ties``
+   the number of tied observations.
 
 ``episodes > 0`` also runs that many greedy episodes of each (fresh seeds) and
 reports both rewards.
@@ -32,6 +38,8 @@ from dsqn_sdk.format.model import QSNNModel
 from .float_network import FloatNetwork
 from .float_reference import float_q_values
 
+TIE_TOLERANCE = 1e-5
+"""fraction of max|Q_float| below which two float Q-values are tied (float32 rounding is ~1e-7)"""
 EPISODE_SEED_OFFSET = 10_000
 """greedy episodes run as ``qsnn run --seed (seed + 10000)``: env seed seed + 10000 + i, encoding keys
 (seed + 10000, i, step), apart from the observation-collection episodes"""
@@ -62,6 +70,11 @@ def _float_episode(net: FloatNetwork, encoder: Encoder, timing_mode: str, env, s
         step += 1
         done = terminated or truncated
     return total, seen
+
+
+def tie_aware_actions(q: np.ndarray, tolerance: float) -> np.ndarray:
+    """Per row, the lowest index whose value is within ``tolerance`` of the row's max."""
+    return np.argmax(q >= q.max(axis=1, keepdims=True) - tolerance, axis=1)
 
 
 def collect_observations(net: FloatNetwork, encoder: Encoder, timing_mode: str, n_observations: int,
@@ -113,9 +126,10 @@ def check_fidelity(net: FloatNetwork, model: QSNNModel, *, n_observations: int =
         batch = be.infer_batch(rasters)
         scale_out = float(model.metadata.quantization.scale[-1])
         q_quant = np.asarray(batch.output, dtype=np.float64) / scale_out
-        a_float = np.argmax(q_float, axis=1)
         a_quant = np.asarray(batch.actions)
         q_range = float(np.max(np.abs(q_float))) or 1.0
+        a_float = tie_aware_actions(q_float, TIE_TOLERANCE * q_range)
+        a_float_raw = np.argmax(q_float, axis=1)
         err = np.abs(q_quant - q_float)
         top2 = np.sort(q_float, axis=1)[:, -2:] if q_float.shape[1] > 1 else np.zeros((len(q_float), 2))
         gap = (top2[:, 1] - top2[:, 0]) / q_range
@@ -126,6 +140,9 @@ def check_fidelity(net: FloatNetwork, model: QSNNModel, *, n_observations: int =
             action_agreement_clear=float(np.mean(a_float[clear] == a_quant[clear])) if clear.any() else None,
             status="ok", n_observations=len(visited), n_episodes_sampled=len({e for _, e, _ in visited}),
             action_agreement=float(np.mean(a_float == a_quant)),
+            action_agreement_raw=float(np.mean(a_float_raw == a_quant)),
+            float_ties=int(np.count_nonzero(gap <= TIE_TOLERANCE)),
+            tie_tolerance=TIE_TOLERANCE,
             potential_error_max=float(err.max() / q_range),
             potential_error_rms=float(np.sqrt(np.mean(err ** 2)) / q_range),
             potential_error_normalisation="divided by max |Q_float| over the observations; quantised readout "

@@ -65,3 +65,11 @@ def test_check_fidelity_unknown_backend_is_reported_not_raised():
     fid = check_fidelity(net, model, n_observations=5, backend="no-such-backend")
     assert fid["status"] == "unavailable"
     assert "no-such-backend" in fid["reason"]
+
+
+def test_float_values_within_the_tie_tolerance_take_the_lowest_index_like_the_decoder():
+    from dsqn_converters.fidelity import tie_aware_actions
+
+    q = np.array([[1.0, 1.0 + 1e-7, 0.5], [0.2, 0.9, 0.9 + 2e-6], [0.0, 1.1, 1.0], [3.0, 1.0, 3.0 - 1e-3]])
+    assert tie_aware_actions(q, 1e-5).tolist() == [0, 1, 1, 0]
+    assert tie_aware_actions(q, 0.0).tolist() == np.argmax(q, axis=1).tolist() == [1, 2, 1, 0]

@@ -64,6 +64,10 @@ def _print_report(report: dict[str, Any]) -> None:
             click.echo(f"fidelity ({fid['backend']} vs {fid['float_reference']}, {fid['n_observations']} "
                        f"observations): action agreement {fid['action_agreement']:.1%}, potential error "
                        f"max {fid['potential_error_max']:.2%} rms {fid['potential_error_rms']:.2%} of max|Q|")
+            if fid.get("float_ties"):
+                click.echo(f"  {fid['float_ties']} float Q-value ties (within {fid['tie_tolerance']:g} of max|Q|) "
+                           f"decided by the lowest index, as the decoder does; plain argmax agreement "
+                           f"{fid['action_agreement_raw']:.1%}")
             if fid.get("action_agreement_clear") is not None:
                 click.echo(f"  float Q gap (best - second) median {fid['float_action_gap_median']:.2%} of max|Q|; "
                            f"agreement on the {fid['clear_decisions']} decisions whose gap exceeds twice the "
@@ -88,11 +92,11 @@ def _print_report(report: dict[str, Any]) -> None:
 @click.option("--beta-out", type=float, help="readout decay (1 = integrator)")
 @click.option("--reset", type=click.Choice(["subtract", "zero"]), help="hidden-layer reset")
 @click.option("--feature-scale", help="per observation feature, e.g. 2.4,3,0.21,3")
-@click.option("--lambda", "lam", default="1", show_default=True, help="spread factor: one value or one per layer")
-@click.option("--max", "max_mode", type=click.Choice(["per-layer", "global"]), default="per-layer",
-              show_default=True, help="max|w| per layer or over all layers")
-@click.option("--rounding", type=click.Choice(["floor", "nearest"]), default="floor", show_default=True,
-              help="floor (the paper's formula) or round half to even")
+@click.option("--lambda", "lam", help="spread factor: one value or one per layer (default: 1)")
+@click.option("--max", "max_mode", type=click.Choice(["per-layer", "global"]),
+              help="max|w| per layer or over all layers (default: per-layer)")
+@click.option("--rounding", type=click.Choice(["floor", "nearest"]),
+              help="floor (the paper's formula, the default) or round half to even")
 @click.option("--timing", "timing_mode", type=click.Choice(["snntorch", "spinnaker2"]),
               help="timing mode written into the file (default: the checkpoint's)")
 @click.option("--generator", type=click.Choice(["poisson", "regular", "current"]),
@@ -108,10 +112,14 @@ def _print_report(report: dict[str, Any]) -> None:
 @click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
 def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str | None, layer_sizes: str | None,
                 T_sim: int | None, beta: float | None, threshold: float | None, beta_out: float | None,
-                reset: str | None, feature_scale: str | None, lam: str, max_mode: str, rounding: str,
+                reset: str | None, feature_scale: str | None, lam: str | None, max_mode: str | None, rounding: str | None,
                 timing_mode: str | None, generator: str | None, model_name: str | None, check_observations: int,
                 check_episodes: int, seed: int, plot_dir: str | None, trust_pickle: bool, as_json: bool) -> None:
-    """Quantise an snnTorch checkpoint (qsnn train model.pt, a state_dict, or .safetensors) into a .qsnn file."""
+    """Quantise an snnTorch checkpoint (qsnn train model.pt, a state_dict, or .safetensors) into a .qsnn file.
+
+    A checkpoint fine-tuned with qsnn train --quant-aware converts by default with the settings it was
+    tuned for.
+    """
     from dsqn_converters import Architecture, convert_checkpoint, load_architecture
     from dsqn_sdk.format import write_qsnn
 
