@@ -43,8 +43,7 @@ def convert_network(net: FloatNetwork, *, lam: str | float | Sequence[float] | N
                 "timing_mode": model.metadata.timing.mode, "generator": model.metadata.encoding.generator,
                 "T_sim": model.T_sim, "env_id": net.env_id, "layer_sizes": net.layer_sizes}
     tuned = net.fine_tuned_for
-    if tuned and (quant.max_mode, quant.rounding) == (tuned["max_mode"], tuned["rounding"]) \
-            and all(v == float(tuned["lam"]) for v in quant.lam):
+    if tuned and quant.max_mode == tuned["max_mode"] and all(v == float(tuned["lam"]) for v in quant.lam):
         net.notes.append("the weights were fine-tuned quantisation-aware for these settings: they lie on the int8 "
                          "grid, so the float network and the file compute the same thing")
     if timing_mode and timing_mode != net.timing_mode:

@@ -136,7 +136,7 @@ def layer_scales(weights: Sequence[np.ndarray], lam: Sequence[float], max_mode: 
 def resolve_settings(net: FloatNetwork, lam, max_mode: str | None, rounding: str | None
                      ) -> tuple[object, str, str, str | None]:
     """(lam, max_mode, rounding, mismatch): unset ones from what ``net`` was fine-tuned for, else the defaults;
-    ``mismatch`` is a warning when ``net`` was fine-tuned for other settings than these."""
+    ``mismatch`` is a warning when ``net`` was fine-tuned for another lambda or max mode."""
     tuned = net.fine_tuned_for or {}
     base = {**DEFAULT_SETTINGS, **tuned}
     lam = base["lam"] if lam is None else lam
@@ -145,11 +145,11 @@ def resolve_settings(net: FloatNetwork, lam, max_mode: str | None, rounding: str
     mismatch = None
     if tuned:
         lams = parse_lambda(lam, len(net.layers), [layer.name for layer in net.layers])
-        if (any(v != float(tuned["lam"]) for v in lams) or max_mode != tuned["max_mode"]
-                or rounding != tuned["rounding"]):
+        # grid weights give the same integers under either rounding: only lambda and the max mode matter
+        if any(v != float(tuned["lam"]) for v in lams) or max_mode != tuned["max_mode"]:
             mismatch = (f"the weights were fine-tuned quantisation-aware for lambda {tuned['lam']:g}, "
-                        f"max {tuned['max_mode']}, rounding {tuned['rounding']}; these settings give other "
-                        "integers than the ones it was tuned on (check the fidelity report)")
+                        f"max {tuned['max_mode']}; these settings give other integers than the ones it was "
+                        "tuned on (check the fidelity report)")
     return lam, max_mode, rounding, mismatch
 
 

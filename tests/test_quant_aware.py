@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -126,11 +128,16 @@ def test_converting_with_other_settings_warns(tmp_path):
     net.weight_transform = FakeQuantizer(QuantAwareSettings(rounding="floor"))
     save_checkpoint(str(tmp_path / "qat.pt"), net, {FINE_TUNED_FOR_KEY: {"lam": 1.0, "max_mode": "per-layer",
                                                                           "rounding": "floor"}})
-    _, report, _ = convert_checkpoint(tmp_path / "qat.pt", rounding="nearest")
-    assert any("fine-tuned quantisation-aware for lambda 1, max per-layer, rounding floor" in w
-               for w in report.warnings)
+    model, report, _ = convert_checkpoint(tmp_path / "qat.pt", max_mode="global")
+    assert any("fine-tuned quantisation-aware for lambda 1, max per-layer" in w for w in report.warnings)
     _, report, _ = convert_checkpoint(tmp_path / "qat.pt", lam=3)
     assert any("fine-tuned quantisation-aware" in w for w in report.warnings)
+    # grid weights round to the same integers either way, so another rounding is no mismatch
+    floor, report_floor, _ = convert_checkpoint(tmp_path / "qat.pt")
+    nearest, report_nearest, _ = convert_checkpoint(tmp_path / "qat.pt", rounding="nearest")
+    assert not report_floor.warnings and not report_nearest.warnings
+    assert all(np.array_equal(a.weight, b.weight) for a, b in zip(floor.layers, nearest.layers))
+    assert not all(np.array_equal(a.weight, b.weight) for a, b in zip(floor.layers, model.layers))
 
 
 def test_a_malformed_record_is_a_conversion_error(tmp_path):
@@ -190,3 +197,30 @@ def test_cli_init_from_another_task_exits_2(tmp_path):
                                  str(tmp_path / "start.pt"), "--quant-aware", "--quiet"])
     assert r.exit_code == 2, r.output
     assert "trained on CartPole-v0" in r.output and not (tmp_path / "x.pt").exists()
+
+
+@pytest.mark.parametrize("extra,flag", [(["--T", "8"], "--T"), (["--arch", "8,16,16,2"], "--arch"),
+                                        (["--encoding", "poisson"], "--encoding")])
+def test_cli_init_from_refuses_architecture_options(tmp_path, extra, flag):
+    net = _net(sizes=(8, 16, 16, 2), T=4)
+    save_checkpoint(str(tmp_path / "start.pt"), net)
+    r = CliRunner().invoke(cli, ["train", "--env", "CartPole-v0", "-o", str(tmp_path / "x.pt"), "--init-from",
+                                 str(tmp_path / "start.pt"), "--quant-aware", "--quiet", *extra])
+    assert r.exit_code == 2, r.output
+    assert "takes the network and encoding from the checkpoint" in r.output and flag in r.output
+    assert not (tmp_path / "x.pt").exists()
+
+
+def test_cli_quant_aware_finetune_then_convert(tmp_path):
+    net = _net(sizes=(8, 16, 16, 2), T=4)
+    save_checkpoint(str(tmp_path / "start.pt"), net)
+    r = CliRunner().invoke(cli, ["train", "--env", "CartPole-v0", "-o", str(tmp_path / "q.pt"), "--init-from",
+                                 str(tmp_path / "start.pt"), "--quant-aware", "--quant-max", "global",
+                                 "--max-steps", "100", "--batch", "16", "--eval-episodes", "2", "--quiet", "--json"])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(cli, ["convert", str(tmp_path / "q.pt"), "--check-observations", "50", "--json"])
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.output[r.output.index("{"):])
+    assert doc["settings"]["max_mode"] == "global" and doc["settings"]["rounding"] == "nearest"
+    assert doc["fidelity"]["action_agreement"] == 1.0
+    assert doc["fidelity"]["potential_error_max"] < 1e-5

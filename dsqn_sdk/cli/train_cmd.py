@@ -107,6 +107,15 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
         cfg = TrainConfig(**fields)
     except Exception as exc:
         fail(f"invalid option: {exc}", EXIT_USAGE)
+    if opts.get("init_from"):
+        flags = {"T_sim": "--T", "beta": "--beta", "threshold": "--threshold", "reset": "--reset",
+                 "beta_out": "--beta-out", "bias": "--bias/--no-bias", "generator": "--encoding",
+                 "clip_max": "--clip-max"}
+        fixed = [flag for name, flag in flags.items() if name in given]
+        fixed += [flag for flag, v in (("--arch", arch), ("--feature-scale", feature_scale)) if v]
+        if fixed:
+            fail(f"--init-from takes the network and encoding from the checkpoint; drop {', '.join(fixed)}",
+                 EXIT_USAGE)
     seed_list = comma_list(seeds, int, "--seeds")
     if seed_list and resume is not None:
         fail("--resume continues one run; it cannot be combined with --seeds", EXIT_USAGE)
