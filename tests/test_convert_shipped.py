@@ -15,7 +15,7 @@ from dsqn_sdk.format import read_qsnn
 MODELS = Path(__file__).resolve().parents[1] / "dsqn_sdk" / "models"
 # the settings README "Converting models" records for each shipped file
 SHIPPED_SETTINGS = {
-    "cartpole": {"lam": 1, "max_mode": "per-layer", "rounding": "nearest"},
+    "cartpole": {},  # fine-tuned quantisation-aware: converts with its recorded lambda 1, per-layer, floor
     "acrobot": {"lam": 1, "max_mode": "per-layer", "rounding": "nearest"},
 }
 
@@ -42,13 +42,25 @@ def test_shipped_qsnn_is_the_conversion_of_the_shipped_checkpoint(name):
 @pytest.mark.slow
 def test_shipped_cartpole_keeps_the_greedy_reward_and_the_actions():
     pt, _ = _need("cartpole")
-    model, _, net = convert_checkpoint(pt, **SHIPPED_SETTINGS["cartpole"])
+    model, _, net = convert_checkpoint(pt)  # the plain command: qsnn convert cartpole.pt
+    assert model.metadata.quantization.lam == [1.0, 1.0, 1.0]
+    assert net.fine_tuned_for == {"lam": 1.0, "max_mode": "per-layer", "rounding": "floor"}
     fid = check_fidelity(net, model, n_observations=300, episodes=5, seed=0)
     assert fid["status"] == "ok"
     assert fid["episodes"]["quantised_mean_reward"] == 200.0
-    # Every decision the float network makes by a margin larger than twice the quantisation error
-    # is kept. The overall agreement misses the 99 % target (78 % on this checkpoint,
-    # README "Converting models"): the trained Q-values of the two actions differ by a median 2.8 %
-    # of max|Q|, about the 8-bit rounding error, so near-ties flip either way.
-    assert fid["clear_decisions"] >= 50
+    assert fid["action_agreement"] >= 0.99  # the target
+    assert fid["action_agreement_raw"] >= 0.99  # even without treating float32-level ties as ties
+    assert fid["potential_error_max"] < 1e-5
+
+
+@pytest.mark.slow
+def test_pretrained_cartpole_is_what_the_finetuning_improved_on():
+    # the DQN-trained start point: its plain conversion keeps the reward but not the actions (README)
+    pt = MODELS / "cartpole-pretrained.pt"
+    if not pt.is_file():
+        pytest.skip("cartpole-pretrained.pt not shipped")
+    model, _, net = convert_checkpoint(pt, rounding="nearest")
+    fid = check_fidelity(net, model, n_observations=300, seed=0)
+    assert net.fine_tuned_for is None
+    assert 0.5 < fid["action_agreement"] < 0.95
     assert fid["action_agreement_clear"] == 1.0
