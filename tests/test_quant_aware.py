@@ -10,6 +10,7 @@ import torch
 from click.testing import CliRunner
 
 from dsqn_converters import convert_checkpoint, load_float_network, quantize_network
+from dsqn_converters.fidelity import tie_aware_actions
 from dsqn_converters.float_reference import float_q_values
 from dsqn_sdk.cli.main import cli
 from dsqn_sdk.registry import get_backend
@@ -36,6 +37,17 @@ def _net(seed=0, sizes=(8, 32, 32, 2), T=6) -> DSQN:
 def _rasters(n=64, T=6, n_in=8, seed=1) -> torch.Tensor:
     g = torch.Generator().manual_seed(seed)
     return (torch.rand(n, T, n_in, generator=g) < 0.4).float()
+
+
+def _on_emulator(model, rasters: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(readout divided by its scale, actions) of ``model`` on the emulator."""
+    be = get_backend("emulator")
+    be.prepare(model)
+    try:
+        out = be.infer_batch(rasters)
+    finally:
+        be.close()
+    return np.asarray(out.output, dtype=np.float64) / model.metadata.quantization.scale[-1], np.asarray(out.actions)
 
 
 @pytest.mark.parametrize("settings", SETTINGS, ids=lambda s: f"{s.max_mode}-{s.rounding}")
@@ -67,15 +79,9 @@ def test_converted_file_on_the_emulator_equals_the_float_network(tmp_path, setti
     model, _, fnet = convert_checkpoint(tmp_path / "qat.pt")
     rasters = _rasters(n=400, seed=5).numpy()
     q_float = float_q_values(fnet, rasters)
-    be = get_backend("emulator")
-    be.prepare(model)
-    try:
-        out = be.infer_batch(rasters)
-    finally:
-        be.close()
-    q_quant = np.asarray(out.output, dtype=np.float64) / model.metadata.quantization.scale[-1]
+    q_quant, actions = _on_emulator(model, rasters)
     np.testing.assert_allclose(q_quant, q_float, rtol=1e-4, atol=1e-4 * np.abs(q_float).max())
-    assert np.array_equal(np.asarray(out.actions), np.argmax(q_float, axis=1))
+    assert np.array_equal(actions, tie_aware_actions(q_float, 1e-5 * np.abs(q_float).max()))
 
 
 def test_plain_weights_are_not_what_the_emulator_computes(tmp_path):
@@ -84,13 +90,7 @@ def test_plain_weights_are_not_what_the_emulator_computes(tmp_path):
     save_checkpoint(str(tmp_path / "plain.pt"), net)
     model, _, fnet = convert_checkpoint(tmp_path / "plain.pt", rounding="nearest")
     rasters = _rasters(n=400, seed=5).numpy()
-    be = get_backend("emulator")
-    be.prepare(model)
-    try:
-        out = be.infer_batch(rasters)
-    finally:
-        be.close()
-    q_quant = np.asarray(out.output, dtype=np.float64) / model.metadata.quantization.scale[-1]
+    q_quant, _ = _on_emulator(model, rasters)
     assert np.max(np.abs(q_quant - float_q_values(fnet, rasters))) > 1e-3
 
 
