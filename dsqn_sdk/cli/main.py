@@ -21,6 +21,7 @@ COMMANDS = {
     "export-nir": "dsqn_sdk.cli.convert_cmds:export_nir_cmd",
     "import-nir": "dsqn_sdk.cli.convert_cmds:import_nir_cmd",
     "run": "dsqn_sdk.cli.run_cmd:run_cmd",
+    "tune": "dsqn_sdk.cli.tune_cmd:tune_cmd",
 }
 SHORT_HELP = {
     "inspect": "Summarise a .qsnn file.",
@@ -32,6 +33,7 @@ SHORT_HELP = {
     "export-nir": "Export a .qsnn file to NIR.",
     "import-nir": "Import a NIR graph into a .qsnn file.",
     "run": "Run a .qsnn model in closed loop on its gymnasium task.",
+    "tune": "Tune hidden-layer thresholds on a backend (grid search).",
 }
 
 

@@ -6,6 +6,7 @@ import json
 import os
 import sys
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
 import click
@@ -84,32 +85,16 @@ def format_report(report) -> str:
     return "\n".join(lines)
 
 
-def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bool, num_envs: int,
-             record: Path | None, plot: Path | None, env_id: str | None, as_json: bool):
+@contextmanager
+def closed_loop_errors(backend: str):
+    """Turn what a closed-loop run on ``backend`` can raise into one line and exit 1 or 2."""
     from ..backend import BackendError, BackendUnavailable, UnsupportedModel
     from ..format import QSNNFormatError
     from ..registry import UnknownBackend, list_backends
-    from ..runner import EnvMismatch, plot_run, read_traces, run_model
+    from ..runner import EnvMismatch
 
-    bar = None
-    if not as_json and sys.stderr.isatty():
-        from tqdm import tqdm
-        bar = tqdm(total=episodes, desc=f"{Path(model).stem} on {backend}", unit="episode", file=sys.stderr)
-
-    def progress(ep) -> None:
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix(reward=f"{ep.reward:g}")
-
-    scratch = tempfile.TemporaryDirectory(prefix="qsnn-run-") if plot is not None and record is None else None
-    trace_file = record if scratch is None else Path(scratch.name) / "traces.h5"
     try:
-        report = run_model(model, backend, episodes=episodes, seed=seed, realtime=realtime, num_envs=num_envs,
-                           record=trace_file, env_id=env_id, progress=progress)
-        if plot is not None:
-            paths = plot_run(read_traces(trace_file, episodes={0}), plot)
-            if not as_json:
-                click.echo("plots: " + ", ".join(str(p) for p in paths), err=True)
+        yield
     except QSNNFormatError as exc:
         fail(str(exc), EXIT_INVALID)
     except UnknownBackend as exc:
@@ -126,7 +111,33 @@ def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bo
             raise
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         fail(f"unexpected {type(exc).__name__} while running on backend '{backend}': {first} "
-              "(set QSNN_DEBUG=1 for the traceback)", EXIT_INVALID)
+             "(set QSNN_DEBUG=1 for the traceback)", EXIT_INVALID)
+
+
+def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bool, num_envs: int,
+             record: Path | None, plot: Path | None, env_id: str | None, as_json: bool):
+    from ..runner import plot_run, read_traces, run_model
+
+    bar = None
+    if not as_json and sys.stderr.isatty():
+        from tqdm import tqdm
+        bar = tqdm(total=episodes, desc=f"{Path(model).stem} on {backend}", unit="episode", file=sys.stderr)
+
+    def progress(ep) -> None:
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(reward=f"{ep.reward:g}")
+
+    scratch = tempfile.TemporaryDirectory(prefix="qsnn-run-") if plot is not None and record is None else None
+    trace_file = record if scratch is None else Path(scratch.name) / "traces.h5"
+    try:
+        with closed_loop_errors(backend):
+            report = run_model(model, backend, episodes=episodes, seed=seed, realtime=realtime, num_envs=num_envs,
+                               record=trace_file, env_id=env_id, progress=progress)
+            if plot is not None:
+                paths = plot_run(read_traces(trace_file, episodes={0}), plot)
+                if not as_json:
+                    click.echo("plots: " + ", ".join(str(p) for p in paths), err=True)
     finally:
         if bar is not None:
             bar.close()

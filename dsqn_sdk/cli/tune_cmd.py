@@ -1,0 +1,72 @@
+"""``qsnn tune``: a thin shell over :func:`dsqn_sdk.tuning.tune_thresholds`."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from .errors import EXIT_USAGE, fail
+from .params import comma_list
+from .run_cmd import closed_loop_errors
+
+
+@click.command(name="tune")
+@click.argument("model")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="tuned .qsnn (may be MODEL itself; written atomically)")
+@click.option("--backend", default="emulator", show_default=True, help="registered backend to tune on")
+@click.option("--layers", help="hidden layers to tune, in order, e.g. 0,1 (default: all, first to last)")
+@click.option("--scales", help="threshold multipliers to try, e.g. 0.8,0.9,1.1 (default 0.5,0.6,...,1.5; 1 is "
+                               "always tried)")
+@click.option("--episodes", type=click.IntRange(min=1), default=5, show_default=True,
+              help="greedy episodes per candidate (the paper used 5)")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="env seeds seed..seed+episodes-1, the same for every candidate")
+@click.option("--validate", type=click.IntRange(min=0), default=0, show_default=True,
+              help="afterwards run the input and the tuned model on N held-out episodes (env seeds seed+100000+i)")
+@click.option("--json", "as_json", is_flag=True, help="print the sweeps as JSON")
+def tune_cmd(model: str, output: str, backend: str, layers: str | None, scales: str | None, episodes: int,
+             seed: int, validate: int, as_json: bool) -> None:
+    """Sweep each hidden layer's threshold scale on BACKEND and keep the best (the paper's grid search).
+
+    MODEL is a .qsnn file or a shipped name. Each sweep is recorded in the output's
+    /provenance@tuning_json.
+    """
+    from ..format import write_qsnn
+    from ..runner import resolve_model
+    from ..tuning import DEFAULT_SCALES, TuningInputError, holdout_returns, tune_thresholds
+
+    layer_list = comma_list(layers, int, "--layers")
+    scale_list = comma_list(scales, float, "--scales") or list(DEFAULT_SCALES)
+
+    def progress(layer: int, scale: float, mean: float) -> None:
+        if not as_json:
+            click.echo(f"  layer {layer}  threshold x {scale:<5g} mean return {mean:g}", err=True)
+
+    with closed_loop_errors(backend):
+        qmodel, _ = resolve_model(model)
+        try:
+            tuned, records = tune_thresholds(qmodel, backend, layers=layer_list, scales=scale_list,
+                                             episodes=episodes, seed=seed, progress=progress)
+        except TuningInputError as exc:
+            fail(str(exc), EXIT_USAGE)
+        write_qsnn(tuned, output)
+        held_out = holdout_returns([qmodel, tuned], backend, episodes=validate, seed=seed) if validate else None
+    doc = {"model": model, "output": output, "backend": backend,
+           "sweeps": [r.model_dump(exclude_none=True) for r in records]}
+    if held_out is not None:
+        doc["validation"] = {"episodes": validate, "input_mean_return": held_out[0],
+                             "tuned_mean_return": held_out[1]}
+    if as_json:
+        click.echo(json.dumps(doc, indent=2))
+        return
+    for r in records:
+        base = r.results[r.values.index(1.0)]
+        best = r.results[r.values.index(r.chosen)]
+        click.echo(f"{r.parameter}: chose x{r.chosen:g} (mean return {best:g}; x1: {base:g})")
+    if held_out is not None:
+        click.echo(f"validation over {validate} held-out episodes: input {held_out[0]:g}, tuned {held_out[1]:g}"
+                   + ("" if held_out[1] >= held_out[0] else " (the sweep's gain does not hold: consider more "
+                      "--episodes)"))
+    click.echo(f"wrote {output}")
