@@ -224,3 +224,15 @@ def test_cli_quant_aware_finetune_then_convert(tmp_path):
     assert doc["settings"]["max_mode"] == "global" and doc["settings"]["rounding"] == "nearest"
     assert doc["fidelity"]["action_agreement"] == 1.0
     assert doc["fidelity"]["potential_error_max"] < 1e-5
+
+
+def test_finetuning_and_resuming_keep_the_checkpoints_whole_config(tmp_path):
+    net = _net(sizes=(8, 16, 16, 2), T=4)
+    net.cfg = net.cfg.model_copy(update={"timing_mode": "spinnaker2", "tick_s": 2e-3, "action_labels": ["l", "r"]})
+    save_checkpoint(str(tmp_path / "start.pt"), net)
+    res = train(_finetune_cfg(tmp_path / "start.pt", max_steps=60), tmp_path / "q.pt", progress=False)
+    resumed = train(TrainConfig(env_id="CartPole-v0", max_steps=120), tmp_path / "q2.pt", resume=res.last,
+                    progress=False)
+    for path in (tmp_path / "q.pt", resumed.output):
+        cfg = load_checkpoint(str(path))[0].cfg
+        assert (cfg.timing_mode, cfg.tick_s, cfg.action_labels) == ("spinnaker2", 2e-3, ["l", "r"])

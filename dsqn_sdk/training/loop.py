@@ -170,14 +170,13 @@ def resolve_config(cfg: TrainConfig, env) -> tuple[TrainConfig, DSQNConfig]:
     return cfg, net_cfg
 
 
-# DSQNConfig fields a fine-tuning run takes from its init_from checkpoint, with their TrainConfig names
-INIT_FROM_FIELDS = {"layer_sizes": "layer_sizes", "T_sim": "T_sim", "beta": "beta", "threshold": "threshold",
-                    "reset": "reset", "beta_out": "beta_out", "bias": "bias", "generator": "generator",
-                    "feature_scale": "feature_scale", "clip_max": "clip_max"}
+INIT_FROM_FIELDS = ("layer_sizes", "T_sim", "beta", "threshold", "reset", "beta_out", "bias", "generator",
+                    "feature_scale", "clip_max")
+"""fields a fine-tuning run takes from its init_from checkpoint (same names in TrainConfig and DSQNConfig)"""
 
 
-def load_init_from(cfg: TrainConfig) -> tuple[TrainConfig, dict[str, torch.Tensor]]:
-    """(cfg with the checkpoint's network and encoding fields, its state_dict) for a fine-tuning run."""
+def load_init_from(cfg: TrainConfig) -> tuple[TrainConfig, DSQNConfig, dict[str, torch.Tensor]]:
+    """(cfg with the checkpoint's network and encoding fields, its DSQNConfig, its state_dict)."""
     from ..torch_dsqn import load_checkpoint
 
     try:
@@ -189,8 +188,8 @@ def load_init_from(cfg: TrainConfig) -> tuple[TrainConfig, dict[str, torch.Tenso
         raise TrainingInputError(f"--init-from {cfg.init_from} was trained on {net.cfg.env_id}, not {cfg.env_id}")
     if not net.cfg.reset_delay:
         raise TrainingInputError(f"--init-from {cfg.init_from}: reset_delay=False networks cannot be trained here")
-    upd = {field: getattr(net.cfg, name) for name, field in INIT_FROM_FIELDS.items()}
-    return cfg.model_copy(update=upd), {k: v.clone() for k, v in net.state_dict().items()}
+    upd = {name: getattr(net.cfg, name) for name in INIT_FROM_FIELDS}
+    return cfg.model_copy(update=upd), net.cfg, {k: v.clone() for k, v in net.state_dict().items()}
 
 
 def quantizer_for(cfg: TrainConfig):
@@ -248,10 +247,14 @@ def train(cfg: TrainConfig, output: str | Path, *, resume: str | Path | None = N
         cfg = stored.model_copy(update=overrides)
     env = make_env(cfg.env_id)
     eval_env = make_env(cfg.env_id)
-    init_state = None
+    init_state = stored_net_cfg = None
     if cfg.init_from is not None and resume_payload is None:
-        cfg, init_state = load_init_from(cfg)
+        cfg, stored_net_cfg, init_state = load_init_from(cfg)
+    elif resume_payload is not None:
+        stored_net_cfg = DSQNConfig.model_validate(resume_payload["config"])
     cfg, net_cfg = resolve_config(cfg, env)
+    if stored_net_cfg is not None:  # timing mode, tick and labels too, as the checkpoint has them
+        net_cfg = stored_net_cfg
     encoder = encoder_for(cfg.generator, cfg.feature_scale, cfg.clip_max, cfg.T_sim)
     gen, explore_rng, replay_rng = _seed_everything(cfg.seed, env)
     agent = DQNAgent(net_cfg, encoder, lr=cfg.lr, gamma=cfg.gamma, loss=cfg.loss, double_dqn=cfg.double_dqn,
