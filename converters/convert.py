@@ -10,7 +10,7 @@ from typing import Any
 from dsqn_sdk.format.model import QSNNModel
 
 from .float_network import FloatNetwork
-from .quantize import LayerQuantStats, quantize_network
+from .quantize import LayerQuantStats, matches_fine_tuning, quantize_network
 from .snntorch_checkpoint import Architecture, load_float_network
 
 
@@ -34,7 +34,8 @@ class ConversionReport:
 
 def convert_network(net: FloatNetwork, *, lam: str | float | Sequence[float] | None = None,
                     max_mode: str | None = None, rounding: str | None = None, timing_mode: str | None = None,
-                    generator: str | None = None, source: str = "", model_name: str | None = None) -> tuple[QSNNModel, ConversionReport]:
+                    generator: str | None = None, source: str = "", model_name: str | None = None
+                    ) -> tuple[QSNNModel, ConversionReport]:
     """Quantise an already loaded float network and describe what happened (None: see ``quantize_network``)."""
     model, stats, warnings = quantize_network(net, lam=lam, max_mode=max_mode, rounding=rounding,
                                               timing_mode=timing_mode, generator=generator, model_name=model_name)
@@ -42,8 +43,7 @@ def convert_network(net: FloatNetwork, *, lam: str | float | Sequence[float] | N
     settings = {"lambda": quant.lam, "max_mode": quant.max_mode, "rounding": quant.rounding,
                 "timing_mode": model.metadata.timing.mode, "generator": model.metadata.encoding.generator,
                 "T_sim": model.T_sim, "env_id": net.env_id, "layer_sizes": net.layer_sizes}
-    tuned = net.fine_tuned_for
-    if tuned and quant.max_mode == tuned["max_mode"] and all(v == float(tuned["lam"]) for v in quant.lam):
+    if matches_fine_tuning(net, quant.lam, quant.max_mode):
         net.notes.append("the weights were fine-tuned quantisation-aware for these settings: they lie on the int8 "
                          "grid, so the float network and the file compute the same thing")
     if timing_mode and timing_mode != net.timing_mode:

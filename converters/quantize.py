@@ -39,6 +39,12 @@ FINE_TUNED_FOR_KEY = "quantization_aware"
 """checkpoint key (and safetensors sidecar key) of the conversion settings a quantisation-aware
 fine-tuning run trained the weights for: {"lam": 1.0, "max_mode": ..., "rounding": ...}"""
 DEFAULT_SETTINGS = {"lam": 1.0, "max_mode": "per-layer", "rounding": "floor"}
+GRID_TOLERANCE = 1e-3
+"""|w * scale - n| below this (in LSB) is taken as n before rounding; float32 storage of n / scale
+is off by at most ~1e-5 LSB for |n| <= 128, a random weight lands this close with probability 0.2 %"""
+CLIP_WARN_FRACTION = 0.05
+"""warn when more than this fraction of a layer's weights is clipped"""
+CONVERTER_NAME = "dsqn_converters"
 
 
 class QuantAwareSettings(BaseModel):
@@ -49,12 +55,6 @@ class QuantAwareSettings(BaseModel):
     lam: float = 1.0
     max_mode: Literal["per-layer", "global"] = "per-layer"
     rounding: Literal["floor", "nearest"] = "nearest"
-GRID_TOLERANCE = 1e-3
-"""|w * scale - n| below this (in LSB) is taken as n before rounding; float32 storage of n / scale
-is off by at most ~1e-5 LSB for |n| <= 128, a random weight lands this close with probability 0.2 %"""
-CLIP_WARN_FRACTION = 0.05
-"""warn when more than this fraction of a layer's weights is clipped"""
-CONVERTER_NAME = "dsqn_converters"
 
 
 def converter_version() -> str:
@@ -133,24 +133,30 @@ def layer_scales(weights: Sequence[np.ndarray], lam: Sequence[float], max_mode: 
     return [float(l_k) * 127.0 / m for l_k, m in zip(lam, used)], used
 
 
+def matches_fine_tuning(net: FloatNetwork, lams: Sequence[float], max_mode: str) -> bool:
+    """Whether ``net`` was fine-tuned quantisation-aware for this lambda per layer and max mode.
+
+    Grid weights give the same integers under either rounding, so the rounding does not matter.
+    """
+    tuned = net.fine_tuned_for
+    return bool(tuned) and max_mode == tuned["max_mode"] and all(v == float(tuned["lam"]) for v in lams)
+
+
 def resolve_settings(net: FloatNetwork, lam, max_mode: str | None, rounding: str | None
-                     ) -> tuple[object, str, str, str | None]:
-    """(lam, max_mode, rounding, mismatch): unset ones from what ``net`` was fine-tuned for, else the defaults;
-    ``mismatch`` is a warning when ``net`` was fine-tuned for another lambda or max mode."""
+                     ) -> tuple[list[float], str, str, str | None]:
+    """(lambda per layer, max_mode, rounding, mismatch): unset ones from what ``net`` was fine-tuned for, else
+    the defaults; ``mismatch`` is a warning when ``net`` was fine-tuned for another lambda or max mode."""
     tuned = net.fine_tuned_for or {}
     base = {**DEFAULT_SETTINGS, **tuned}
-    lam = base["lam"] if lam is None else lam
+    lams = parse_lambda(base["lam"] if lam is None else lam, len(net.layers), [layer.name for layer in net.layers])
     max_mode = base["max_mode"] if max_mode is None else max_mode
     rounding = base["rounding"] if rounding is None else rounding
     mismatch = None
-    if tuned:
-        lams = parse_lambda(lam, len(net.layers), [layer.name for layer in net.layers])
-        # grid weights give the same integers under either rounding: only lambda and the max mode matter
-        if any(v != float(tuned["lam"]) for v in lams) or max_mode != tuned["max_mode"]:
-            mismatch = (f"the weights were fine-tuned quantisation-aware for lambda {tuned['lam']:g}, "
-                        f"max {tuned['max_mode']}; these settings give other integers than the ones it was "
-                        "tuned on (check the fidelity report)")
-    return lam, max_mode, rounding, mismatch
+    if tuned and not matches_fine_tuning(net, lams, max_mode):
+        mismatch = (f"the weights were fine-tuned quantisation-aware for lambda {tuned['lam']:g}, "
+                    f"max {tuned['max_mode']}; these settings give other integers than the ones it was "
+                    "tuned on (check the fidelity report)")
+    return lams, max_mode, rounding, mismatch
 
 
 def quantize_matrix(w: np.ndarray, scale: float, rounding: str) -> tuple[np.ndarray, float, float]:
@@ -187,12 +193,10 @@ def quantize_network(net: FloatNetwork, *, lam: str | float | Sequence[float] | 
     (``net.fine_tuned_for``), else lambda 1, per-layer max, floor.
     """
     net.check()
-    lam, max_mode, rounding, mismatch = resolve_settings(net, lam, max_mode, rounding)
+    lams, max_mode, rounding, mismatch = resolve_settings(net, lam, max_mode, rounding)
     warnings = [mismatch] if mismatch else []
-    tuned_here = bool(net.fine_tuned_for) and mismatch is None
-    n = len(net.layers)
+    tuned_here = matches_fine_tuning(net, lams, max_mode)
     names = [layer.name for layer in net.layers]
-    lams = parse_lambda(lam, n, names)
     weights = [np.asarray(layer.weight, dtype=np.float64) for layer in net.layers]
     scales, used = layer_scales(weights, lams, max_mode, names)
     q_weights, thresholds, biases, stats = [], [], [], []

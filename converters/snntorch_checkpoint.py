@@ -79,7 +79,11 @@ def file_sha256(path: str | Path) -> str:
 
 def load_architecture(path: str | Path, *, lenient: bool = False) -> Architecture:
     """Read an architecture description from a JSON or TOML file (a DSQNConfig dict also works)."""
-    path = Path(path)
+    return _architecture_in(_read_description(Path(path)), str(path), lenient=lenient)
+
+
+def _read_description(path: Path) -> Any:
+    """The parsed contents of a JSON or TOML description file (ConversionError when unreadable)."""
     try:
         text = path.read_bytes()
     except OSError as exc:
@@ -89,9 +93,14 @@ def load_architecture(path: str | Path, *, lenient: bool = False) -> Architectur
     except (ValueError, UnicodeDecodeError) as exc:
         raise ConversionError(f"architecture file {path} is not valid {path.suffix.lstrip('.') or 'JSON'}: "
                               f"{exc}") from None
+    return data
+
+
+def _architecture_in(data: Any, where: str, *, lenient: bool = False) -> Architecture:
+    """The architecture in a description: the dict itself, or its ``config`` (a checkpoint's JSON sidecar)."""
     if isinstance(data, dict) and isinstance(data.get("config"), dict):
         data = data["config"]
-    return _validate_arch(data, str(path), lenient=lenient)
+    return _validate_arch(data, where, lenient=lenient)
 
 
 def _validate_arch(data: Any, where: str, *, lenient: bool = False) -> Architecture:
@@ -172,11 +181,9 @@ def read_source(path: str | Path, *, arch: Architecture | None = None, trust_pic
         sidecar = path.with_suffix(".json")
         base, tuned = Architecture(), None
         if sidecar.is_file():
-            base = load_architecture(sidecar, lenient=True)
-            try:
-                tuned = _fine_tuned_for(json.loads(sidecar.read_bytes()), str(sidecar))
-            except ValueError as exc:
-                raise ConversionError(f"{sidecar} is not valid JSON: {exc}") from None
+            description = _read_description(sidecar)
+            base = _architecture_in(description, str(sidecar), lenient=True)
+            tuned = _fine_tuned_for(description, str(sidecar))
         return tensors, base.merged(arch), "safetensors", tuned
     payload = _torch_load(path, trust_pickle)
     import torch
