@@ -16,14 +16,19 @@ from conftest import random_model
 FIXTURE_1_7 = Path(__file__).parent / "fixtures" / "v1.0" / "valid" / "cartpole_minor_1_7_unknown_items.qsnn"
 
 
-@pytest.mark.parametrize("version", ["2.0", "3.1", "10.0"])
-def test_newer_major_is_refused_naming_both_versions_and_what_to_do(tmp_path, version):
+def _read_with_version(tmp_path, version: str) -> QSNNFormatError:
+    """The error reading a valid file whose qsnn_format_version attribute is ``version``."""
     path = write_qsnn(random_model(), tmp_path / "m.qsnn")
     with h5py.File(path, "a") as f:
         f.attrs["qsnn_format_version"] = version
     with pytest.raises(QSNNFormatError) as info:
         read_qsnn(path)
-    issue = info.value.issues[0]
+    return info.value
+
+
+@pytest.mark.parametrize("version", ["2.0", "3.1", "10.0"])
+def test_newer_major_is_refused_naming_both_versions_and_what_to_do(tmp_path, version):
+    issue = _read_with_version(tmp_path, version).issues[0]
     assert issue.code == "QSNN-E004" and issue.path == "/@qsnn_format_version"
     assert version in issue.message and "1.x" in issue.message and FORMAT_VERSION in issue.message
     assert "upgrade dsqn-sdk" in issue.hint
@@ -31,12 +36,7 @@ def test_newer_major_is_refused_naming_both_versions_and_what_to_do(tmp_path, ve
 
 @pytest.mark.parametrize("version", ["1", "1.0.0", "v1.0", "", "1.x", "0.9", "１.0"])
 def test_malformed_or_unreleased_version_is_E003(tmp_path, version):
-    path = write_qsnn(random_model(), tmp_path / "m.qsnn")
-    with h5py.File(path, "a") as f:
-        f.attrs["qsnn_format_version"] = version
-    with pytest.raises(QSNNFormatError) as info:
-        read_qsnn(path)
-    assert info.value.code == "QSNN-E003"
+    assert _read_with_version(tmp_path, version).code == "QSNN-E003"
 
 
 def test_newer_minor_with_unknown_items_loads():

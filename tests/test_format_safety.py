@@ -230,6 +230,13 @@ def test_bad_thresholds(valid_file, value):
     assert codes == ["QSNN-E016"] and err.path == "/network/layers/1/threshold"
 
 
+def _replace_layer0_dataset(path, name: str, data) -> None:
+    def fn(f):
+        del f[f"network/layers/0/{name}"]
+        f[f"network/layers/0/{name}"] = data
+    _edit(path, fn)
+
+
 @pytest.mark.parametrize("name,data,code", [
     ("threshold", np.float64(60), "QSNN-E013"),
     ("threshold", np.int32(60), "QSNN-E013"),
@@ -239,10 +246,7 @@ def test_bad_thresholds(valid_file, value):
     ("bias", np.zeros(16, np.int8), "QSNN-E013"),
 ])
 def test_wrong_dtypes(valid_file, name, data, code):
-    def fn(f):
-        del f[f"network/layers/0/{name}"]
-        f[f"network/layers/0/{name}"] = data
-    _edit(valid_file, fn)
+    _replace_layer0_dataset(valid_file, name, data)
     codes, err = _codes(valid_file)
     assert codes == [code] and err.path == f"/network/layers/0/{name}"
 
@@ -257,10 +261,7 @@ def test_wrong_dtypes(valid_file, name, data, code):
     ("bias", np.float32(1), "QSNN-E021"),
 ])
 def test_mismatched_shapes(valid_file, name, data, code):
-    def fn(f):
-        del f[f"network/layers/0/{name}"]
-        f[f"network/layers/0/{name}"] = data
-    _edit(valid_file, fn)
+    _replace_layer0_dataset(valid_file, name, data)
     codes, _ = _codes(valid_file)
     assert codes == [code]
 
