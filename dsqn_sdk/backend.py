@@ -7,8 +7,8 @@ the entry-point group ``dsqn_sdk.backends`` (see :mod:`dsqn_sdk.registry`).
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Collection
-from dataclasses import dataclass, field
+from collections.abc import Collection, Sequence
+from dataclasses import dataclass, field, replace
 from typing import ClassVar
 
 import numpy as np
@@ -62,9 +62,9 @@ class Capabilities:
             if self.max_neurons_per_layer is not None and layer.n_out > self.max_neurons_per_layer:
                 out.append(f"layer {i}: {layer.n_out} neurons exceed the limit of {self.max_neurons_per_layer}")
             lo, hi = self.weight_range
-            w = layer.weight
-            if w.size and (int(w.min()) < lo or int(w.max()) > hi):
-                out.append(f"layer {i}: weights outside [{lo}, {hi}]")
+            outside = int(np.count_nonzero((layer.weight < lo) | (layer.weight > hi)))
+            if outside:
+                out.append(f"layer {i}: {outside} weights outside [{lo}, {hi}]")
         if self.max_layers is not None and len(model.layers) > self.max_layers:
             out.append(f"{len(model.layers)} layers exceed the limit of {self.max_layers}")
         return out
@@ -173,6 +173,46 @@ class Backend(ABC):
             if results and results[0].output_trace is not None else None,
         )
 
+    def infer_variants(self, rasters: np.ndarray, thresholds: Sequence[np.ndarray], *,
+                       record: Collection[str] = ()) -> BatchInferResult:
+        """Like :meth:`infer_batch`, but item b runs with its own hidden-layer thresholds.
+
+        ``thresholds`` holds one float32 array of shape (B, n_k) per spiking layer, in layer order
+        (what :func:`dsqn_sdk.tuning.with_threshold_scale` would write into a copy of the model).
+        The default groups the items by thresholds and runs each group through :meth:`infer_batch`
+        on a copy of the prepared model with those thresholds; a backend that can run different
+        thresholds side by side in one call (SpiNNaker2: one network copy per item) overrides it.
+        """
+        model = self._prepared_model()
+        arr = np.asarray(rasters)
+        spiking = [k for k, layer in enumerate(model.layers) if layer.meta.spiking]
+        per_item = _per_item_thresholds(thresholds, spiking, model, len(arr))
+        groups: dict[bytes, list[int]] = {}
+        for b in range(len(arr)):
+            groups.setdefault(b"".join(t[b].tobytes() for t in per_item), []).append(b)
+        parts: list[tuple[list[int], BatchInferResult]] = []
+        try:
+            for items in groups.values():
+                self._prepare(_with_thresholds(model, spiking, [t[items[0]] for t in per_item]))
+                parts.append((items, self.infer_batch(arr[items], record=record)))
+        finally:
+            self._prepare(model)
+        return merge_batch_results(parts, len(arr))
+
+    def batch_limit(self, model: QSNNModel) -> int | None:
+        """Most items one run serves (None: no limit, the whole batch in one call; 1 without batching)."""
+        return None if self.capabilities.batch else 1
+
+    def run_summary(self) -> dict[str, float] | None:
+        """Backend-specific figures about the runs since ``prepare`` (e.g. host vs chip time), or None."""
+        return None
+
+    def _prepared_model(self) -> QSNNModel:
+        model = getattr(self, "model", None)
+        if model is None:
+            raise RuntimeError("call prepare(model) before infer")
+        return model
+
     def close(self) -> None:
         """Release hardware or device resources."""
 
@@ -181,6 +221,72 @@ class Backend(ABC):
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _per_item_thresholds(thresholds: Sequence[np.ndarray], spiking: list[int], model: QSNNModel,
+                         batch: int) -> list[np.ndarray]:
+    """``thresholds`` checked and laid out as one float32 (B, n_k) array per spiking layer."""
+    if len(thresholds) != len(spiking):
+        raise ValueError(f"thresholds has {len(thresholds)} entries; the model has {len(spiking)} spiking layers")
+    out = []
+    for k, thr in zip(spiking, thresholds):
+        n = model.layers[k].n_out
+        arr = np.asarray(thr, dtype=np.float32)
+        if arr.shape != (batch, n):
+            raise ValueError(f"thresholds of layer {k} have shape {arr.shape}, expected ({batch}, {n})")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"thresholds of layer {k} are not all finite")
+        out.append(np.ascontiguousarray(arr))
+    return out
+
+
+def _with_thresholds(model: QSNNModel, spiking: list[int], thresholds: list[np.ndarray]) -> QSNNModel:
+    layers = list(model.layers)
+    for k, thr in zip(spiking, thresholds):
+        layers[k] = replace(layers[k], threshold=thr.copy())
+    return replace(model, layers=layers)
+
+
+def merge_batch_results(parts: Sequence[tuple[Sequence[int], BatchInferResult]], batch: int) -> BatchInferResult:
+    """One :class:`BatchInferResult` of ``batch`` items from results of item subsets (their indices).
+
+    Latencies add up; energy figures add up by position (unavailable when any part lacks one).
+    """
+    first = parts[0][1]
+    output = np.empty((batch, *first.output.shape[1:]), dtype=first.output.dtype)
+    actions = np.empty(batch, dtype=np.int64)
+    counts: list[OpCounts | None] = [None] * batch
+    spikes = ([np.empty((batch, *s.shape[1:]), s.dtype) for s in first.spikes] if first.spikes is not None
+              else None)
+    trace = (np.empty((batch, *first.output_trace.shape[1:]), first.output_trace.dtype)
+             if first.output_trace is not None else None)
+    for items, res in parts:
+        idx = np.asarray(items, dtype=np.int64)
+        output[idx] = res.output
+        actions[idx] = res.actions
+        for b, c in zip(items, res.counts):
+            counts[b] = c
+        if spikes is not None:
+            for dst, src in zip(spikes, res.spikes):
+                dst[idx] = src
+        if trace is not None:
+            trace[idx] = res.output_trace
+    return BatchInferResult(output=output, actions=actions, counts=counts,
+                            latency_s=sum(res.latency_s for _, res in parts),
+                            energy=_sum_energy([list(res.energy) for _, res in parts]), spikes=spikes,
+                            output_trace=trace)
+
+
+def _sum_energy(figures: list[list[EnergyEstimate]]) -> list[EnergyEstimate]:
+    if len(figures) == 1:
+        return figures[0]
+    out = []
+    for same in zip(*figures):
+        if any(e.value is None for e in same):
+            out.append(next(e for e in same if e.value is None))
+        else:
+            out.append(same[0].model_copy(update={"value": sum(e.value for e in same)}))
+    return out
 
 
 def check_record(record: Collection[str]) -> frozenset[str]:

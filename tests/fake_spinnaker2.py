@@ -14,11 +14,16 @@ Modelled (from the project's py-spinnaker2 API notes):
   lif_no_delay takes integer weights in [-127, 127] and delay 0;
 * ``snn.Network(name)`` with ``add``, ``populations``, ``reset()``;
 * ``hardware.SpiNNaker2Chip(eth_ip=...)`` and ``brian2_sim.Brian2Backend()``
-  with ``run(net, timesteps, sys_tick_in_s=..., debug=...)``.
+  with ``run(net, timesteps, sys_tick_in_s=..., debug=...)``; a chip object
+  serves one run (the team's documented practice), the simulator any number.
+  ``runs()`` counts ``hw.run`` calls of both. A chip address listed in
+  ``UNREACHABLE`` hangs in ``run`` (until ``release_hangs()``), as an
+  unreachable board is reported to do (no documented exception types).
 
 Dynamics of lif_no_delay per tick t: a spike sent at t - 1 (by a spike_list
-or a lif population) arrives at t; ``v = alpha_decay * v + i_offset +
-sum(arriving weights)``; spike if ``v > threshold`` (strict); then
+or a lif population) arrives at t; ``v = alpha_decay * v + (sum(arriving
+weights) + i_offset)`` in float32, in that order (the order py-spinnaker2 does
+not document; this is the one spec/qsnn-format.md assumes); spike if ``v > threshold`` (strict); then
 ``v -= threshold`` or ``v = v_reset``; the recorded voltage is the post-reset
 value. Stricter than the real package where it is undocumented: a re-run
 without ``net.reset()`` is an error, and so are float or out-of-range weights.
@@ -28,12 +33,17 @@ Written independently of the emulator: per population, event lists.
 from __future__ import annotations
 
 import sys
+import threading
 import types
 
 import numpy as np
 
 LIF_PARAMS = {"threshold", "alpha_decay", "i_offset", "v_init", "v_reset", "reset"}
 RESETS = {"reset_by_subtraction", "reset_to_v_reset"}
+RECORDS = {"spikes", "v", "v_last"}
+UNREACHABLE: set[str] = set()
+"""chip addresses whose runs hang (set by a test)"""
+_hang_release = threading.Event()
 
 
 class Population:
@@ -42,7 +52,7 @@ class Population:
             raise NotImplementedError(f"fake spinnaker2 models only spike_list and lif_no_delay, not {neuron_model}")
         self.size, self.neuron_model, self.params, self.name = int(size), neuron_model, params, name
         self.record = list(record)
-        bad = set(self.record) - {"spikes", "v", "v_last"}
+        bad = set(self.record) - RECORDS
         if bad:
             raise ValueError(f"unknown record {bad}")
         if neuron_model == "lif_no_delay" and set(params) - LIF_PARAMS:
@@ -69,9 +79,10 @@ class Population:
         return {j: list(ts) for j, ts in enumerate(self._spikes)}
 
     def get_voltages(self):
-        if self._voltages is None or "v" not in self.record:
-            raise RuntimeError(f"population {self.name}: 'v' was not recorded")
-        return {j: self._voltages[:, j].copy() for j in range(self.size)}
+        if self._voltages is None or not {"v", "v_last"} & set(self.record):
+            raise RuntimeError(f"population {self.name}: neither 'v' nor 'v_last' was recorded")
+        rows = self._voltages if "v" in self.record else self._voltages[-1:]
+        return {j: rows[:, j].copy() for j in range(self.size)}
 
 
 class Projection:
@@ -88,6 +99,17 @@ class Projection:
             if not (0 <= i < pre.size and 0 <= j < post.size):
                 raise IndexError(f"connection {c} out of range")
         self.connections = [list(c) for c in connections]
+        arr = np.asarray(self.connections, dtype=np.int64).reshape(-1, 4)
+        arr = arr[np.argsort(arr[:, 0], kind="stable")]  # synapse rows by pre neuron
+        self._post, self._w = arr[:, 1], arr[:, 2].astype(np.float64)
+        self._row = np.searchsorted(arr[:, 0], np.arange(pre.size + 1))
+
+    def drive(self, fired):
+        """Summed weights arriving at each post neuron from the pre neurons ``fired`` (float64, exact)."""
+        fired = np.asarray(fired, dtype=np.int64)
+        start, lens = self._row[fired], self._row[fired + 1] - self._row[fired]
+        idx = np.arange(lens.sum()) - np.repeat(np.cumsum(lens) - lens - start, lens)
+        return np.bincount(self._post[idx], weights=self._w[idx], minlength=self.post.size)
 
 
 class Network:
@@ -117,36 +139,44 @@ def simulate(net, timesteps):
     incoming = {id(p): [] for p in net.populations}
     for proj in net.projections:
         incoming[id(proj.post)].append(proj)
-    state = {}
+    state, params = {}, {}  # parameters are read once per run
     for p in net.populations:
         if p.neuron_model == "lif_no_delay":
             reset = p.params.get("reset", "reset_by_subtraction")
             if reset not in RESETS:
                 raise ValueError(f"unknown reset {reset}")
             state[id(p)] = p._param("v_init", 0.0).copy()
+            params[id(p)] = (p._param("alpha_decay", 0.0), p._param("i_offset", 0.0), p._param("threshold", 1.0),
+                             p._param("v_reset", 0.0), reset)
         p._spikes = [[] for _ in range(p.size)]
         p._voltages = np.zeros((timesteps, p.size), np.float32)
     sent_last = {id(p): [] for p in net.populations}  # neuron indices that spiked at t - 1
+    emits = {}  # spike_list population -> {tick: [indices]}
+    for p in net.populations:
+        if p.neuron_model == "spike_list":
+            emits[id(p)] = {}
+            for i, ts in p.params.items():
+                for tick in ts:
+                    emits[id(p)].setdefault(int(tick), []).append(int(i))
     for t in range(timesteps):
         sent_now = {}
         for p in net.populations:
             if p.neuron_model == "spike_list":
-                sent_now[id(p)] = [int(i) for i, ts in p.params.items() if t in ts]
+                sent_now[id(p)] = emits[id(p)].get(t, [])
                 continue
-            syn = np.zeros(p.size, np.float32)
+            if set(p.record) - RECORDS:
+                raise ValueError(f"unknown record {set(p.record) - RECORDS}")
+            syn = np.zeros(p.size, np.float64)  # integer sums: exact in float64 and in float32
             for proj in incoming[id(p)]:
-                fired = set(sent_last[id(proj.pre)])
-                for i, j, w, _ in proj.connections:
-                    if i in fired:
-                        syn[j] += np.float32(w)
-            v = state[id(p)]
-            v = (p._param("alpha_decay", 0.0) * v + p._param("i_offset", 0.0)) + syn
-            thr = p._param("threshold", 1.0)
+                syn += proj.drive(sent_last[id(proj.pre)])
+            syn = syn.astype(np.float32)
+            alpha, i_offset, thr, v_reset, reset = params[id(p)]
+            v = alpha * state[id(p)] + (syn + i_offset)
             fired_now = np.flatnonzero(v > thr)
-            if p.params.get("reset", "reset_by_subtraction") == "reset_by_subtraction":
+            if reset == "reset_by_subtraction":
                 v[fired_now] -= thr[fired_now]
             else:
-                v[fired_now] = p._param("v_reset", 0.0)[fired_now]
+                v[fired_now] = v_reset[fired_now]
             state[id(p)] = v
             p._voltages[t] = v
             sent_now[id(p)] = fired_now.tolist()
@@ -158,6 +188,10 @@ def simulate(net, timesteps):
 
 class Brian2Backend:
     runs = 0
+    created = 0
+
+    def __init__(self):
+        Brian2Backend.created += 1
 
     def run(self, net, timesteps, sys_tick_in_s=1e-3, debug=False, **kw):
         Brian2Backend.runs += 1
@@ -166,6 +200,7 @@ class Brian2Backend:
 
 class SpiNNaker2Chip:
     created = 0
+    runs = 0
 
     def __init__(self, eth_ip=None, **kw):
         SpiNNaker2Chip.created += 1
@@ -176,7 +211,21 @@ class SpiNNaker2Chip:
         if self._used:
             raise RuntimeError("the team's practice: a new SpiNNaker2Chip per run")
         self._used = True
+        if self.eth_ip in UNREACHABLE:
+            _hang_release.wait()
+            raise TimeoutError(f"no answer from {self.eth_ip}")
+        SpiNNaker2Chip.runs += 1
         simulate(net, int(timesteps))
+
+
+def runs():
+    """``hw.run`` calls that simulated a network, simulator and chip together."""
+    return Brian2Backend.runs + SpiNNaker2Chip.runs
+
+
+def release_hangs():
+    """Let every hanging run of an unreachable chip end (with an error)."""
+    _hang_release.set()
 
 
 def install(monkeypatch):
@@ -196,5 +245,7 @@ def install(monkeypatch):
             sys.modules[name] = mod
         else:
             monkeypatch.setitem(sys.modules, name, mod)
-    Brian2Backend.runs = SpiNNaker2Chip.created = 0
+    Brian2Backend.runs = Brian2Backend.created = SpiNNaker2Chip.created = SpiNNaker2Chip.runs = 0
+    UNREACHABLE.clear()
+    _hang_release.clear()
     return pkg
