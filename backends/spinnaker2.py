@@ -529,7 +529,8 @@ class SpiNNaker2Backend(Backend):
 
     def _counts(self, b: int, spikes: list[np.ndarray]) -> OpCounts:
         n_spk = [int(s[b].sum()) for s in spikes]
-        return OpCounts(synaptic_events=sum(c * f for c, f in zip(n_spk, self._sizes[1:])),
+        delivered = [int(s[b, :-1].sum()) for s in spikes]  # a spike of the final tick reaches no one
+        return OpCounts(synaptic_events=sum(c * f for c, f in zip(delivered, self._sizes[1:])),
                         neuron_updates=sum(self._sizes[1:]) * self._ticks, spikes_per_layer=n_spk)
 
     def close(self) -> None:

@@ -34,13 +34,21 @@ class ConversionReport:
 
 def convert_network(net: FloatNetwork, *, lam: str | float | Sequence[float] | None = None,
                     max_mode: str | None = None, rounding: str | None = None, timing_mode: str | None = None,
-                    generator: str | None = None, source: str = "", model_name: str | None = None
-                    ) -> tuple[QSNNModel, ConversionReport]:
-    """Quantise an already loaded float network and describe what happened (None: see ``quantize_network``)."""
+                    generator: str | None = None, source: str = "", model_name: str | None = None,
+                    target: str | None = None) -> tuple[QSNNModel, ConversionReport]:
+    """Quantise an already loaded float network and describe what happened (None: see ``quantize_network``).
+
+    ``target`` 'spinnaker2' converts for that chip: weights clipped to [-127, 127] and, unless
+    ``timing_mode`` says otherwise, spinnaker2 timing.
+    """
+    if target == "spinnaker2" and timing_mode is None:
+        timing_mode = "spinnaker2"
     model, stats, warnings = quantize_network(net, lam=lam, max_mode=max_mode, rounding=rounding,
-                                              timing_mode=timing_mode, generator=generator, model_name=model_name)
+                                              timing_mode=timing_mode, generator=generator, model_name=model_name,
+                                              target=target)
     quant = model.metadata.quantization
     settings = {"lambda": quant.lam, "max_mode": quant.max_mode, "rounding": quant.rounding,
+                "weight_range": [quant.clip_min, quant.clip_max], "target": target,
                 "timing_mode": model.metadata.timing.mode, "generator": model.metadata.encoding.generator,
                 "T_sim": model.T_sim, "env_id": net.env_id, "layer_sizes": net.layer_sizes}
     if matches_fine_tuning(net, quant.lam, quant.max_mode):
@@ -56,10 +64,10 @@ def convert_network(net: FloatNetwork, *, lam: str | float | Sequence[float] | N
 def convert_checkpoint(path: str | Path, *, arch: Architecture | None = None,
                        lam: str | float | Sequence[float] | None = None, max_mode: str | None = None,
                        rounding: str | None = None, timing_mode: str | None = None, generator: str | None = None,
-                       trust_pickle: bool = False,
-                       model_name: str | None = None) -> tuple[QSNNModel, ConversionReport, FloatNetwork]:
+                       trust_pickle: bool = False, model_name: str | None = None,
+                       target: str | None = None) -> tuple[QSNNModel, ConversionReport, FloatNetwork]:
     """Load ``path`` safely, quantise it; returns (model, report, the float network it came from)."""
     net = load_float_network(path, arch=arch, trust_pickle=trust_pickle)
     model, report = convert_network(net, lam=lam, max_mode=max_mode, rounding=rounding, timing_mode=timing_mode,
-                                    generator=generator, source=str(path), model_name=model_name)
+                                    generator=generator, source=str(path), model_name=model_name, target=target)
     return model, report, net

@@ -35,6 +35,8 @@ from dsqn_sdk.format.model import Provenance, QSNNModel, Quantization
 from .float_network import ConversionError, FloatNetwork
 
 CLIP_MIN, CLIP_MAX = -128, 127
+TARGET_CLIP_MIN = {"spinnaker2": -127}
+"""lowest weight per target: SpiNNaker2's lif_no_delay synapses hold sign and 7-bit magnitude, [-127, 127]"""
 FINE_TUNED_FOR_KEY = "quantization_aware"
 """checkpoint key (and safetensors sidecar key) of the conversion settings a quantisation-aware
 fine-tuning run trained the weights for: {"lam": 1.0, "max_mode": ..., "rounding": ...}"""
@@ -159,8 +161,9 @@ def resolve_settings(net: FloatNetwork, lam, max_mode: str | None, rounding: str
     return lams, max_mode, rounding, mismatch
 
 
-def quantize_matrix(w: np.ndarray, scale: float, rounding: str) -> tuple[np.ndarray, float, float]:
-    """(int8 weights, clipped fraction, zero fraction) of one matrix at ``scale``."""
+def quantize_matrix(w: np.ndarray, scale: float, rounding: str, clip_min: int = CLIP_MIN
+                    ) -> tuple[np.ndarray, float, float]:
+    """(int8 weights, clipped fraction, zero fraction) of one matrix at ``scale``, clipped to [clip_min, 127]."""
     x = np.asarray(w, dtype=np.float64) * scale
     nearest = np.rint(x)
     x = np.where(np.abs(x - nearest) < GRID_TOLERANCE, nearest, x)
@@ -170,8 +173,8 @@ def quantize_matrix(w: np.ndarray, scale: float, rounding: str) -> tuple[np.ndar
         r = np.rint(x)  # round half to even
     else:
         raise ConversionError(f"rounding must be 'floor' or 'nearest', got {rounding!r}")
-    clipped = float(np.mean((r < CLIP_MIN) | (r > CLIP_MAX))) if r.size else 0.0
-    q = np.clip(r, CLIP_MIN, CLIP_MAX).astype(np.int8)
+    clipped = float(np.mean((r < clip_min) | (r > CLIP_MAX))) if r.size else 0.0
+    q = np.clip(r, clip_min, CLIP_MAX).astype(np.int8)
     zero = float(np.mean(q == 0)) if q.size else 0.0
     return q, clipped, zero
 
@@ -185,13 +188,17 @@ def _as_list(arr: np.ndarray | None) -> list[float] | float | None:
 
 def quantize_network(net: FloatNetwork, *, lam: str | float | Sequence[float] | None = None,
                      max_mode: str | None = None, rounding: str | None = None, timing_mode: str | None = None,
-                     generator: str | None = None, converter: str = CONVERTER_NAME, model_name: str | None = None
-                     ) -> tuple[QSNNModel, list[LayerQuantStats], list[str]]:
+                     generator: str | None = None, converter: str = CONVERTER_NAME, model_name: str | None = None,
+                     target: str | None = None) -> tuple[QSNNModel, list[LayerQuantStats], list[str]]:
     """Quantise ``net``; returns (model, per-layer stats, warnings). Raises ConversionError.
 
     ``lam``, ``max_mode`` and ``rounding`` left None are what ``net`` was fine-tuned for
-    (``net.fine_tuned_for``), else lambda 1, per-layer max, floor.
+    (``net.fine_tuned_for``), else lambda 1, per-layer max, floor. ``target`` 'spinnaker2' clips the
+    weights to that chip's range [-127, 127]; without it, weights of -128 are kept and warned about.
     """
+    if target is not None and target not in TARGET_CLIP_MIN:
+        raise ConversionError(f"unknown target {target!r}; known: {', '.join(sorted(TARGET_CLIP_MIN))}")
+    clip_min = TARGET_CLIP_MIN.get(target, CLIP_MIN)
     net.check()
     lams, max_mode, rounding, mismatch = resolve_settings(net, lam, max_mode, rounding)
     warnings = [mismatch] if mismatch else []
@@ -201,8 +208,13 @@ def quantize_network(net: FloatNetwork, *, lam: str | float | Sequence[float] | 
     scales, used = layer_scales(weights, lams, max_mode, names)
     q_weights, thresholds, biases, stats = [], [], [], []
     for k, layer in enumerate(net.layers):
-        q, clipped, zero = quantize_matrix(weights[k], scales[k], rounding)
+        q, clipped, zero = quantize_matrix(weights[k], scales[k], rounding, clip_min)
         q_weights.append(q)
+        at_min = int(np.count_nonzero(q == CLIP_MIN))
+        if at_min:
+            warnings.append(f"layer {layer.name}: {at_min} weights of {CLIP_MIN}, outside SpiNNaker2's [-127, 127]: "
+                            "the spinnaker2 backend refuses this file; convert with --target spinnaker2 to clip "
+                            "them to -127")
         thr_f = np.asarray(layer.threshold, dtype=np.float64)
         thr_q = (thr_f * scales[k]).astype(np.float32)
         if layer.spiking:
@@ -217,7 +229,7 @@ def quantize_network(net: FloatNetwork, *, lam: str | float | Sequence[float] | 
             threshold_int=_as_list(thr_q) if layer.spiking else None, spiking=layer.spiking))
         if clipped > CLIP_WARN_FRACTION:
             role = "readout (Q) layer" if not layer.spiking else "layer"
-            warnings.append(f"{role} {layer.name}: {clipped:.1%} of weights clipped to [{CLIP_MIN}, {CLIP_MAX}] "
+            warnings.append(f"{role} {layer.name}: {clipped:.1%} of weights clipped to [{clip_min}, {CLIP_MAX}] "
                             f"(lambda={lams[k]:g}, {max_mode} max); "
                             + ("clipping the readout distorts the Q-values and often breaks the policy; "
                                "use --max global or lambda 1 on the readout" if not layer.spiking
@@ -232,7 +244,7 @@ def quantize_network(net: FloatNetwork, *, lam: str | float | Sequence[float] | 
                                 f"{thr_min:.4g}; --rounding nearest has no such bias")
         if zero > 0.5:
             warnings.append(f"layer {layer.name}: {zero:.1%} of weights quantised to 0")
-    quant = Quantization(lam=lams, max_mode=max_mode, rounding=rounding, clip_min=CLIP_MIN, clip_max=CLIP_MAX,
+    quant = Quantization(lam=lams, max_mode=max_mode, rounding=rounding, clip_min=clip_min, clip_max=CLIP_MAX,
                          scale=scales, max_abs_weight=used,
                          clipped_fraction=[s.clipped_fraction for s in stats],
                          zero_fraction=[s.zero_fraction for s in stats])

@@ -8,6 +8,7 @@ Set ``DSQN_SDK_NO_PLUGINS=1`` to see only this distribution's own backends
 
 from __future__ import annotations
 
+import inspect
 import os
 import re
 from dataclasses import dataclass
@@ -136,11 +137,52 @@ def get_backend_class(name: str) -> type[Backend]:
     return _load(eps[name])
 
 
+class UnknownBackendOption(BackendError):
+    """A backend option (constructor keyword) that the backend does not take."""
+
+
+@dataclass(frozen=True)
+class BackendOption:
+    """One keyword of a backend's constructor, as ``qsnn backends --verbose`` lists it."""
+
+    name: str
+    annotation: str
+    default: object
+
+    def describe(self) -> str:
+        return f"{self.name}: {self.annotation} = {self.default!r}" if self.annotation else \
+            f"{self.name} = {self.default!r}"
+
+
+def backend_options(cls: type[Backend]) -> list[BackendOption]:
+    """The constructor keywords of a backend class (what ``--backend-opt KEY=VALUE`` may set)."""
+    try:
+        params = inspect.signature(cls.__init__).parameters.values()
+    except (TypeError, ValueError):
+        return []
+    return [BackendOption(p.name, p.annotation if isinstance(p.annotation, str) else
+                          ("" if p.annotation is inspect.Parameter.empty else getattr(p.annotation, "__name__",
+                                                                                      str(p.annotation))),
+                          None if p.default is inspect.Parameter.empty else p.default)
+            for p in params if p.name != "self" and p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)]
+
+
+def check_backend_options(name: str, cls: type[Backend], options: dict[str, object]) -> None:
+    known = {o.name for o in backend_options(cls)}
+    unknown = sorted(set(options) - known)
+    if unknown and not any(p.kind is p.VAR_KEYWORD for p in inspect.signature(cls.__init__).parameters.values()):
+        raise UnknownBackendOption(f"backend '{name}' has no option {', '.join(map(repr, unknown))}; its options: "
+                                   f"{', '.join(sorted(known)) or 'none'}")
+
+
 def get_backend(name: str, **options: object) -> Backend:
-    """A new, unprepared instance of backend ``name``; raises :class:`BackendUnavailable` with the
-    reason if it cannot run here."""
+    """A new, unprepared instance of backend ``name`` with constructor ``options``; raises
+    :class:`BackendUnavailable` with the reason if it cannot run here, :class:`UnknownBackendOption`
+    for an option it does not take."""
     cls = get_backend_class(name)
     available, reason = _availability(name, cls)
     if not available:
         raise BackendUnavailable(f"backend '{name}' is unavailable: {reason}")
+    if options:
+        check_backend_options(name, cls, options)
     return cls(**options)

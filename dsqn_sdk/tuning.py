@@ -15,6 +15,13 @@ distribution, so a threshold scaled from the float model is not necessarily the 
 4. each layer's sweep is appended to ``/provenance@tuning_json`` as a
    :class:`~dsqn_sdk.format.TuningRecord` (parameter ``threshold_scale.<k>``).
 
+All candidates x episodes of one layer's sweep run in lock-step: one gymnasium vector env with a
+sub-env per (candidate, episode), stepped together, and one :meth:`Backend.infer_variants` call per
+step, in which each item carries its candidate's thresholds. The returns are the same as running
+each candidate alone (:func:`run_model`, same seeds and encoding keys); a backend that holds many
+network copies per run (SpiNNaker2) then serves many candidates with one run.
+:func:`plan_tuning` counts those runs without running (``qsnn tune --dry-run``).
+
 A sweep fits to its seeds: with few episodes the best scale partly reflects noise.
 :func:`holdout_returns` runs the input and the tuned model on other seeds to show whether the
 gain holds (``qsnn tune --validate N``).
@@ -24,17 +31,23 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from collections.abc import Callable, Sequence
 
+import gymnasium as gym
 import numpy as np
 
 from .backend import Backend
+from .encoding import Encoder
 from .format import QSNNModel, TuningRecord, utc_now
-from .registry import get_backend
+from .registry import check_backend_options, get_backend, get_backend_class
 from .runner import run_model
+from .runner.environment import check_env_matches, make_env_factory
 
 DEFAULT_SCALES = tuple(round(0.5 + 0.1 * i, 1) for i in range(11))
 """0.5, 0.6, ..., 1.5"""
+SECONDS_PER_RUN = 3.0
+"""default host cost of one chip run for :func:`plan_tuning` (py-spinnaker2 maps and loads every run)"""
 HOLDOUT_SEED_OFFSET = 100_000
 """validation episodes use env seeds seed + 100000 + i, away from the sweep's seed .. seed + episodes - 1"""
 
@@ -84,27 +97,28 @@ def _best(scales: Sequence[float], means: Sequence[float]) -> float:
 
 def tune_thresholds(model: QSNNModel, backend: str | Backend = "emulator", *, layers: Sequence[int] | None = None,
                     scales: Sequence[float] = DEFAULT_SCALES, episodes: int = 5, seed: int = 0,
-                    progress: Callable[[int, float, float], None] | None = None
+                    progress: Callable[[int, float, float], None] | None = None,
+                    backend_options: dict[str, object] | None = None
                     ) -> tuple[QSNNModel, list[TuningRecord]]:
     """Sweep the hidden-layer thresholds (module docstring); returns (tuned model, one record per layer).
 
-    ``progress(layer, scale, mean_return)`` is called after each candidate. Raises
+    ``progress(layer, scale, mean_return)`` is called for each candidate once its layer's sweep
+    has run. ``backend_options`` go to the backend's constructor when ``backend`` is a name. Raises
     :class:`TuningInputError` for a bad request, and the backend's errors as they come.
     """
     layers = list(hidden_layers(model) if layers is None else layers)
     scales = sorted({float(s) for s in scales} | {1.0})
     _check_request(model, layers, scales, episodes)
-    be = get_backend(backend) if isinstance(backend, str) else backend
+    be = get_backend(backend, **(backend_options or {})) if isinstance(backend, str) else backend
     current = model
     records: list[TuningRecord] = []
     try:
         for k in layers:
-            means = []
-            for s in scales:
-                report = run_model(with_threshold_scale(current, k, s), be, episodes=episodes, seed=seed)
-                means.append(report.summary.mean_reward)
-                if progress is not None:
-                    progress(k, s, means[-1])
+            means = lockstep_mean_returns([with_threshold_scale(current, k, s) for s in scales], be,
+                                          episodes=episodes, seed=seed)
+            if progress is not None:
+                for s, mean in zip(scales, means):
+                    progress(k, s, mean)
             chosen = _best(scales, means)
             current = with_threshold_scale(current, k, chosen)
             records.append(TuningRecord(
@@ -119,10 +133,123 @@ def tune_thresholds(model: QSNNModel, backend: str | Backend = "emulator", *, la
     return current, records
 
 
+def lockstep_mean_returns(variants: Sequence[QSNNModel], backend: Backend, *, episodes: int, seed: int = 0
+                          ) -> list[float]:
+    """Mean greedy return of each variant over env seeds ``seed .. seed + episodes - 1``, all in lock-step.
+
+    The variants must differ only in their hidden thresholds (as :func:`with_threshold_scale` makes
+    them). Each (variant, episode) gets a sub-env of one vector env; every step encodes the
+    observations of the unfinished sub-envs with keys (seed, episode, step) and runs them in one
+    :meth:`Backend.infer_variants` call, so the returns equal those of :func:`run_model` per variant.
+    """
+    base = variants[0]
+    spiking = hidden_layers(base)
+    slots = [(c, e) for c in range(len(variants)) for e in range(episodes)]
+    thresholds = [np.stack([np.broadcast_to(np.asarray(variants[c].layers[k].threshold, np.float32),
+                                            (base.layers[k].n_out,)) for c, _ in slots]) for k in spiking]
+    episode_of = np.array([e for _, e in slots], dtype=np.int64)
+    make_env = make_env_factory(base.metadata.task.env_id)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"gymnasium\..*")
+        probe = make_env()
+        try:
+            check_env_matches(probe, base, base.metadata.task.env_id)
+        finally:
+            probe.close()
+        backend.prepare(base)
+        returns = _lockstep_episodes(backend, Encoder.for_model(base), make_env, thresholds, episode_of, seed)
+    return [float(np.asarray(returns[c * episodes:(c + 1) * episodes], dtype=np.float64).mean())
+            for c in range(len(variants))]
+
+
+def _lockstep_episodes(backend: Backend, encoder: Encoder, make_env: Callable[[], gym.Env],
+                       thresholds: list[np.ndarray], episode_of: np.ndarray, seed: int) -> list[float]:
+    """One greedy episode per sub-env (episode ``episode_of[j]``, env seed seed + that), stepped together."""
+    n = len(episode_of)
+    envs = gym.vector.SyncVectorEnv([make_env] * n, copy=False, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+    returns = [0.0] * n
+    steps = np.zeros(n, dtype=np.int64)
+    active = np.ones(n, dtype=bool)
+    try:
+        obs, _ = envs.reset(seed=[seed + int(e) for e in episode_of])
+        while active.any():
+            idx = np.flatnonzero(active)
+            rasters = encoder.rasters(obs[idx], seed, episode_of[idx], steps[idx])
+            result = backend.infer_variants(rasters, [t[idx] for t in thresholds])
+            actions = np.zeros(n, dtype=np.int64)
+            actions[idx] = result.actions
+            obs, rewards, terminated, truncated, _ = envs.step(actions)
+            for j in idx.tolist():
+                returns[j] += float(rewards[j])
+            steps[idx] += 1
+            done = terminated | truncated
+            active &= ~done
+            if done.any():  # finished sub-envs (idle ones too) are reset unseeded: never step a finished env
+                obs, _ = envs.reset(options={"reset_mask": done.copy()})
+    finally:
+        envs.close()
+    return returns
+
+
+@dataclasses.dataclass(frozen=True)
+class TuningPlan:
+    """What a :func:`tune_thresholds` call will cost, counted without running it."""
+
+    backend: str
+    stages: int
+    """layers swept, one after another"""
+    candidates: int
+    """threshold scales per layer (1 included)"""
+    episodes: int
+    max_steps: int
+    """the task's step limit: every episode is counted as lasting this long (an upper bound)"""
+    copies_per_run: int | None
+    """items one backend run serves (None: the whole step in one call)"""
+    runs_per_step: int
+    seconds_per_run: float
+
+    @property
+    def runs(self) -> int:
+        """Backend runs (chip runs on SpiNNaker2) at most: stages x max_steps x runs per step."""
+        return self.stages * self.max_steps * self.runs_per_step
+
+    @property
+    def estimated_s(self) -> float:
+        return self.runs * self.seconds_per_run
+
+
+def plan_tuning(model: QSNNModel, backend: str | Backend = "emulator", *, layers: Sequence[int] | None = None,
+                scales: Sequence[float] = DEFAULT_SCALES, episodes: int = 5,
+                seconds_per_run: float = SECONDS_PER_RUN, backend_options: dict[str, object] | None = None
+                ) -> TuningPlan:
+    """Count the runs a sweep needs on ``backend`` (no backend dependency is needed: nothing runs)."""
+    layers = list(hidden_layers(model) if layers is None else layers)
+    scales = sorted({float(s) for s in scales} | {1.0})
+    _check_request(model, layers, scales, episodes)
+    if not (math.isfinite(seconds_per_run) and seconds_per_run >= 0):
+        raise TuningInputError(f"seconds per run must be a finite number >= 0, got {seconds_per_run:g}")
+    if isinstance(backend, str):
+        cls = get_backend_class(backend)
+        check_backend_options(backend, cls, backend_options or {})
+        be = cls(**(backend_options or {}))
+    else:
+        be = backend
+    limit = be.batch_limit(model)
+    items = len(scales) * episodes
+    max_steps = gym.spec(model.metadata.task.env_id).max_episode_steps
+    if max_steps is None:
+        raise TuningInputError(f"environment '{model.metadata.task.env_id}' has no step limit, so the number "
+                               "of runs has no bound")
+    return TuningPlan(backend=be.name, stages=len(layers), candidates=len(scales), episodes=episodes,
+                      max_steps=int(max_steps), copies_per_run=limit,
+                      runs_per_step=1 if limit is None else math.ceil(items / limit),
+                      seconds_per_run=float(seconds_per_run))
+
+
 def holdout_returns(models: Sequence[QSNNModel], backend: str | Backend = "emulator", *, episodes: int,
-                    seed: int = 0) -> list[float]:
+                    seed: int = 0, backend_options: dict[str, object] | None = None) -> list[float]:
     """Mean return of each model over the same ``episodes`` held-out episodes (env seeds seed + 100000 + i)."""
     if episodes < 1:
         raise TuningInputError(f"validation episodes must be >= 1, got {episodes}")
-    return [run_model(m, backend, episodes=episodes, seed=seed + HOLDOUT_SEED_OFFSET).summary.mean_reward
-            for m in models]
+    return [run_model(m, backend, episodes=episodes, seed=seed + HOLDOUT_SEED_OFFSET,
+                      backend_options=backend_options).summary.mean_reward for m in models]

@@ -101,6 +101,8 @@ def _print_report(report: dict[str, Any]) -> None:
               help="timing mode written into the file (default: the checkpoint's)")
 @click.option("--generator", type=click.Choice(["poisson", "regular", "current"]),
               help="input encoding generator (default: the checkpoint's)")
+@click.option("--target", type=click.Choice(["spinnaker2"]),
+              help="convert for a chip: spinnaker2 clips weights to [-127, 127] and implies --timing spinnaker2")
 @click.option("--name", "model_name", help="model name stored in the file")
 @click.option("--check-observations", type=int, default=300, show_default=True,
               help="observations for the fidelity check (0 skips it)")
@@ -113,7 +115,8 @@ def _print_report(report: dict[str, Any]) -> None:
 def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str | None, layer_sizes: str | None,
                 T_sim: int | None, beta: float | None, threshold: float | None, beta_out: float | None,
                 reset: str | None, feature_scale: str | None, lam: str | None, max_mode: str | None,
-                rounding: str | None, timing_mode: str | None, generator: str | None, model_name: str | None, check_observations: int,
+                rounding: str | None, timing_mode: str | None, generator: str | None, target: str | None,
+                model_name: str | None, check_observations: int,
                 check_episodes: int, seed: int, plot_dir: str | None, trust_pickle: bool, as_json: bool) -> None:
     """Quantise an snnTorch checkpoint (qsnn train model.pt, a state_dict, or .safetensors) into a .qsnn file.
 
@@ -125,6 +128,8 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
 
     if check_observations < 0 or check_episodes < 0:
         raise click.UsageError("--check-observations and --check-episodes must be >= 0")
+    if target == "spinnaker2" and timing_mode not in (None, "spinnaker2"):
+        raise click.UsageError(f"--target spinnaker2 runs spinnaker2 timing only, not --timing {timing_mode}")
     out = Path(output) if output else Path(source).with_suffix(".qsnn")
     with _one_line_errors(out, "the converted model is invalid, nothing written: "):
         base = load_architecture(arch) if arch else Architecture()
@@ -134,7 +139,7 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
                             feature_scale=comma_list(feature_scale, float, "--feature-scale"))
         model, report, net = convert_checkpoint(
             source, arch=base.merged(opts), lam=lam, max_mode=max_mode, rounding=rounding, timing_mode=timing_mode,
-            generator=generator, trust_pickle=trust_pickle, model_name=model_name)
+            generator=generator, trust_pickle=trust_pickle, model_name=model_name, target=target)
         write_qsnn(model, out)
     report.output = str(out)
     if check_observations > 0:

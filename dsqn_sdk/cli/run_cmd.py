@@ -13,6 +13,7 @@ import click
 
 from ..energy import EnergyEstimate
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
+from .params import backend_options_option
 
 
 def _si(value: float, unit: str) -> str:
@@ -80,9 +81,20 @@ def format_report(report) -> str:
                      + (f", median control period {_si(d.median_period_s, 's')}" if d.median_period_s else ""))
     lines.append(f"throughput: {s.total_steps} env steps in {s.wall_time_s:.2f} s "
                  f"({s.env_steps_per_s:,.0f} steps/s)")
+    if report.backend_runs:
+        lines.append(backend_runs_line(report.backend, report.backend_runs))
     if report.record:
         lines.append(f"traces written to {report.record}")
     return "\n".join(lines)
+
+
+def backend_runs_line(backend: str, runs: dict[str, float]) -> str:
+    """The backend's own run figures, e.g. SpiNNaker2's runs with host time and chip time apart."""
+    if {"runs", "host_s_median", "chip_s_per_run"} <= set(runs):
+        return (f"{backend} runs: {runs['runs']:g} ({runs.get('copies_per_run', 1):g} network copies per run at "
+                f"most); host time per run median {_si(runs['host_s_median'], 's')} (measured), chip time per "
+                f"run {_si(runs['chip_s_per_run'], 's')} (ticks x tick)")
+    return f"{backend} runs: " + ", ".join(f"{k} {v:g}" for k, v in runs.items())
 
 
 @contextmanager
@@ -90,13 +102,15 @@ def closed_loop_errors(backend: str):
     """Turn what a closed-loop run on ``backend`` can raise into one line and exit 1 or 2."""
     from ..backend import BackendError, BackendUnavailable, UnsupportedModel
     from ..format import QSNNFormatError
-    from ..registry import UnknownBackend, list_backends
+    from ..registry import UnknownBackend, UnknownBackendOption, list_backends
     from ..runner import EnvMismatch
 
     try:
         yield
     except QSNNFormatError as exc:
         fail(str(exc), EXIT_INVALID)
+    except UnknownBackendOption as exc:
+        fail(str(exc), EXIT_USAGE)
     except UnknownBackend as exc:
         usable = [b.name for b in list_backends() if b.available]
         fail(f"{exc}; available here: {', '.join(usable) or 'none'} (see 'qsnn backends')", EXIT_USAGE)
@@ -115,7 +129,8 @@ def closed_loop_errors(backend: str):
 
 
 def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bool, num_envs: int,
-             record: Path | None, plot: Path | None, env_id: str | None, as_json: bool):
+             record: Path | None, plot: Path | None, env_id: str | None, as_json: bool,
+             backend_options: dict[str, object]):
     from ..runner import plot_run, read_traces, run_model
 
     bar = None
@@ -133,7 +148,8 @@ def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bo
     try:
         with closed_loop_errors(backend):
             report = run_model(model, backend, episodes=episodes, seed=seed, realtime=realtime, num_envs=num_envs,
-                               record=trace_file, env_id=env_id, progress=progress)
+                               record=trace_file, env_id=env_id, progress=progress,
+                               backend_options=backend_options)
             if plot is not None:
                 paths = plot_run(read_traces(trace_file, episodes={0}), plot)
                 if not as_json:
@@ -163,10 +179,11 @@ def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bo
               help="write PNG figures of the first episode into this folder")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON document instead of the table")
 @click.option("--env", "env_id", default=None, help="force another gymnasium env id than the file's (warns)")
-def run_cmd(model, backend, episodes, seed, realtime, num_envs, record, plot, as_json, env_id):
-    """Run MODEL (a .qsnn file or a shipped name: cartpole, acrobot) in closed loop on its gymnasium task.
+@backend_options_option
+def run_cmd(model, backend, episodes, seed, realtime, num_envs, record, plot, as_json, env_id, backend_options):
+    """Run MODEL (a .qsnn file or a shipped name: cartpole, acrobot, cartpole-s2, acrobot-s2) in closed loop.
 
-    With no MODEL, every shipped example model runs in turn.
+    With no MODEL, the default shipped models (cartpole, acrobot) run in turn.
     """
     from ..models import SHIPPED, shipped_model_path
 
@@ -188,7 +205,8 @@ def run_cmd(model, backend, episodes, seed, realtime, num_envs, record, plot, as
     for name in models:
         sub_plot = plot / name if plot is not None and model is None else plot
         report = _run_one(name, backend=backend, episodes=episodes, seed=seed, realtime=realtime,
-                          num_envs=num_envs, record=record, plot=sub_plot, env_id=env_id, as_json=as_json)
+                          num_envs=num_envs, record=record, plot=sub_plot, env_id=env_id, as_json=as_json,
+                          backend_options=backend_options)
         reports.append(report)
         if not as_json:
             click.echo(format_report(report))

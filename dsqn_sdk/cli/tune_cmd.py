@@ -7,14 +7,14 @@ import json
 import click
 
 from .errors import EXIT_USAGE, fail
-from .params import comma_list
+from .params import backend_options_option, comma_list
 from .run_cmd import closed_loop_errors
 
 
 @click.command(name="tune")
 @click.argument("model")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="tuned .qsnn (may be MODEL itself; written atomically)")
+@click.option("-o", "--output", type=click.Path(dir_okay=False),
+              help="tuned .qsnn (may be MODEL itself; written atomically); required unless --dry-run")
 @click.option("--backend", default="emulator", show_default=True, help="registered backend to tune on")
 @click.option("--layers", help="hidden layers to tune, in order, e.g. 0,1 (default: all, first to last)")
 @click.option("--scales", help="threshold multipliers to try, e.g. 0.8,0.9,1.1 (default 0.5,0.6,...,1.5; 1 is "
@@ -25,9 +25,15 @@ from .run_cmd import closed_loop_errors
               help="env seeds seed..seed+episodes-1, the same for every candidate")
 @click.option("--validate", type=click.IntRange(min=0), default=0, show_default=True,
               help="afterwards run the input and the tuned model on N held-out episodes (env seeds seed+100000+i)")
+@click.option("--dry-run", is_flag=True, help="only print the number of backend runs the sweep needs at most and "
+                                            "their estimated wall time; run and write nothing")
+@click.option("--seconds-per-run", type=click.FloatRange(min=0), default=3.0, show_default=True,
+              help="--dry-run: host cost of one backend run (a SpiNNaker2 chip run maps and loads the network)")
 @click.option("--json", "as_json", is_flag=True, help="print the sweeps as JSON")
-def tune_cmd(model: str, output: str, backend: str, layers: str | None, scales: str | None, episodes: int,
-             seed: int, validate: int, as_json: bool) -> None:
+@backend_options_option
+def tune_cmd(model: str, output: str | None, backend: str, layers: str | None, scales: str | None, episodes: int,
+             seed: int, validate: int, dry_run: bool, seconds_per_run: float, as_json: bool,
+             backend_options: dict[str, object]) -> None:
     """Sweep each hidden layer's threshold scale on BACKEND and keep the best (the paper's grid search).
 
     MODEL is a .qsnn file or a shipped name. Each sweep is recorded in the output's
@@ -35,8 +41,10 @@ def tune_cmd(model: str, output: str, backend: str, layers: str | None, scales: 
     """
     from ..format import write_qsnn
     from ..runner import resolve_model
-    from ..tuning import DEFAULT_SCALES, TuningInputError, holdout_returns, tune_thresholds
+    from ..tuning import DEFAULT_SCALES, TuningInputError, holdout_returns, plan_tuning, tune_thresholds
 
+    if output is None and not dry_run:
+        fail("missing option -o / --output (the tuned .qsnn to write)", EXIT_USAGE)
     layer_list = comma_list(layers, int, "--layers")
     scale_list = comma_list(scales, float, "--scales") or list(DEFAULT_SCALES)
 
@@ -44,15 +52,27 @@ def tune_cmd(model: str, output: str, backend: str, layers: str | None, scales: 
         if not as_json:
             click.echo(f"  layer {layer}  threshold x {scale:<5g} mean return {mean:g}", err=True)
 
+    if dry_run:
+        with closed_loop_errors(backend):
+            qmodel, _ = resolve_model(model)
+            try:
+                plan = plan_tuning(qmodel, backend, layers=layer_list, scales=scale_list, episodes=episodes,
+                                   seconds_per_run=seconds_per_run, backend_options=backend_options)
+            except TuningInputError as exc:
+                fail(str(exc), EXIT_USAGE)
+        _print_plan(plan, as_json)
+        return
     with closed_loop_errors(backend):
         qmodel, _ = resolve_model(model)
         try:
             tuned, records = tune_thresholds(qmodel, backend, layers=layer_list, scales=scale_list,
-                                             episodes=episodes, seed=seed, progress=progress)
+                                             episodes=episodes, seed=seed, progress=progress,
+                                             backend_options=backend_options)
         except TuningInputError as exc:
             fail(str(exc), EXIT_USAGE)
         write_qsnn(tuned, output)
-        held_out = holdout_returns([qmodel, tuned], backend, episodes=validate, seed=seed) if validate else None
+        held_out = (holdout_returns([qmodel, tuned], backend, episodes=validate, seed=seed,
+                                    backend_options=backend_options) if validate else None)
     doc = {"model": model, "output": output, "backend": backend,
            "sweeps": [r.model_dump(exclude_none=True) for r in records]}
     if held_out is not None:
@@ -70,3 +90,19 @@ def tune_cmd(model: str, output: str, backend: str, layers: str | None, scales: 
                    + ("" if held_out[1] >= held_out[0] else " (the sweep's gain does not hold: consider more "
                       "--episodes)"))
     click.echo(f"wrote {output}")
+
+
+def _print_plan(plan, as_json: bool) -> None:
+    import dataclasses
+
+    doc = {**dataclasses.asdict(plan), "runs": plan.runs, "estimated_s": plan.estimated_s}
+    if as_json:
+        click.echo(json.dumps(doc, indent=2))
+        return
+    per_run = "the whole step in one call" if plan.copies_per_run is None else \
+        f"{plan.copies_per_run} network copies per run"
+    click.echo(f"{plan.stages} layer sweeps x {plan.candidates} threshold scales x {plan.episodes} episodes, "
+               f"stepped together on backend '{plan.backend}' ({per_run}: {plan.runs_per_step} runs per step)")
+    click.echo(f"at most {plan.runs:,} runs (every episode counted at the task's limit of {plan.max_steps} steps); "
+               f"at {plan.seconds_per_run:g} s per run about {plan.estimated_s / 3600:.2f} h "
+               f"({plan.estimated_s / 60:.0f} min)")

@@ -124,6 +124,9 @@ class RunReport(_Report):
     warnings: list[str] = Field(default_factory=list)
     episodes: list[EpisodeReport]
     summary: Summary
+    backend_runs: dict[str, float] | None = Field(
+        default=None, description="the backend's own figures about its runs (Backend.run_summary), e.g. "
+                                  "chip runs, measured host time and chip time on SpiNNaker2")
 
     def to_json_dict(self) -> dict:
         """The JSON document, with stable keys."""

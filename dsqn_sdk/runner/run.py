@@ -31,7 +31,7 @@ from ..decoding import decode_action
 from ..encoding import Encoder
 from ..energy import EnergyEstimate
 from ..format import QSNNModel, read_qsnn
-from ..models import SHIPPED, shipped_model_path
+from ..models import is_shipped, shipped_model_path
 from ..registry import get_backend
 from .environment import EnvMismatch, check_env_matches, make_env_factory
 from .pacing import RealtimePacer
@@ -69,7 +69,7 @@ def resolve_model(model: QSNNModel | str | os.PathLike[str]) -> tuple[QSNNModel,
     if isinstance(model, QSNNModel):
         return model, None
     path = Path(model)
-    if not path.exists() and str(model) in SHIPPED:
+    if not path.exists() and is_shipped(str(model)):
         path = shipped_model_path(str(model))
     return read_qsnn(path), str(path)
 
@@ -117,6 +117,7 @@ def run_model(
     keep_traces: bool = False,
     env_id: str | None = None,
     progress: Callable[[EpisodeReport], None] | None = None,
+    backend_options: dict[str, object] | None = None,
 ) -> TracedRunReport:
     """Run ``model`` in closed loop for ``episodes`` episodes and report per episode and overall.
 
@@ -129,7 +130,8 @@ def run_model(
     (see :mod:`dsqn_sdk.runner.traces`), streamed episode by episode and renamed into place at the
     end; ``keep_traces`` keeps them on ``report.traces`` (every episode in memory: mind long runs).
     ``env_id`` forces another environment than the file's (a warning is added). ``progress`` is
-    called with each finished episode's report.
+    called with each finished episode's report. ``backend_options`` go to the backend's constructor
+    when ``backend`` is a name.
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
@@ -147,7 +149,7 @@ def run_model(
     make_env = make_env_factory(env_id)
 
     owns_backend = isinstance(backend, str)
-    be = get_backend(backend) if isinstance(backend, str) else backend
+    be = get_backend(backend, **(backend_options or {})) if isinstance(backend, str) else backend
     try:
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"gymnasium\..*")
@@ -193,6 +195,7 @@ def run_model(
             raise
         if writer is not None:
             writer.commit()
+        backend_runs = be.run_summary()
     finally:
         if owns_backend:
             be.close()
@@ -215,7 +218,7 @@ def run_model(
         model=info, env_id=env_id, backend=be.name, seed=seed, num_envs=min(num_envs, episodes), realtime=realtime,
         latency_basis="per-inference" if num_envs == 1 else "batch-amortised",
         record=str(record) if record is not None else None, warnings=run_warnings, episodes=reports,
-        summary=summary)
+        summary=summary, backend_runs=backend_runs)
     if keep_traces:
         report._traces = RunTraces(attrs=trace_attrs, episodes=[log.trace for log in logs])
     return report
