@@ -463,10 +463,11 @@ class SpiNNaker2Backend(Backend):
             host_s += self._run_chunk(rasters[lo:hi], [t[lo:hi] for t in thresholds], trace, copies, out[lo:hi],
                                       [s[lo:hi] for s in spikes], traces[lo:hi] if trace else None)
         counts = [self._counts(b, spikes) for b in range(B)]
-        runs = math.ceil(B / copies)
+        # chip time: ticks x tick per inference, as if the copies ran one after another, so a batch's
+        # figures equal its items run one by one (how the chip's power grows with copies is not modelled)
         energy = spinnaker2_model_energy(sum(c.synaptic_events for c in counts),
                                          sum(c.neuron_updates for c in counts),
-                                         chip_time_s=runs * self._ticks * self._tick_s) + [
+                                         chip_time_s=B * self._ticks * self._tick_s) + [
             EnergyEstimate.unavailable("spinnaker2-board-power",
                                        "no board power measurement: py-spinnaker2's power API is UNCONFIRMED "
                                        "and not used")]

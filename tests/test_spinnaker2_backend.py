@@ -170,7 +170,7 @@ def test_runs_t_sim_plus_one_tick_per_hop_and_spike_lists_equal_rasters(fake):
     assert fake_spinnaker2.Brian2Backend.runs == 2
 
 
-def test_energy_is_modelled_over_the_runs_chip_time_plus_an_unavailable_measurement(fake):
+def test_energy_is_modelled_per_inference_plus_an_unavailable_measurement(fake):
     model = s2_model(T_sim=10)
     be = backend(max_copies=4)
     be.prepare(model)
@@ -185,8 +185,9 @@ def test_energy_is_modelled_over_the_runs_chip_time_plus_an_unavailable_measurem
     batch = be.infer_batch(random_rasters(model, 10))     # 10 items, 4 copies per run: 3 runs
     events = sum(c.synaptic_events for c in batch.counts)
     updates = sum(c.neuron_updates for c in batch.counts)
+    # chip time of 10 inferences one after another: the figures of the same items run one by one
     assert [e.value for e in batch.energy[:2]] == [e.value for e in spinnaker2_model_energy(events, updates,
-                                                                                            3 * ticks * 1e-3)]
+                                                                                            10 * ticks * 1e-3)]
     summary = be.run_summary()
     assert summary["runs"] == 4 and summary["copies_per_run"] == 4
     assert summary["chip_s_per_run"] == pytest.approx(ticks * 1e-3) and summary["host_s_total"] > 0
