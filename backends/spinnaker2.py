@@ -85,6 +85,7 @@ from dsqn_sdk.backend import (
     InferResult,
     OpCounts,
     check_record,
+    per_item_thresholds,
 )
 from dsqn_sdk.decoding import decode_action
 from dsqn_sdk.energy import EnergyEstimate, spinnaker2_model_energy
@@ -433,10 +434,8 @@ class SpiNNaker2Backend(Backend):
         """B inferences, item b with its own hidden thresholds, in ⌈B / copies per run⌉ chip runs."""
         model = self._prepared_model()
         arr = self._rasters(rasters)
-        from dsqn_sdk.backend import _per_item_thresholds
-
         spiking = [k for k, layer in enumerate(model.layers) if layer.meta.spiking]
-        per_item = _per_item_thresholds(thresholds, spiking, model, len(arr))
+        per_item = per_item_thresholds(thresholds, spiking, model, len(arr))
         return self._run_all(arr, per_item, check_record(record))
 
     def run_summary(self) -> dict[str, float]:

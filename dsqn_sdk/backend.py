@@ -186,7 +186,7 @@ class Backend(ABC):
         model = self._prepared_model()
         arr = np.asarray(rasters)
         spiking = [k for k, layer in enumerate(model.layers) if layer.meta.spiking]
-        per_item = _per_item_thresholds(thresholds, spiking, model, len(arr))
+        per_item = per_item_thresholds(thresholds, spiking, model, len(arr))
         groups: dict[bytes, list[int]] = {}
         for b in range(len(arr)):
             groups.setdefault(b"".join(t[b].tobytes() for t in per_item), []).append(b)
@@ -223,7 +223,7 @@ class Backend(ABC):
         self.close()
 
 
-def _per_item_thresholds(thresholds: Sequence[np.ndarray], spiking: list[int], model: QSNNModel,
+def per_item_thresholds(thresholds: Sequence[np.ndarray], spiking: list[int], model: QSNNModel,
                          batch: int) -> list[np.ndarray]:
     """``thresholds`` checked and laid out as one float32 (B, n_k) array per spiking layer."""
     if len(thresholds) != len(spiking):

@@ -141,6 +141,15 @@ def test_network_mapping_follows_the_documented_api(fake):
     np.testing.assert_array_equal(h1.params["alpha_decay"], np.full(64, 0.8, np.float32))
     assert np.all(out.params["threshold"] == NON_SPIKING_THRESHOLD) and out.record == ["v_last"]
     assert be._network(1, True, 1).layers[-1].record == ["v"]
+    # the PEs the backend counts are the PEs of the per-core limits it sets on the populations
+    from dsqn_backends.spinnaker2 import chip_layout
+
+    assert [p.max_atoms_per_core for p in net.populations] == [100, 250, 250, 250]
+    assert chip_layout(model, 250).pes(4) == sum(math.ceil(p.size / p.max_atoms_per_core) for p in net.populations)
+    traced = be._network(1, True, 1).net.populations
+    assert traced[-1].max_atoms_per_core == 16
+    assert chip_layout(model, 250, trace=True).pes(1) == sum(math.ceil(p.size / p.max_atoms_per_core)
+                                                             for p in traced)
     for proj, layer in zip(net.projections, model.layers):
         n_out, n_in = layer.weight.shape
         w = np.zeros((4 * n_out, 4 * n_in), dtype=np.int64)
