@@ -290,7 +290,8 @@ class SpiNNaker2Backend(Backend):
             problems.append(f"a model in '{model.metadata.timing.mode}' timing runs on the chip only after "
                             f"conversion to spinnaker2 timing: {CONVERT_HINT} (or --timing spinnaker2), then "
                             "qsnn tune --backend spinnaker2")
-        if any("weights outside" in p for p in problems):
+        lo, hi = WEIGHT_RANGE
+        if any(np.any((layer.weight < lo) | (layer.weight > hi)) for layer in model.layers):
             problems.append(f"the chip's synapses take [-127, 127]: reconvert with {CONVERT_HINT}, which clips "
                             "weights to that range")
         n = len(model.layers)
@@ -341,8 +342,7 @@ class SpiNNaker2Backend(Backend):
         self._log = RunLog(chip_s_per_run=self._ticks * self._tick_s, copies_per_run=self._copies)
         self._simulator_hw = None
         if self.simulator:
-            from spinnaker2 import brian2_sim
-            self._simulator_hw = _call_py_spinnaker2("Brian2Backend()", brian2_sim.Brian2Backend)
+            self._simulator_hw = _call_py_spinnaker2("brian2_sim.Brian2Backend()", _new_simulator)
         self._network(1, False, 1)  # builds (and so checks) one copy now, not at the first inference
 
     def _network(self, copies: int, trace: bool, cap: int) -> _ChipNetwork:
@@ -460,7 +460,7 @@ class SpiNNaker2Backend(Backend):
         for lo in range(0, B, copies):
             hi = min(B, lo + copies)
             host_s += self._run_chunk(rasters[lo:hi], [t[lo:hi] for t in thresholds], trace, copies, out[lo:hi],
-                                      [s[lo:hi] for s in spikes], traces[lo:hi] if trace else None)
+                                      [s[lo:hi] for s in spikes], traces[lo:hi] if traces is not None else None)
         counts = [self._counts(b, spikes) for b in range(B)]
         # chip time: ticks x tick per inference, as if the copies ran one after another, so a batch's
         # figures equal its items run one by one (how the chip's power grows with copies is not modelled)
@@ -496,35 +496,37 @@ class SpiNNaker2Backend(Backend):
         host = (time.perf_counter_ns() - t0) * 1e-9
         self._log.host_s.append(host)
         hidden, volts = readback
-        for k, (pop, spk) in enumerate(zip(chip.layers[:-1], hidden)):
+        for k, spk in enumerate(hidden):
             _fill_raster(spk, spikes[k + 1], self._sizes[k + 1], self._ticks)
         spikes[0][:, : self._T] = rasters
+        self._read_readout(volts, used, out, traces)
+        return host
+
+    def _read_readout(self, volts: dict, used: int, out: np.ndarray, traces: np.ndarray | None) -> None:
+        """Final potentials (and per-tick traces when recorded) of the ``used`` copies from ``get_voltages()``."""
         n_out = self._sizes[-1]
         for b in range(used):
             for j in range(n_out):
                 v = np.asarray(volts.get(b * n_out + j, ()), dtype=np.float32).reshape(-1)
-                if trace:
+                if traces is not None:
                     if v.shape[0] != self._ticks:
                         raise BackendError(f"spinnaker2 returned {v.shape[0]} voltage samples, expected "
                                            f"{self._ticks}")
                     traces[b, :, j] = v
                 elif v.size == 0:
                     raise BackendError(f"spinnaker2 returned no final voltage for readout neuron {b * n_out + j}")
-                out[b, j] = v[-1]
-        return host
+                out[b, j] = v[-1]  # "v_last" holds only this one; its shape is not documented
 
     def _run_and_read(self, chip: _ChipNetwork):
         """hw.run and the readback; every py-spinnaker2 error becomes a BackendError."""
         try:
-            hw = self._hardware()
+            hw = self._hardware()  # on hardware a new chip object, dropped when this call returns
             hw.run(chip.net, self._ticks, sys_tick_in_s=self._tick_s, debug=False)
             hidden = [pop.get_spikes() for pop in chip.layers[:-1]]
             volts = chip.layers[-1].get_voltages()
         except Exception as exc:  # py-spinnaker2 documents no exception types
             where = "simulator" if self.simulator else f"chip at {self.eth_ip}"
             raise BackendError(f"spinnaker2 run on the {where} failed: {type(exc).__name__}: {exc}") from exc
-        finally:
-            hw = None  # hardware: the connection is dropped after each run (the documented practice)
         return hidden, volts
 
     def _counts(self, b: int, spikes: list[np.ndarray]) -> OpCounts:
@@ -537,6 +539,12 @@ class SpiNNaker2Backend(Backend):
         self._networks = {}
         self._simulator_hw = None
         self.model = None
+
+
+def _new_simulator():
+    from spinnaker2 import brian2_sim
+
+    return brian2_sim.Brian2Backend()
 
 
 def _block_diagonal(weight: np.ndarray, copies: int) -> list[list[int]]:
