@@ -8,8 +8,14 @@ Modelled (from the project's py-spinnaker2 API notes):
   with models ``spike_list`` (params ``{index: [ticks]}``) and ``lif_no_delay``
   (params threshold, alpha_decay, i_offset, v_init, v_reset: scalar or
   per-neuron; ``reset`` in {reset_by_subtraction, reset_to_v_reset});
-  ``set_max_atoms_per_core``; ``get_spikes()`` -> {index: [ticks]} for every
-  neuron; ``get_voltages()`` -> {index: float array of one value per tick};
+  ``set_max_atoms_per_core``; ``params`` and ``record`` may be changed between
+  runs (the team's examples reassign ``.params`` and append to ``.record``);
+  ``record`` values ``spikes``, ``v`` and ``v_last`` (py-spinnaker2's snn API
+  page: "v_last" records only the last timestep's voltage);
+  ``get_spikes()`` -> {index: [ticks]} for every neuron; ``get_voltages()``
+  -> {index: float array}: one value per tick with ``v``, the last tick's
+  alone with ``v_last`` (the shape it comes back in is not documented: a
+  1-element array here);
 * ``snn.Projection(pre, post, connections)`` with ``[pre, post, weight, delay]``;
   lif_no_delay takes integer weights in [-127, 127] and delay 0;
 * ``snn.Network(name)`` with ``add``, ``populations``, ``reset()``;
@@ -23,11 +29,13 @@ Modelled (from the project's py-spinnaker2 API notes):
 Dynamics of lif_no_delay per tick t: a spike sent at t - 1 (by a spike_list
 or a lif population) arrives at t; ``v = alpha_decay * v + (sum(arriving
 weights) + i_offset)`` in float32, in that order (the order py-spinnaker2 does
-not document; this is the one spec/qsnn-format.md assumes); spike if ``v > threshold`` (strict); then
+not document; this is the one spec/qsnn-format.md assumes); spike if
+``v > threshold`` (strict); then
 ``v -= threshold`` or ``v = v_reset``; the recorded voltage is the post-reset
 value. Stricter than the real package where it is undocumented: a re-run
 without ``net.reset()`` is an error, and so are float or out-of-range weights.
-Written independently of the emulator: per population, event lists.
+Written independently of the emulator: per population, the synapse rows of
+the neurons that fired (event driven), summed with ``np.bincount``.
 """
 
 from __future__ import annotations
