@@ -229,7 +229,8 @@ class SpiNNaker2Backend(Backend):
     Options (``qsnn run --backend-opt KEY=VALUE``): ``eth_ip`` (chip address, or $DSQN_SPINNAKER2_IP;
     without one the simulator runs), ``simulator`` (force the simulator), ``sys_tick_in_s`` (tick
     override), ``max_atoms_per_core`` (neurons per PE), ``max_copies`` (network copies per run; default
-    as many as fit one chip), ``run_timeout_s`` (limit of one hardware run).
+    as many as fit one chip), ``run_timeout_s`` (limit of one hardware run, which then runs in a worker
+    thread; None runs it in the calling thread without a limit).
     """
 
     name = "spinnaker2"
@@ -238,7 +239,7 @@ class SpiNNaker2Backend(Backend):
 
     def __init__(self, *, eth_ip: str | None = None, simulator: bool | None = None,
                  sys_tick_in_s: float | None = None, max_atoms_per_core: int = MAX_ATOMS_PER_CORE,
-                 max_copies: int | None = None, run_timeout_s: float = RUN_TIMEOUT_S) -> None:
+                 max_copies: int | None = None, run_timeout_s: float | None = RUN_TIMEOUT_S) -> None:
         """``eth_ip`` (or $DSQN_SPINNAKER2_IP) selects a chip; without one, or with ``simulator=True``,
         py-spinnaker2's ``brian2_sim.Brian2Backend`` runs the network."""
         self.eth_ip = eth_ip or os.environ.get(ENV_ETH_IP) or None

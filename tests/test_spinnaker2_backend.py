@@ -436,7 +436,7 @@ def test_conformance_takes_backend_options_and_backends_lists_them(fake):
     assert res.exit_code == 0
     assert "eth_ip: str | None = None" in res.output and "max_copies: int | None = None" in res.output
     doc = json.loads(CliRunner().invoke(cli, ["backends", "--verbose", "--json"]).output)
-    assert "run_timeout_s: float = 120.0" in {d["name"]: d for d in doc}["spinnaker2"]["options"]
+    assert "run_timeout_s: float | None = 120.0" in {d["name"]: d for d in doc}["spinnaker2"]["options"]
 
 
 def test_parse_backend_options_types():
@@ -493,3 +493,25 @@ def test_a_spinnaker2_model_written_and_read_back_runs_the_same(fake, tmp_path):
     a = run_model(tmp_path / "m.qsnn", backend(), episodes=2, num_envs=2)
     b = run_model("cartpole-s2", "emulator", episodes=2, num_envs=2)
     assert episode_rewards(a) == episode_rewards(b)
+
+
+def test_a_backend_without_batching_tunes_the_same_through_the_default_infer_variants():
+    from dsqn_backends.emulator import EmulatorBackend
+
+    class OneAtATime(EmulatorBackend):
+        name = "one-at-a-time"
+
+        @property
+        def capabilities(self):
+            return dataclasses.replace(super().capabilities, batch=False)
+
+        def infer_batch(self, rasters, *, record=()):
+            return super(EmulatorBackend, self).infer_batch(rasters, record=record)   # the base class's loop
+
+    model = read_qsnn(shipped_model_path("acrobot-s2"))
+    kw = dict(layers=[0], scales=[0.6, 1.4], episodes=2, seed=5)
+    _, plain = tune_thresholds(model, OneAtATime(), **kw)
+    _, batched = tune_thresholds(model, "emulator", **kw)
+    assert _sweeps(plain) == _sweeps(batched) and len(set(plain[0].results)) > 1
+    plan = plan_tuning(model, OneAtATime(), layers=[0], scales=[0.6, 1.4], episodes=2)
+    assert plan.copies_per_run == 1 and plan.runs_per_step == 6 and plan.runs == 500 * 6
