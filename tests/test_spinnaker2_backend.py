@@ -213,6 +213,10 @@ def test_the_simulator_is_created_once_per_prepare_and_a_chip_once_per_run(fake)
     hw.infer({0: [1]})
     hw.infer_batch(random_rasters(s2_model(), 5))
     assert fake_spinnaker2.SpiNNaker2Chip.created == 2 == fake_spinnaker2.SpiNNaker2Chip.runs
+    in_thread = backend(eth_ip="192.168.1.2", run_timeout_s=None)   # no worker thread, no limit
+    in_thread.prepare(s2_model())
+    assert in_thread.infer({0: [1]}).output.tolist() == hw.infer({0: [1]}).output.tolist()
+    assert fake_spinnaker2.SpiNNaker2Chip.runs == 4
 
 
 def test_each_copy_runs_with_its_own_thresholds(fake):
