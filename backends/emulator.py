@@ -10,7 +10,7 @@ float32 arithmetic in the same order, so they agree exactly:
 * ``numpy``: a plain per-tick NumPy loop, the fallback and the cross-check.
 
 Pick one with ``EmulatorBackend(engine=...)`` or the environment variable
-``DSQN_EMULATOR_ENGINE`` (``numba`` | ``numpy``).
+``QSNN_EMULATOR_ENGINE`` (``numba`` | ``numpy``).
 
 Timing modes (spec "Neuron dynamics"): ``snntorch`` runs T_sim ticks and all
 layers update in the same tick, exactly as snnTorch's ``Leaky``;
@@ -20,7 +20,6 @@ layers update in the same tick, exactly as snnTorch's ``Leaky``;
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass
@@ -44,6 +43,7 @@ from dsqn_sdk.energy import (
     minimum_window_s,
     spinnaker2_model_energy,
 )
+from dsqn_sdk.env_vars import env_value
 from dsqn_sdk.format.model import QSNNModel
 from dsqn_sdk.spikes import InputLike, SpikeInputError, spike_lists_to_raster
 
@@ -402,7 +402,7 @@ class EmulatorBackend(Backend):
     description = "reference emulator of the .qsnn neuron dynamics (NumPy, numba-compiled when available)"
 
     def __init__(self, engine: str | None = None, batch_threads: int = 1):
-        engine = engine or os.environ.get("DSQN_EMULATOR_ENGINE") or "auto"
+        engine = engine or env_value("QSNN_EMULATOR_ENGINE") or "auto"
         if engine not in ("auto", "numba", "numpy"):
             raise ValueError(f"unknown emulator engine {engine!r}; choose 'numba', 'numpy' or 'auto'")
         if engine == "auto":

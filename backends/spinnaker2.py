@@ -43,7 +43,6 @@ no board power API is used (py-spinnaker2's power recording is UNCONFIRMED).
 from __future__ import annotations
 
 import math
-import os
 import time
 from collections.abc import Collection
 
@@ -52,6 +51,7 @@ import numpy as np
 from dsqn_sdk.backend import Backend, BackendError, Capabilities, InferResult, OpCounts, check_record
 from dsqn_sdk.decoding import decode_action
 from dsqn_sdk.energy import EnergyEstimate, spinnaker2_model_energy
+from dsqn_sdk.env_vars import env_value
 from dsqn_sdk.format.model import QSNNModel
 from dsqn_sdk.spikes import InputLike, SpikeInputError, raster_to_spike_lists, validate_spike_lists
 
@@ -69,7 +69,7 @@ MAX_RECORD_WORDS = 16_000
 """Rough SRAM budget (words) for recordings per PE (~66 kB free of 128 kB). UNCONFIRMED estimate."""
 NON_SPIKING_THRESHOLD = 1e9
 """Threshold that makes a lif_no_delay population non-spiking (used this way in the team's examples)."""
-ENV_ETH_IP = "DSQN_SPINNAKER2_IP"
+ENV_ETH_IP = "QSNN_SPINNAKER2_IP"
 
 
 class SpiNNaker2Backend(Backend):
@@ -81,12 +81,12 @@ class SpiNNaker2Backend(Backend):
 
     def __init__(self, *, eth_ip: str | None = None, simulator: bool | None = None,
                  sys_tick_in_s: float | None = None, max_atoms_per_core: int = MAX_ATOMS_PER_CORE) -> None:
-        """``eth_ip`` (or $DSQN_SPINNAKER2_IP) selects a chip; without one, or with ``simulator=True``,
+        """``eth_ip`` (or $QSNN_SPINNAKER2_IP) selects a chip; without one, or with ``simulator=True``,
         py-spinnaker2's ``brian2_sim.Brian2Backend`` runs the network."""
-        self.eth_ip = eth_ip or os.environ.get(ENV_ETH_IP) or None
+        self.eth_ip = eth_ip or env_value(ENV_ETH_IP) or None
         self.simulator = (self.eth_ip is None) if simulator is None else simulator
         if not self.simulator and self.eth_ip is None:
-            raise BackendError("spinnaker2 backend: hardware needs eth_ip= or $DSQN_SPINNAKER2_IP")
+            raise BackendError("spinnaker2 backend: hardware needs eth_ip= or $QSNN_SPINNAKER2_IP")
         self.sys_tick_in_s = sys_tick_in_s
         self.max_atoms_per_core = max_atoms_per_core
         self._net = None

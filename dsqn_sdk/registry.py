@@ -2,18 +2,18 @@
 
 Nothing is imported until a backend is listed or asked for. Built-in backends
 are registered in this project's pyproject.toml exactly as a third party's are.
-Set ``DSQN_SDK_NO_PLUGINS=1`` to see only this distribution's own backends
+Set ``QSNN_NO_PLUGINS=1`` to see only this distribution's own backends
 (entry points of any other distribution are skipped without being imported).
 """
 
 from __future__ import annotations
 
-import os
 import re
 from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
 
 from .backend import Backend, BackendError, BackendUnavailable
+from .env_vars import env_value
 
 GROUP = "dsqn_sdk.backends"
 _OWN_DISTRIBUTION = "dsqn-sdk"
@@ -40,8 +40,8 @@ class BackendInfo:
 
 
 def plugins_disabled() -> bool:
-    """True when ``DSQN_SDK_NO_PLUGINS`` is set to anything but '', '0' or 'false'."""
-    return os.environ.get("DSQN_SDK_NO_PLUGINS", "").strip().lower() not in ("", "0", "false", "no")
+    """True when ``QSNN_NO_PLUGINS`` is set to anything but '', '0' or 'false'."""
+    return (env_value("QSNN_NO_PLUGINS") or "").strip().lower() not in ("", "0", "false", "no")
 
 
 def _dist_name(ep: EntryPoint) -> str:

@@ -50,6 +50,6 @@ def test_example_passes_the_conformance_suite(tmp_path):
 def test_no_plugins_opt_out_hides_the_example(tmp_path):
     site = registered_example(tmp_path)
     proc = run_python(QSNN_CLI, site, EXAMPLE / "src", args=["backends", "--json"],
-                      env={"DSQN_SDK_NO_PLUGINS": "1"})
+                      env={"QSNN_NO_PLUGINS": "1"})
     names = [b["name"] for b in json.loads(proc.stdout)]
     assert "example" not in names and "emulator" in names

@@ -199,7 +199,7 @@ def test_cli_init_from_another_task_exits_2(tmp_path):
     assert "trained on CartPole-v0" in r.output and not (tmp_path / "x.pt").exists()
 
 
-@pytest.mark.parametrize("extra,flag", [(["--T", "8"], "--T"), (["--arch", "8,16,16,2"], "--arch"),
+@pytest.mark.parametrize("extra,flag", [(["--T", "8"], "--T"), (["--layer-sizes", "8,16,16,2"], "--layer-sizes"),
                                         (["--encoding", "poisson"], "--encoding")])
 def test_cli_init_from_refuses_architecture_options(tmp_path, extra, flag):
     net = _net(sizes=(8, 16, 16, 2), T=4)
@@ -215,13 +215,13 @@ def test_cli_quant_aware_finetune_then_convert(tmp_path):
     net = _net(sizes=(8, 16, 16, 2), T=4)
     save_checkpoint(str(tmp_path / "start.pt"), net)
     r = CliRunner().invoke(cli, ["train", "--env", "CartPole-v0", "-o", str(tmp_path / "q.pt"), "--init-from",
-                                 str(tmp_path / "start.pt"), "--quant-aware", "--quant-max", "global",
+                                 str(tmp_path / "start.pt"), "--quant-aware", "--max", "global",
                                  "--max-steps", "100", "--batch", "16", "--eval-episodes", "2", "--quiet", "--json"])
     assert r.exit_code == 0, r.output
     r = CliRunner().invoke(cli, ["convert", str(tmp_path / "q.pt"), "--check-observations", "50", "--json"])
     assert r.exit_code == 0, r.output
     doc = json.loads(r.output[r.output.index("{"):])
-    assert doc["settings"]["max_mode"] == "global" and doc["settings"]["rounding"] == "nearest"
+    assert doc["settings"]["max_mode"] == "global" and doc["settings"]["rounding"] == "floor"
     assert doc["fidelity"]["action_agreement"] == 1.0
     assert doc["fidelity"]["potential_error_max"] < 1e-5
 

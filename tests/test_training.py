@@ -183,7 +183,7 @@ def _invoke(args):
 
 def test_cli_trains_and_prints_json(tmp_path):
     out = tmp_path / "c.pt"
-    r = _invoke(["--env", "CartPole-v0", "-o", str(out), "--arch", "8,16,2", "--T", "3", "--max-steps", "150",
+    r = _invoke(["--env", "CartPole-v0", "-o", str(out), "--layer-sizes", "8,16,2", "--T", "3", "--max-steps", "150",
                  "--batch", "16", "--eval-episodes", "2", "--json", "--quiet"])
     assert r.exit_code == 0, r.output
     s = json.loads(r.output[r.output.index("{"):])
@@ -194,8 +194,8 @@ def test_cli_trains_and_prints_json(tmp_path):
     (["--env", "NoSuchEnv-v9"], "unknown gymnasium environment"),
     (["--env", "Pendulum-v1"], "action space"),
     (["--env", "FrozenLake-v1"], "observation space"),
-    (["--env", "CartPole-v0", "--arch", "4,64,2"], "first size must be"),
-    (["--env", "CartPole-v0", "--arch", "8,64,3"], "last size must be 2"),
+    (["--env", "CartPole-v0", "--layer-sizes", "4,64,2"], "first size must be"),
+    (["--env", "CartPole-v0", "--layer-sizes", "8,64,3"], "last size must be 2"),
     (["--env", "CartPole-v0", "--feature-scale", "1,2"], "feature scale"),
 ])
 def test_cli_bad_input_exits_2_before_training(tmp_path, args, needle):
@@ -224,7 +224,7 @@ def test_cli_unwritable_output_exits_2(tmp_path):
 @pytest.mark.slow
 def test_cli_seeds_run_in_parallel_processes(tmp_path):
     out = tmp_path / "m.pt"
-    r = _invoke(["--env", "CartPole-v0", "-o", str(out), "--seeds", "0,1", "--arch", "8,8,2", "--T", "2",
+    r = _invoke(["--env", "CartPole-v0", "-o", str(out), "--seeds", "0,1", "--layer-sizes", "8,8,2", "--T", "2",
                  "--max-steps", "60", "--batch", "8", "--eval-episodes", "1", "--json"])
     assert r.exit_code == 0, r.output
     summaries = json.loads(r.output[r.output.index("["):])

@@ -51,7 +51,8 @@ def _print_report(report: ConformanceReport) -> None:
 
 
 @click.command("conformance")
-@click.option("--backend", "backend_name", required=True, help="Registered backend name (see `qsnn backends`).")
+@click.option("--backend", "backend_name", default="emulator", show_default=True,
+              help="Registered backend name (see `qsnn backends`).")
 @click.option("--vectors", "vectors_dir", type=click.Path(file_okay=False), default=None,
               help="Vectors directory (default: the spec's spec/conformance).")
 @click.option("--include", multiple=True, help="Only cases whose name matches this glob (repeatable).")

@@ -12,7 +12,7 @@ import click
 from dsqn_sdk.format.errors import QSNNFormatError
 
 from .errors import EXIT_INVALID, fail
-from .params import comma_list
+from .params import QsnnCommand, comma_list, output_path, renamed_option
 
 
 @contextmanager
@@ -80,10 +80,12 @@ def _print_report(report: dict[str, Any]) -> None:
         click.echo(f"plot: {p}")
 
 
-@click.command(name="convert")
+@click.command(name="convert", cls=QsnnCommand)
 @click.argument("source", type=click.Path(dir_okay=False))
 @click.option("-o", "--output", type=click.Path(dir_okay=False), help="output .qsnn (default: SOURCE with .qsnn)")
-@click.option("--arch", type=click.Path(dir_okay=False), help="architecture file (JSON or TOML) for a state_dict")
+@click.option("--architecture", "arch", type=click.Path(dir_okay=False),
+              help="architecture file (JSON or TOML) for a state_dict")
+@renamed_option("--arch", "--architecture", "arch", type=click.Path(dir_okay=False))
 @click.option("--env", "env_id", help="gymnasium environment id (if not in the checkpoint)")
 @click.option("--layer-sizes", help="e.g. 8,64,64,2 (checked against the weights)")
 @click.option("--T", "T_sim", type=int, help="ticks per environment step")
@@ -99,14 +101,15 @@ def _print_report(report: dict[str, Any]) -> None:
               help="floor (the paper's formula, the default) or round half to even")
 @click.option("--timing", "timing_mode", type=click.Choice(["snntorch", "spinnaker2"]),
               help="timing mode written into the file (default: the checkpoint's)")
-@click.option("--generator", type=click.Choice(["poisson", "regular", "current"]),
+@click.option("--encoding", "generator", type=click.Choice(["poisson", "regular", "current"]),
               help="input encoding generator (default: the checkpoint's)")
+@renamed_option("--generator", "--encoding", "generator", type=click.Choice(["poisson", "regular", "current"]))
 @click.option("--name", "model_name", help="model name stored in the file")
 @click.option("--check-observations", type=int, default=300, show_default=True,
               help="observations for the fidelity check (0 skips it)")
 @click.option("--check-episodes", type=int, default=0, show_default=True,
               help="also run N greedy episodes of the float and the quantised model")
-@click.option("--seed", type=int, default=0, show_default=True, help="seed of the fidelity check")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="seed of the fidelity check")
 @click.option("--plot", "plot_dir", type=click.Path(file_okay=False), help="write weight histograms to DIR")
 @click.option("--trust-pickle", is_flag=True, help="allow pickled objects in SOURCE (runs code from the file)")
 @click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
@@ -155,7 +158,8 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
 
 @click.command(name="export-nir")
 @click.argument("source", type=click.Path(dir_okay=False))
-@click.argument("output", type=click.Path(dir_okay=False))
+@click.argument("output_arg", metavar="", required=False, type=click.Path(dir_okay=False))
+@click.option("-o", "--output", type=click.Path(dir_okay=False), help="output NIR file (default: SOURCE with .nir)")
 @click.option("--dt", type=float, default=1e-4, show_default=True,
               help="time step of the declared forward-Euler convention (snnTorch's importer assumes 1e-4)")
 @click.option("--weights", type=click.Choice(["float", "integer"]), default="float", show_default=True,
@@ -163,11 +167,12 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
 @click.option("--readout", type=click.Choice(["li", "lif"]), default="li", show_default=True,
               help="li: NIR LI/I node (exact); lif: a never-firing LIF, for snnTorch's import_from_nir")
 @click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
-def export_nir_cmd(source: str, output: str, dt: float, weights: str, readout: str, as_json: bool) -> None:
+def export_nir_cmd(source: str, output_arg: str | None, output: str | None, dt: float, weights: str, readout: str, as_json: bool) -> None:
     """Export a .qsnn file to a NIR graph; lists what NIR cannot express (kept in metadata['qsnn'])."""
     from dsqn_converters.nir_bridge import export_nir, write_nir_atomic
     from dsqn_sdk.format import read_qsnn
 
+    output = output_path(output_arg, output, str(Path(source).with_suffix(".nir")))
     with _one_line_errors(output):
         model = read_qsnn(source)
         graph, report = export_nir(model, dt=dt, weights=weights, readout=readout)
@@ -183,14 +188,17 @@ def export_nir_cmd(source: str, output: str, dt: float, weights: str, readout: s
         click.echo(f"not expressible in NIR: {item}")
 
 
-@click.command(name="import-nir")
+@click.command(name="import-nir", cls=QsnnCommand)
 @click.argument("source", type=click.Path(dir_okay=False))
-@click.argument("output", type=click.Path(dir_okay=False))
+@click.argument("output_arg", metavar="", required=False, type=click.Path(dir_okay=False))
+@click.option("-o", "--output", type=click.Path(dir_okay=False), help="output .qsnn (default: SOURCE with .qsnn)")
 @click.option("--T", "T_sim", type=int, help="ticks per environment step (required without metadata['qsnn'])")
 @click.option("--tick", "tick_s", type=float, help="tick duration in seconds")
 @click.option("--env", "env_id", help="gymnasium environment id (required without metadata['qsnn'])")
 @click.option("--feature-scale", help="per observation feature, e.g. 2.4,3,0.21,3")
-@click.option("--generator", type=click.Choice(["poisson", "regular", "current"]), help="input encoding generator")
+@click.option("--encoding", "generator", type=click.Choice(["poisson", "regular", "current"]),
+              help="input encoding generator")
+@renamed_option("--generator", "--encoding", "generator", type=click.Choice(["poisson", "regular", "current"]))
 @click.option("--timing", "timing_mode", type=click.Choice(["snntorch", "spinnaker2"]), help="timing mode")
 @click.option("--dt", type=float, help="dt of the graph's convention (default: metadata, else snnTorch's 1e-4)")
 @click.option("--reset", type=click.Choice(["subtract", "zero"]),
@@ -201,7 +209,7 @@ def export_nir_cmd(source: str, output: str, dt: float, weights: str, readout: s
 @click.option("--max", "max_mode", type=click.Choice(["per-layer", "global"]), help="max|w| mode when quantising")
 @click.option("--rounding", type=click.Choice(["floor", "nearest"]), help="rounding when quantising")
 @click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
-def import_nir_cmd(source: str, output: str, T_sim: int | None, tick_s: float | None, env_id: str | None,
+def import_nir_cmd(source: str, output_arg: str | None, output: str | None, T_sim: int | None, tick_s: float | None, env_id: str | None,
                    feature_scale: str | None, generator: str | None, timing_mode: str | None, dt: float | None,
                    reset: str | None, reset_delay: bool | None, lam: str | None, max_mode: str | None,
                    rounding: str | None, as_json: bool) -> None:
@@ -210,6 +218,7 @@ def import_nir_cmd(source: str, output: str, T_sim: int | None, tick_s: float | 
     from dsqn_converters.snntorch_checkpoint import file_sha256
     from dsqn_sdk.format import write_qsnn
 
+    output = output_path(output_arg, output, str(Path(source).with_suffix(".qsnn")))
     with _one_line_errors(output, "the imported model is invalid, nothing written: "):
         graph = read_nir(source)
         model, report = import_nir(

@@ -1,8 +1,18 @@
-"""Option-value parsing shared by the ``qsnn`` sub-commands."""
+"""Option-value parsing shared by the ``qsnn`` sub-commands, and the old option spellings.
+
+An option renamed for one consistent interface keeps its old spelling for one release: the old
+name is a hidden option (:func:`renamed_option`) that prints a deprecation warning and hands its
+value to the new option. Commands that have such aliases use ``cls=QsnnCommand``.
+"""
 
 from __future__ import annotations
 
+from typing import Any
+
 import click
+from click.core import ParameterSource
+
+_RENAMED_KEY = "qsnn.renamed"
 
 
 def comma_list(text: str | None, kind: type[int] | type[float], option: str) -> list | None:
@@ -14,3 +24,44 @@ def comma_list(text: str | None, kind: type[int] | type[float], option: str) -> 
     except ValueError:
         noun = "integers" if kind is int else "numbers"
         raise click.BadParameter(f"{option} must be a comma-separated list of {noun}, got {text!r}") from None
+
+
+def deprecation_warning(old: str, new: str) -> None:
+    """The one-line notice printed when an old spelling is used."""
+    click.echo(f"warning: {old} is deprecated and will be removed in the next release; use {new}", err=True)
+
+
+def renamed_option(old: str, new: str, dest: str, **kwargs: Any):
+    """A hidden option ``old`` that forwards its value to the option ``new`` (parameter ``dest``).
+
+    ``kwargs`` are the new option's ``type``/``is_flag`` so that the value converts the same way.
+    """
+
+    def forward(ctx: click.Context, param: click.Parameter, value: Any) -> None:
+        if ctx.get_parameter_source(param.name) is ParameterSource.COMMANDLINE:
+            deprecation_warning(old, new)
+            ctx.meta.setdefault(_RENAMED_KEY, {})[dest] = (old, new, value)
+
+    return click.option(old, f"_renamed_{dest}", hidden=True, expose_value=False, callback=forward,
+                        default=None, **kwargs)
+
+
+class QsnnCommand(click.Command):
+    """A command that applies the old spellings of its renamed options before it runs."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        for dest, (old, new, value) in ctx.meta.pop(_RENAMED_KEY, {}).items():
+            if ctx.get_parameter_source(dest) is ParameterSource.COMMANDLINE:
+                raise click.UsageError(f"{old} and {new} are the same option; give {new} only", ctx)
+            ctx.params[dest] = value
+        return super().invoke(ctx)
+
+
+def output_path(positional: str | None, option: str | None, default: str) -> str:
+    """``-o/--output`` for commands that used to take OUTPUT as a second argument (accepted, deprecated)."""
+    if positional is not None and option is not None:
+        raise click.UsageError("give the output once, as -o/--output")
+    if positional is not None:
+        deprecation_warning("the OUTPUT argument", "-o/--output")
+        return positional
+    return option if option is not None else default

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import sys
 import tempfile
 from contextlib import contextmanager
@@ -12,6 +11,7 @@ from pathlib import Path
 import click
 
 from ..energy import EnergyEstimate
+from ..env_vars import env_value
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
 
 
@@ -107,7 +107,7 @@ def closed_loop_errors(backend: str):
     except (BackendError, ValueError, OSError) as exc:
         fail(f"{type(exc).__name__}: {exc}", EXIT_INVALID)
     except Exception as exc:  # a backend's own bug: one line, the traceback on request
-        if os.environ.get("QSNN_DEBUG") == "1":
+        if env_value("QSNN_DEBUG") == "1":
             raise
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         fail(f"unexpected {type(exc).__name__} while running on backend '{backend}': {first} "

@@ -8,7 +8,7 @@ import sys
 import click
 
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
-from .params import comma_list
+from .params import QsnnCommand, comma_list, renamed_option
 
 
 def _terminate_like_ctrl_c() -> dict:
@@ -22,14 +22,16 @@ def _terminate_like_ctrl_c() -> dict:
     return {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGINT)}
 
 
-@click.command(name="train", help="Train a DSQN with snnTorch on a gymnasium task (DQN, paper defaults).")
+@click.command(name="train", cls=QsnnCommand, help="Train a DSQN with snnTorch on a gymnasium task (DQN, paper defaults).")
 @click.option("--env", "env_id", required=True, help="gymnasium id with a 1-D Box observation and Discrete actions.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
               help="Best-evaluation checkpoint (model.pt); the resumable state goes to <stem>.last.pt.")
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Seed of everything random: weights, exploration, replay sampling, episode seeds.")
 @click.option("--seeds", default=None, help="Comma list: run these seeds in parallel processes -> <stem>-s<seed>.pt.")
 @click.option("--jobs", type=int, default=None, help="Processes for --seeds (default: min(#seeds, #cpus)).")
-@click.option("--arch", default=None, help="Layer sizes, e.g. 8,64,64,2 (default per task; first = 2 x obs).")
+@click.option("--layer-sizes", default=None, help="Layer sizes, e.g. 8,64,64,2 (default per task; first = 2 x obs).")
+@renamed_option("--arch", "--layer-sizes", "layer_sizes")
 @click.option("--T", "T_sim", type=int, default=None, help="Ticks per env step (CartPole 10, Acrobot 20).")
 @click.option("--beta", type=float, default=0.8, show_default=True, help="Leaky decay of hidden layers.")
 @click.option("--threshold", type=float, default=0.5, show_default=True)
@@ -68,10 +70,12 @@ def _terminate_like_ctrl_c() -> dict:
               help="Fine-tune this qsnn train checkpoint (network, encoding and weights come from it).")
 @click.option("--quant-aware", is_flag=True,
               help="Quantisation-aware: the forward pass uses the int8 grid weights of a lambda-1 conversion.")
-@click.option("--quant-max", type=click.Choice(["per-layer", "global"]), default="per-layer", show_default=True,
+@click.option("--max", "quant_max", type=click.Choice(["per-layer", "global"]), default="per-layer", show_default=True,
               help="With --quant-aware: the qsnn convert --max the network is fine-tuned for.")
-@click.option("--quant-rounding", type=click.Choice(["floor", "nearest"]), default="nearest", show_default=True,
-              help="With --quant-aware: the qsnn convert --rounding the network is fine-tuned for.")
+@renamed_option("--quant-max", "--max", "quant_max", type=click.Choice(["per-layer", "global"]))
+@click.option("--rounding", "quant_rounding", type=click.Choice(["floor", "nearest"]), default="floor",
+              show_default=True, help="With --quant-aware: the qsnn convert --rounding the network is fine-tuned for.")
+@renamed_option("--quant-rounding", "--rounding", "quant_rounding", type=click.Choice(["floor", "nearest"]))
 @click.option("--max-episodes", type=int, default=None)
 @click.option("--max-steps", type=int, default=None)
 @click.option("--time-limit", "time_limit_s", type=float, default=None, help="Wall seconds of training.")
@@ -88,7 +92,7 @@ def _terminate_like_ctrl_c() -> dict:
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary at the end.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @click.pass_context
-def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, feature_scale, resume, safetensors,
+def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, layer_sizes, feature_scale, resume, safetensors,
               as_json, quiet, final_eval, **opts) -> None:
     from concurrent.futures.process import BrokenProcessPool
 
@@ -101,7 +105,7 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
 
     given = {k: v for k, v in opts.items()
              if ctx.get_parameter_source(k) is not click.core.ParameterSource.DEFAULT}
-    fields = dict(opts, env_id=env_id, seed=seed, layer_sizes=comma_list(arch, int, "--arch"),
+    fields = dict(opts, env_id=env_id, seed=seed, layer_sizes=comma_list(layer_sizes, int, "--layer-sizes"),
                   feature_scale=comma_list(feature_scale, float, "--feature-scale"))
     try:
         cfg = TrainConfig(**fields)
@@ -112,7 +116,7 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
                  "beta_out": "--beta-out", "bias": "--bias/--no-bias", "generator": "--encoding",
                  "clip_max": "--clip-max"}
         fixed = [flag for name, flag in flags.items() if name in given]
-        fixed += [flag for flag, v in (("--arch", arch), ("--feature-scale", feature_scale)) if v]
+        fixed += [flag for flag, v in (("--layer-sizes", layer_sizes), ("--feature-scale", feature_scale)) if v]
         if fixed:
             fail(f"--init-from takes the network and encoding from the checkpoint; drop {', '.join(fixed)}",
                  EXIT_USAGE)

@@ -94,7 +94,7 @@ class TrainConfig(BaseModel):
     init_from: str | None = None
     quant_aware: bool = False
     quant_max: Literal["per-layer", "global"] = "per-layer"
-    quant_rounding: Literal["floor", "nearest"] = "nearest"
+    quant_rounding: Literal["floor", "nearest"] = "floor"  # the paper's formula, as qsnn convert
     # budget and evaluation
     max_episodes: int | None = None
     max_steps: int | None = None

@@ -1,0 +1,65 @@
+site_name: dsqn-sdk
+site_description: Quantised spiking Q-networks on neuromorphic hardware and emulators
+repo_url: https://github.com/dsqn-sdk/dsqn-sdk
+edit_uri: ""
+strict: true
+
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - navigation.top
+    - content.code.copy
+
+# The format spec (spec/) and the project files below are copied into the site by the build,
+# never duplicated by hand under docs/.
+hooks:
+  - docs/hooks.py
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.highlight
+  - pymdownx.superfences
+  - mkdocs-click
+
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: null
+            show_source: false
+            show_root_heading: true
+            members_order: source
+            filters: ["!^_"]
+
+# One entry per page; new pages go into the section they belong to.
+nav:
+  - Home: index.md
+  - Install: install.md
+  - Tutorial: tutorial.md
+  - Guides:
+      - Training: guide/training.md
+      - Converting: guide/converting.md
+      - Running: guide/running.md
+      - Tuning thresholds: guide/tuning.md
+      - Figures: guide/figures.md
+  - How-to:
+      - Write a backend: howto/backend.md
+  - Reference:
+      - Command line: reference/cli.md
+      - Options shared by the commands: reference/options.md
+      - JSON reports: reference/json.md
+      - Python API: reference/api.md
+      - The .qsnn format: spec/qsnn-format.md
+  - Results: results.md
+  - Versions: versioning.md
+  - Changelog: changelog.md
+  - Contributing: contributing.md
+  - License: license.md
