@@ -31,7 +31,7 @@ import numpy as np
 from .backend import Backend
 from .format import QSNNModel, TuningRecord, utc_now
 from .registry import get_backend
-from .runner import run_model
+from .runner import resolve_model, run_model
 
 DEFAULT_SCALES = tuple(round(0.5 + 0.1 * i, 1) for i in range(11))
 """0.5, 0.6, ..., 1.5"""
@@ -82,15 +82,17 @@ def _best(scales: Sequence[float], means: Sequence[float]) -> float:
     return min((s for s, m in zip(scales, means) if m == top), key=lambda s: (abs(s - 1.0), s))
 
 
-def tune_thresholds(model: QSNNModel, backend: str | Backend = "emulator", *, layers: Sequence[int] | None = None,
+def tune_thresholds(model: QSNNModel | str, backend: str | Backend = "emulator", *, layers: Sequence[int] | None = None,
                     scales: Sequence[float] = DEFAULT_SCALES, episodes: int = 5, seed: int = 0,
                     progress: Callable[[int, float, float], None] | None = None
                     ) -> tuple[QSNNModel, list[TuningRecord]]:
     """Sweep the hidden-layer thresholds (module docstring); returns (tuned model, one record per layer).
 
     ``progress(layer, scale, mean_return)`` is called after each candidate. Raises
-    :class:`TuningInputError` for a bad request, and the backend's errors as they come.
+    :class:`TuningInputError` for a bad request, and the backend's errors as they come. ``model`` is a
+    :class:`QSNNModel`, a .qsnn path or a shipped name.
     """
+    model, _ = resolve_model(model)
     layers = list(hidden_layers(model) if layers is None else layers)
     scales = sorted({float(s) for s in scales} | {1.0})
     _check_request(model, layers, scales, episodes)

@@ -53,6 +53,7 @@ SHARED = {s.names[-1]: s for s in (
     Shared(("--reset",), "choice:subtract|zero", ("subtract", FROM_INPUT)),
     Shared(("--feature-scale",), "text", (FROM_INPUT,)),
     Shared(("--plot",), "path", (FROM_INPUT,)),
+    Shared(("--plot-format",), "text", ("png,svg",)),
     Shared(("--dt",), "float", (1e-4, FROM_INPUT)),
 )}
 

@@ -181,6 +181,7 @@ def test_cli_convert_json_report_and_plots(dsqn_pt, tmp_path):
     assert doc["fidelity"]["status"] == "ok" and doc["fidelity"]["n_observations"] == 20
     pngs = sorted((tmp_path / "plots").glob("*.png"))
     assert len(pngs) == 3 and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+    assert len(sorted((tmp_path / "plots").glob("*.svg"))) == 3   # default formats: png and svg
     assert read_qsnn(out).metadata.quantization.lam == [3.0, 3.0, 3.0]
 
 

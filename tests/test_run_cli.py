@@ -79,18 +79,31 @@ def test_record_then_plot_writes_traces_and_pngs(model_file, tmp_path):
         np.testing.assert_array_equal(g["output"][()], g["output_trace"][()][:, -1, :])
         assert g["spikes/hidden_1"][()].sum() > 0
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]   # atomic: no leftovers
-    for name in ("output_voltage.png", "spike_activity.png"):
-        (w, h), nbytes = png_size(plots / name)
-        assert w >= 400 and h >= 300 and nbytes > 10_000
+    for name in ("output_voltage", "spike_activity"):
+        (w, h), nbytes = png_size(plots / f"{name}.png")
+        assert w >= 1000 and h >= 800 and nbytes > 10_000   # 200 dpi
+        assert (plots / f"{name}.svg").read_text().lstrip().startswith(("<?xml", "<svg"))
 
 
 def test_plot_from_a_recorded_file(model_file, tmp_path):
+    from matplotlib.figure import Figure
+
     from dsqn_sdk.runner import plot_run, read_traces
     traces = tmp_path / "t.h5"
     assert run(model_file, "--episodes", "2", "--num-envs", "2", "--record", str(traces)).exit_code == 0
-    paths = plot_run(read_traces(traces), tmp_path / "figs", episode=1)
-    assert [p.name for p in paths] == ["output_voltage.png", "spike_activity.png"]
-    assert all(png_size(p)[1] > 10_000 for p in paths)
+    figures = plot_run(read_traces(traces), tmp_path / "figs", episode=1, formats=["pdf"])
+    assert list(figures) == ["output_voltage", "spike_activity"]
+    assert all(isinstance(f, Figure) for f in figures.values())
+    assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == ["output_voltage.pdf", "spike_activity.pdf"]
+    assert (tmp_path / "figs" / "output_voltage.pdf").read_bytes()[:5] == b"%PDF-"
+
+
+def test_plot_format_option_picks_the_formats_and_refuses_unknown_ones(model_file, tmp_path):
+    r = run(model_file, "--episodes", "1", "--plot", str(tmp_path / "p"), "--plot-format", "pdf")
+    assert r.exit_code == 0, r.output
+    assert sorted(p.suffix for p in (tmp_path / "p").iterdir()) == [".pdf", ".pdf"]
+    r = run(model_file, "--episodes", "1", "--plot", str(tmp_path / "q"), "--plot-format", "png,gif")
+    assert r.exit_code == 2 and "gif" in r.output and not (tmp_path / "q").exists()
 
 
 def test_missing_model_file_exits_1_with_the_code(tmp_path):

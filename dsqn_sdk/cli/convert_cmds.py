@@ -12,7 +12,7 @@ import click
 from dsqn_sdk.format.errors import QSNNFormatError
 
 from .errors import EXIT_INVALID, fail
-from .params import QsnnCommand, comma_list, output_path, renamed_option
+from .params import QsnnCommand, comma_list, figure_formats, output_path, renamed_option
 
 
 @contextmanager
@@ -111,13 +111,16 @@ def _print_report(report: dict[str, Any]) -> None:
               help="also run N greedy episodes of the float and the quantised model")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="seed of the fidelity check")
 @click.option("--plot", "plot_dir", type=click.Path(file_okay=False), help="write weight histograms to DIR")
+@click.option("--plot-format", default="png,svg", show_default=True, callback=figure_formats,
+              help="comma list of figure formats for --plot: png (200 dpi), svg, pdf")
 @click.option("--trust-pickle", is_flag=True, help="allow pickled objects in SOURCE (runs code from the file)")
 @click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
 def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str | None, layer_sizes: str | None,
                 T_sim: int | None, beta: float | None, threshold: float | None, beta_out: float | None,
                 reset: str | None, feature_scale: str | None, lam: str | None, max_mode: str | None,
                 rounding: str | None, timing_mode: str | None, generator: str | None, model_name: str | None, check_observations: int,
-                check_episodes: int, seed: int, plot_dir: str | None, trust_pickle: bool, as_json: bool) -> None:
+                check_episodes: int, seed: int, plot_dir: str | None, plot_format: tuple[str, ...], trust_pickle: bool,
+                as_json: bool) -> None:
     """Quantise an snnTorch checkpoint (qsnn train model.pt, a state_dict, or .safetensors) into a .qsnn file.
 
     A checkpoint fine-tuned with qsnn train --quant-aware converts by default with the settings it was
@@ -149,7 +152,8 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
     if plot_dir:
         from dsqn_converters.weight_plots import plot_weight_histograms
 
-        doc["plots"] = [str(p) for p in plot_weight_histograms(net, model, report.layers, plot_dir)]
+        doc["plots"] = [str(p) for p in plot_weight_histograms(net, model, report.layers, plot_dir,
+                                                                       plot_format)]
     if as_json:
         click.echo(json.dumps(doc, indent=2))
     else:

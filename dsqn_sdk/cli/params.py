@@ -26,6 +26,16 @@ def comma_list(text: str | None, kind: type[int] | type[float], option: str) -> 
         raise click.BadParameter(f"{option} must be a comma-separated list of {noun}, got {text!r}") from None
 
 
+def figure_formats(ctx: click.Context, param: click.Parameter, value: str) -> tuple[str, ...]:
+    """Callback of ``--plot-format``: ``"png,svg"`` -> ``("png", "svg")``; an unknown format is a usage error."""
+    from ..figures import parse_formats
+
+    try:
+        return parse_formats(value)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from None
+
+
 def deprecation_warning(old: str, new: str) -> None:
     """The one-line notice printed when an old spelling is used."""
     click.echo(f"warning: {old} is deprecated and will be removed in the next release; use {new}", err=True)

@@ -13,6 +13,7 @@ import click
 from ..energy import EnergyEstimate
 from ..env_vars import env_value
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
+from .params import figure_formats
 
 
 def _si(value: float, unit: str) -> str:
@@ -115,8 +116,11 @@ def closed_loop_errors(backend: str):
 
 
 def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bool, num_envs: int,
-             record: Path | None, plot: Path | None, env_id: str | None, as_json: bool):
+             record: Path | None, plot: Path | None, plot_formats: tuple[str, ...], env_id: str | None,
+             as_json: bool):
+    from ..figures import pyplot
     from ..runner import plot_run, read_traces, run_model
+    from ..runner.plots import save_figures
 
     bar = None
     if not as_json and sys.stderr.isatty():
@@ -135,7 +139,10 @@ def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bo
             report = run_model(model, backend, episodes=episodes, seed=seed, realtime=realtime, num_envs=num_envs,
                                record=trace_file, env_id=env_id, progress=progress)
             if plot is not None:
-                paths = plot_run(read_traces(trace_file, episodes={0}), plot)
+                figures = plot_run(read_traces(trace_file, episodes={0}))
+                paths = save_figures(figures, plot, plot_formats)
+                for fig in figures.values():
+                    pyplot().close(fig)
                 if not as_json:
                     click.echo("plots: " + ", ".join(str(p) for p in paths), err=True)
     finally:
@@ -145,6 +152,8 @@ def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bo
             scratch.cleanup()
     for w in report.warnings:
         click.echo(f"warning: {w}", err=True)
+    if scratch is not None:
+        report.record = None  # the traces behind --plot were a temporary file
     return report
 
 
@@ -160,10 +169,12 @@ def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bo
 @click.option("--record", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="write per-step traces (membranes, actions, spikes) to this HDF5 file")
 @click.option("--plot", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="write PNG figures of the first episode into this folder")
+              help="write the readout-voltage and spike-activity figures of the first episode into this folder")
+@click.option("--plot-format", default="png,svg", show_default=True, callback=figure_formats,
+              help="comma list of figure formats for --plot: png (200 dpi), svg, pdf")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON document instead of the table")
 @click.option("--env", "env_id", default=None, help="force another gymnasium env id than the file's (warns)")
-def run_cmd(model, backend, episodes, seed, realtime, num_envs, record, plot, as_json, env_id):
+def run_cmd(model, backend, episodes, seed, realtime, num_envs, record, plot, plot_format, as_json, env_id):
     """Run MODEL (a .qsnn file or a shipped name: cartpole, acrobot) in closed loop on its gymnasium task.
 
     With no MODEL, every shipped example model runs in turn.
@@ -188,7 +199,8 @@ def run_cmd(model, backend, episodes, seed, realtime, num_envs, record, plot, as
     for name in models:
         sub_plot = plot / name if plot is not None and model is None else plot
         report = _run_one(name, backend=backend, episodes=episodes, seed=seed, realtime=realtime,
-                          num_envs=num_envs, record=record, plot=sub_plot, env_id=env_id, as_json=as_json)
+                          num_envs=num_envs, record=record, plot=sub_plot, plot_formats=plot_format, env_id=env_id,
+                          as_json=as_json)
         reports.append(report)
         if not as_json:
             click.echo(format_report(report))
