@@ -163,7 +163,8 @@ def test_finetuning_run_starts_from_the_checkpoint_and_writes_grid_weights(tmp_p
     res = train(_finetune_cfg(tmp_path / "start.pt"), tmp_path / "qat.pt", progress=False)
     payload = torch.load(tmp_path / "qat.pt", weights_only=True)
     assert payload[FINE_TUNED_FOR_KEY] == {"lam": 1.0, "max_mode": "per-layer", "rounding": "floor"}
-    assert payload["training"]["eval_history"][0][:2] == [0.0, 0.0]  # the starting point is evaluated
+    first = payload["training"]["eval_history"][0]
+    assert (first["episode"], first["step"]) == (0, 0)  # the starting point is evaluated
     tuned, _ = load_checkpoint(str(tmp_path / "qat.pt"))
     assert tuned.cfg.layer_sizes == [8, 16, 16, 2] and tuned.cfg.T_sim == 4  # the network came from start.pt
     for fc in tuned.fcs:

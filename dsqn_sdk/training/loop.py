@@ -1,6 +1,6 @@
 """The DQN training loop behind ``qsnn train``.
 
-Bookkeeping decisions (README 'Training'):
+Bookkeeping decisions (documented in the training guide):
 
 * **Termination vs truncation**: only ``terminated`` (pole fell, goal reached) stops the
   bootstrap; a time-limit ``truncated`` transition is stored as non-terminal, so its target is
@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 import random
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Literal
 
@@ -108,8 +108,35 @@ class TrainConfig(BaseModel):
 @dataclass
 class TrainResult:
     summary: dict[str, Any]
+    """the JSON summary (``qsnn train --json``): see :class:`dsqn_sdk.json_reports.TrainReport`"""
     output: Path
     last: Path
+
+
+@dataclass
+class Evaluation:
+    """One greedy evaluation round of the online network."""
+
+    episode: int
+    """training episodes finished before it"""
+    step: int
+    """env steps taken before it"""
+    mean: float
+    std: float
+    wall_s: float
+    cpu_s: float
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+    @classmethod
+    def from_stored(cls, row: dict | list) -> "Evaluation":
+        """From a checkpoint: a dict, or the positional row [episode, step, mean, std, wall_s, cpu_s] of 0.1."""
+        if isinstance(row, dict):
+            return cls(int(row["episode"]), int(row["step"]), float(row["mean"]), float(row["std"]),
+                       float(row["wall_s"]), float(row["cpu_s"]))
+        episode, step, mean, std, wall_s, cpu_s = row
+        return cls(int(episode), int(step), float(mean), float(std), float(wall_s), float(cpu_s))
 
 
 @dataclass
@@ -123,7 +150,7 @@ class _Progress:
     first_solved: dict[str, Any] | None = None
     returns: list[float] = field(default_factory=list)
     losses: list[float] = field(default_factory=list)  # mean loss per episode (nan before learning)
-    evals: list[list[float]] = field(default_factory=list)  # [episode, step, mean, std, wall_s, cpu_s]
+    evals: list[Evaluation] = field(default_factory=list)
     wall_before: float = 0.0
     cpu_before: float = 0.0
 
@@ -228,217 +255,270 @@ def _seed_everything(seed: int, env) -> tuple[torch.Generator, np.random.Generat
     return gen, explore_rng, replay_rng
 
 
-def train(cfg: TrainConfig, output: str | Path, *, resume: str | Path | None = None,
-          safetensors: bool = False, progress: bool = True,
-          on_event: Callable[[str, dict], None] | None = None) -> TrainResult:
-    """Train a DSQN; returns the summary. Ctrl-C writes the last checkpoint, then re-raises."""
-    torch.set_flush_denormal(True)  # denormal gradients make CPU arithmetic ~20x slower
-    output = Path(output)
-    last_path = last_checkpoint_path(output)
-    resume_payload = None
-    if resume is not None:
-        resume_payload = torch.load(str(resume), map_location="cpu", weights_only=True)
-        if not isinstance(resume_payload, dict) or "resume" not in resume_payload:
-            raise TrainingInputError(f"{resume} holds no training state (use the run's .last.pt file)")
-        stored = TrainConfig.model_validate(resume_payload["resume"]["train_config"])
-        if stored.env_id != cfg.env_id:
-            raise TrainingInputError(f"{resume} was trained on {stored.env_id}, not {cfg.env_id}")
-        overrides = {k: getattr(cfg, k) for k in RESUME_OVERRIDABLE if k in cfg.model_fields_set}
-        cfg = stored.model_copy(update=overrides)
-    env = make_env(cfg.env_id)
-    eval_env = make_env(cfg.env_id)
-    init_state = stored_net_cfg = None
-    if cfg.init_from is not None and resume_payload is None:
-        cfg, stored_net_cfg, init_state = load_init_from(cfg)
-    elif resume_payload is not None:
-        stored_net_cfg = DSQNConfig.model_validate(resume_payload["config"])
-    cfg, net_cfg = resolve_config(cfg, env)
-    if stored_net_cfg is not None:  # timing mode, tick and labels too, as the checkpoint has them
-        net_cfg = stored_net_cfg
-    encoder = encoder_for(cfg.generator, cfg.feature_scale, cfg.clip_max, cfg.T_sim)
-    gen, explore_rng, replay_rng = _seed_everything(cfg.seed, env)
-    agent = DQNAgent(net_cfg, encoder, lr=cfg.lr, gamma=cfg.gamma, loss=cfg.loss, double_dqn=cfg.double_dqn,
-                     grad_clip=cfg.grad_clip, fast_path=cfg.fast_path, init=cfg.init, init_gain=cfg.init_gain,
-                     torch_generator=gen)
-    if init_state is not None:
-        agent.online.load_state_dict(init_state)
-        agent.sync_target()
-    quantizer = quantizer_for(cfg)
-    agent.online.weight_transform = agent.target.weight_transform = quantizer
-    memory = ReplayMemory(cfg.replay_size, int(env.observation_space.shape[0]))
-    prog = _Progress()
-    if resume_payload is not None:
-        st = resume_payload["resume"]
-        agent.online.load_state_dict(st.get("latent_state_dict", resume_payload["state_dict"]))
+def _load_resume(resume: str | Path, cfg: TrainConfig) -> tuple[TrainConfig, dict]:
+    """(the stored run's config with the allowed overrides from ``cfg``, the ``.last.pt`` payload)."""
+    payload = torch.load(str(resume), map_location="cpu", weights_only=True)
+    if not isinstance(payload, dict) or "resume" not in payload:
+        raise TrainingInputError(f"{resume} holds no training state (use the run's .last.pt file)")
+    stored = TrainConfig.model_validate(payload["resume"]["train_config"])
+    if stored.env_id != cfg.env_id:
+        raise TrainingInputError(f"{resume} was trained on {stored.env_id}, not {cfg.env_id}")
+    overrides = {k: getattr(cfg, k) for k in RESUME_OVERRIDABLE if k in cfg.model_fields_set}
+    return stored.model_copy(update=overrides), payload
+
+
+class _Run:
+    """One training run's state and its named steps: episodes, evaluations, checkpoints, budget."""
+
+    def __init__(self, cfg: TrainConfig, output: Path, *, resume_payload: dict | None, safetensors: bool):
+        self.output, self.last_path, self.safetensors = output, last_checkpoint_path(output), safetensors
+        self.env, self.eval_env = make_env(cfg.env_id), make_env(cfg.env_id)
+        init_state = stored_net_cfg = None
+        if cfg.init_from is not None and resume_payload is None:
+            cfg, stored_net_cfg, init_state = load_init_from(cfg)
+        elif resume_payload is not None:
+            stored_net_cfg = DSQNConfig.model_validate(resume_payload["config"])
+        cfg, net_cfg = resolve_config(cfg, self.env)
+        if stored_net_cfg is not None:  # timing mode, tick and labels too, as the checkpoint has them
+            net_cfg = stored_net_cfg
+        self.cfg = cfg
+        self.fine_tuning = init_state is not None
+        self.encoder = encoder_for(cfg.generator, cfg.feature_scale, cfg.clip_max, cfg.T_sim)
+        self.gen, self.explore_rng, self.replay_rng = _seed_everything(cfg.seed, self.env)
+        self.agent = DQNAgent(net_cfg, self.encoder, lr=cfg.lr, gamma=cfg.gamma, loss=cfg.loss,
+                              double_dqn=cfg.double_dqn, grad_clip=cfg.grad_clip, fast_path=cfg.fast_path,
+                              init=cfg.init, init_gain=cfg.init_gain, torch_generator=self.gen)
+        if init_state is not None:
+            self.agent.online.load_state_dict(init_state)
+            self.agent.sync_target()
+        self.quantizer = quantizer_for(cfg)
+        self.agent.online.weight_transform = self.agent.target.weight_transform = self.quantizer
+        self.memory = ReplayMemory(cfg.replay_size, int(self.env.observation_space.shape[0]))
+        self.prog = _Progress()
+        if resume_payload is not None:
+            self._restore(resume_payload["resume"], resume_payload["state_dict"])
+        self.solve_at = getattr(self.env.spec, "reward_threshold", None)
+        self._t0, self._c0 = time.perf_counter(), time.process_time()
+
+    def _restore(self, st: dict, state_dict: dict) -> None:
+        """Continue from a ``.last.pt`` payload: weights, optimiser, replay, counters and every RNG state."""
+        agent = self.agent
+        agent.online.load_state_dict(st.get("latent_state_dict", state_dict))
         agent.target.load_state_dict(st["target_state_dict"])
         agent.optimizer.load_state_dict(st["optimizer"])
         for group in agent.optimizer.param_groups:  # a resumed run may lower the learning rate
-            group["lr"] = cfg.lr
-        memory.load_state_dict(st["replay"])
+            group["lr"] = self.cfg.lr
+        self.memory.load_state_dict(st["replay"])
         c = st["counters"]
-        prog = _Progress(episode=c["episode"], step=c["step"], updates=c["updates"], eval_round=c["eval_round"],
-                         best_eval=c["best_eval"], best_at=tuple(c["best_at"]),
-                         first_solved=st.get("first_solved"), returns=list(st["returns"]),
-                         losses=list(st["losses"]), evals=[list(e) for e in st["evals"]],
-                         wall_before=c["wall_s"], cpu_before=c.get("cpu_s", 0.0))
-        gen.set_state(st["rng"]["torch"])
-        explore_rng.bit_generator.state = st["rng"]["explore"]
-        replay_rng.bit_generator.state = st["rng"]["replay"]
-        env.action_space.np_random.bit_generator.state = st["rng"]["action_space"]
+        self.prog = _Progress(episode=c["episode"], step=c["step"], updates=c["updates"], eval_round=c["eval_round"],
+                              best_eval=c["best_eval"], best_at=tuple(c["best_at"]),
+                              first_solved=st.get("first_solved"), returns=list(st["returns"]),
+                              losses=list(st["losses"]), evals=[Evaluation.from_stored(e) for e in st["evals"]],
+                              wall_before=c["wall_s"], cpu_before=c.get("cpu_s", 0.0))
+        self.gen.set_state(st["rng"]["torch"])
+        self.explore_rng.bit_generator.state = st["rng"]["explore"]
+        self.replay_rng.bit_generator.state = st["rng"]["replay"]
+        self.env.action_space.np_random.bit_generator.state = st["rng"]["action_space"]
         random.setstate(_as_random_state(st["rng"]["random"]))
-    threshold = cfg.stop_reward
-    solve_at = getattr(env.spec, "reward_threshold", None)
-    t0 = time.perf_counter()
-    c0 = time.process_time()
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=cfg.max_episodes, initial=prog.episode, unit="ep", dynamic_ncols=True,
-                   desc=f"{cfg.env_id} s{cfg.seed}")
-    upd_t0, upd_n0 = time.perf_counter(), prog.updates
 
-    def wall() -> float:
-        return prog.wall_before + time.perf_counter() - t0
+    # ------------------------------------------------------------------ clocks, budget, summary
+    def wall(self) -> float:
+        return self.prog.wall_before + time.perf_counter() - self._t0
 
-    def cpu() -> float:
-        return prog.cpu_before + time.process_time() - c0
+    def cpu(self) -> float:
+        return self.prog.cpu_before + time.process_time() - self._c0
 
-    def summary() -> dict[str, Any]:
-        return {"env_id": cfg.env_id, "seed": cfg.seed, "episodes": prog.episode, "steps": prog.step,
-                "updates": prog.updates, "wall_s": round(wall(), 2), "cpu_s": round(cpu(), 2),
+    def budget_left(self) -> bool:
+        cfg, prog = self.cfg, self.prog
+        return not ((cfg.max_episodes is not None and prog.episode >= cfg.max_episodes)
+                    or (cfg.max_steps is not None and prog.step >= cfg.max_steps)
+                    or (cfg.time_limit_s is not None and self.wall() >= cfg.time_limit_s)
+                    or (cfg.cpu_limit_s is not None and self.cpu() >= cfg.cpu_limit_s))
+
+    def summary(self) -> dict[str, Any]:
+        prog = self.prog
+        return {"env_id": self.cfg.env_id, "seed": self.cfg.seed, "episodes": prog.episode, "steps": prog.step,
+                "updates": prog.updates, "wall_s": round(self.wall(), 2), "cpu_s": round(self.cpu(), 2),
                 "best_eval_mean": None if prog.best_eval == -math.inf else prog.best_eval,
                 "best_eval_episode": prog.best_at[0], "best_eval_step": prog.best_at[1],
-                "first_solved": prog.first_solved, "reward_threshold": solve_at,
-                "last_eval": prog.evals[-1] if prog.evals else None,
+                "first_solved": prog.first_solved, "reward_threshold": self.solve_at,
+                "last_eval": prog.evals[-1].to_dict() if prog.evals else None,
                 "recent_return_mean": float(np.mean(prog.returns[-10:])) if prog.returns else None,
-                "output": str(output), "last_checkpoint": str(last_path)}
+                "output": str(self.output), "last_checkpoint": str(self.last_path)}
 
-    def training_extra() -> dict[str, Any]:
-        extra: dict[str, Any] = {"training": {"summary": summary(), "train_config": cfg.model_dump(),
-                                              "eval_history": [list(map(float, e)) for e in prog.evals],
+    # ------------------------------------------------------------------ checkpoints
+    def _training_extra(self) -> dict[str, Any]:
+        prog = self.prog
+        extra: dict[str, Any] = {"training": {"summary": self.summary(), "train_config": self.cfg.model_dump(),
+                                              "eval_history": [e.to_dict() for e in prog.evals],
                                               "returns": [float(r) for r in prog.returns]}}
-        if quantizer is not None:
+        if self.quantizer is not None:
             from .quant_aware import FINE_TUNED_FOR_KEY
 
-            extra[FINE_TUNED_FOR_KEY] = quantizer.settings.model_dump()
+            extra[FINE_TUNED_FOR_KEY] = self.quantizer.settings.model_dump()
         return extra
 
-    def save_last() -> None:
-        extra = training_extra()
+    def save_last(self) -> None:
+        """``<stem>.last.pt``: everything a resumed run needs."""
+        prog, agent = self.prog, self.agent
+        extra = self._training_extra()
         extra["resume"] = {
-            "train_config": cfg.model_dump(),
+            "train_config": self.cfg.model_dump(),
             "target_state_dict": {k: v.clone() for k, v in agent.target.state_dict().items()},
             "latent_state_dict": {k: v.detach().clone() for k, v in agent.online.state_dict().items()},
             "optimizer": agent.optimizer.state_dict(),
-            "replay": memory.state_dict(),
+            "replay": self.memory.state_dict(),
             "counters": {"episode": prog.episode, "step": prog.step, "updates": prog.updates,
                          "eval_round": prog.eval_round, "best_eval": prog.best_eval,
-                         "best_at": list(prog.best_at), "wall_s": wall(), "cpu_s": cpu()},
+                         "best_at": list(prog.best_at), "wall_s": self.wall(), "cpu_s": self.cpu()},
             "first_solved": prog.first_solved,
             "returns": [float(r) for r in prog.returns], "losses": [float(x) for x in prog.losses],
-            "evals": [list(map(float, e)) for e in prog.evals],
-            "rng": {"torch": gen.get_state(), "explore": explore_rng.bit_generator.state,
-                    "replay": replay_rng.bit_generator.state,
-                    "action_space": env.action_space.np_random.bit_generator.state,
+            "evals": [e.to_dict() for e in prog.evals],
+            "rng": {"torch": self.gen.get_state(), "explore": self.explore_rng.bit_generator.state,
+                    "replay": self.replay_rng.bit_generator.state,
+                    "action_space": self.env.action_space.np_random.bit_generator.state,
                     "random": _random_state_plain(random.getstate())},
         }
-        write_checkpoint(last_path, agent.online, extra)
+        write_checkpoint(self.last_path, agent.online, extra)
 
-    def save_best() -> None:
-        extra = training_extra()
-        write_checkpoint(output, agent.online, extra)
-        if safetensors:
-            write_safetensors(output, agent.online, extra)
+    def save_best(self) -> None:
+        """The output file: the network of the best evaluation so far."""
+        extra = self._training_extra()
+        write_checkpoint(self.output, self.agent.online, extra)
+        if self.safetensors:
+            write_safetensors(self.output, self.agent.online, extra)
 
-    def run_eval() -> float:
-        rets = evaluate(agent, eval_env, eval_seeds(cfg, prog.eval_round), cfg.seed)
+    # ------------------------------------------------------------------ the two steps of the loop
+    def evaluate(self, on_event: Callable[[str, dict], None] | None = None) -> Evaluation:
+        """A greedy evaluation round on fresh seeds; keeps the best network and notes the first solve."""
+        prog, cfg = self.prog, self.cfg
+        rets = evaluate(self.agent, self.eval_env, eval_seeds(cfg, prog.eval_round), cfg.seed)
         prog.eval_round += 1
-        mean, std = float(np.mean(rets)), float(np.std(rets))
-        prog.evals.append([prog.episode, prog.step, mean, std, round(wall(), 2), round(cpu(), 2)])
-        if mean > prog.best_eval:
-            prog.best_eval, prog.best_at = mean, (prog.episode, prog.step)
-            save_best()
-        if solve_at is not None and prog.first_solved is None and mean >= solve_at:
-            prog.first_solved = {"episode": prog.episode, "step": prog.step, "wall_s": round(wall(), 2),
-                                 "cpu_s": round(cpu(), 2), "eval_mean": mean}
+        ev = Evaluation(prog.episode, prog.step, float(np.mean(rets)), float(np.std(rets)), round(self.wall(), 2),
+                        round(self.cpu(), 2))
+        prog.evals.append(ev)
+        if ev.mean > prog.best_eval:
+            prog.best_eval, prog.best_at = ev.mean, (prog.episode, prog.step)
+            self.save_best()
+        if self.solve_at is not None and prog.first_solved is None and ev.mean >= self.solve_at:
+            prog.first_solved = {"episode": prog.episode, "step": prog.step, "wall_s": ev.wall_s,
+                                 "cpu_s": ev.cpu_s, "eval_mean": ev.mean}
         if on_event:
-            on_event("eval", {"episode": prog.episode, "step": prog.step, "mean": mean, "std": std})
-        return mean
+            on_event("eval", {"episode": prog.episode, "step": prog.step, "mean": ev.mean, "std": ev.std})
+        return ev
 
-    def budget_left() -> bool:
-        if cfg.max_episodes is not None and prog.episode >= cfg.max_episodes:
-            return False
-        if cfg.max_steps is not None and prog.step >= cfg.max_steps:
-            return False
-        if cfg.time_limit_s is not None and wall() >= cfg.time_limit_s:
-            return False
-        if cfg.cpu_limit_s is not None and cpu() >= cfg.cpu_limit_s:
-            return False
-        return True
-
-    last_eval_mean = prog.evals[-1][2] if prog.evals else float("nan")
-    if init_state is not None and cfg.eval_every > 0:
-        last_eval_mean = run_eval()  # the starting point: it stays the output unless an evaluation beats it
-    stopped_by_reward = False
-    try:
-        while budget_left() and not stopped_by_reward:
-            ep = prog.episode
-            obs, _ = env.reset(seed=cfg.seed * TRAIN_SEED_STRIDE + ep)
-            total, t, done, ep_losses = 0.0, 0, False, []
-            while not done:
-                eps = epsilon(cfg, prog.step, ep)
-                if explore_rng.random() < eps:
-                    action = int(env.action_space.sample())
-                else:
-                    action = agent.greedy_action(encode_one(encoder, obs, cfg.seed, ep, t))
-                next_obs, r, term, trunc, _ = env.step(action)
-                memory.push(obs, action, float(r), next_obs, bool(term))
-                total += float(r)
-                obs = next_obs
-                t += 1
-                prog.step += 1
-                done = term or trunc
-                if len(memory) >= max(cfg.learning_starts, cfg.batch_size) and prog.step % cfg.train_every == 0:
-                    ep_losses.append(agent.update(*memory.sample(cfg.batch_size, replay_rng)))
-                    prog.updates += 1
-                if cfg.target_update_unit == "step" and prog.step % cfg.target_update == 0:
-                    agent.sync_target()
-                if cfg.max_steps is not None and prog.step >= cfg.max_steps:
-                    break
-            prog.episode += 1
-            prog.returns.append(total)
-            prog.losses.append(float(np.mean(ep_losses)) if ep_losses else float("nan"))
-            if cfg.target_update_unit == "episode" and prog.episode % cfg.target_update == 0:
+    def train_episode(self) -> None:
+        """One epsilon-greedy episode: act, store, learn, copy the target network on schedule."""
+        cfg, prog, agent, env, memory = self.cfg, self.prog, self.agent, self.env, self.memory
+        ep = prog.episode
+        obs, _ = env.reset(seed=cfg.seed * TRAIN_SEED_STRIDE + ep)
+        total, t, done, ep_losses = 0.0, 0, False, []
+        while not done:
+            if self.explore_rng.random() < epsilon(cfg, prog.step, ep):
+                action = int(env.action_space.sample())
+            else:
+                action = agent.greedy_action(encode_one(self.encoder, obs, cfg.seed, ep, t))
+            next_obs, r, term, trunc, _ = env.step(action)
+            memory.push(obs, action, float(r), next_obs, bool(term))
+            total += float(r)
+            obs = next_obs
+            t += 1
+            prog.step += 1
+            done = term or trunc
+            if len(memory) >= max(cfg.learning_starts, cfg.batch_size) and prog.step % cfg.train_every == 0:
+                ep_losses.append(agent.update(*memory.sample(cfg.batch_size, self.replay_rng)))
+                prog.updates += 1
+            if cfg.target_update_unit == "step" and prog.step % cfg.target_update == 0:
                 agent.sync_target()
-            if cfg.eval_every > 0 and prog.episode % cfg.eval_every == 0:
-                last_eval_mean = run_eval()
-                save_last()
-                if threshold is not None and last_eval_mean >= threshold:
-                    stopped_by_reward = True
-            if bar is not None:
-                now = time.perf_counter()
-                ups = (prog.updates - upd_n0) / max(now - upd_t0, 1e-9)
-                bar.update(1)
-                bar.set_postfix(steps=prog.step, eps=f"{epsilon(cfg, prog.step, prog.episode):.3f}",
-                                recent=f"{np.mean(prog.returns[-10:]):.1f}", greedy=f"{last_eval_mean:.1f}",
-                                best=f"{prog.best_eval:.1f}", upd_s=f"{ups:.0f}", refresh=False)
-        if not prog.evals or prog.evals[-1][0] != prog.episode:
-            run_eval()
-        save_last()
+            if cfg.max_steps is not None and prog.step >= cfg.max_steps:
+                break
+        prog.episode += 1
+        prog.returns.append(total)
+        prog.losses.append(float(np.mean(ep_losses)) if ep_losses else float("nan"))
+        if cfg.target_update_unit == "episode" and prog.episode % cfg.target_update == 0:
+            agent.sync_target()
+
+    def close(self) -> None:
+        self.env.close()
+        self.eval_env.close()
+
+
+class _ProgressBar:
+    """The tqdm bar of ``qsnn train``: episodes, steps, epsilon, recent and greedy returns, updates/s."""
+
+    def __init__(self, run: _Run):
+        from tqdm import tqdm
+
+        self.run = run
+        self.bar = tqdm(total=run.cfg.max_episodes, initial=run.prog.episode, unit="ep", dynamic_ncols=True,
+                        desc=f"{run.cfg.env_id} s{run.cfg.seed}")
+        self._t0, self._n0 = time.perf_counter(), run.prog.updates
+
+    def episode_done(self, last_eval_mean: float) -> None:
+        prog = self.run.prog
+        ups = (prog.updates - self._n0) / max(time.perf_counter() - self._t0, 1e-9)
+        self.bar.update(1)
+        self.bar.set_postfix(steps=prog.step, eps=f"{epsilon(self.run.cfg, prog.step, prog.episode):.3f}",
+                             recent=f"{np.mean(prog.returns[-10:]):.1f}", greedy=f"{last_eval_mean:.1f}",
+                             best=f"{prog.best_eval:.1f}", upd_s=f"{ups:.0f}", refresh=False)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _train_until_done(run: _Run, bar: _ProgressBar | None, on_event) -> bool:
+    """Episodes with an evaluation every ``eval_every``, until the budget or the stop reward; True if the latter."""
+    cfg, prog = run.cfg, run.prog
+    last_eval_mean = prog.evals[-1].mean if prog.evals else float("nan")
+    if run.fine_tuning and cfg.eval_every > 0:
+        last_eval_mean = run.evaluate(on_event).mean  # the starting point stays the output unless beaten
+    while run.budget_left():
+        run.train_episode()
+        if cfg.eval_every > 0 and prog.episode % cfg.eval_every == 0:
+            last_eval_mean = run.evaluate(on_event).mean
+            run.save_last()
+            if cfg.stop_reward is not None and last_eval_mean >= cfg.stop_reward:
+                return True
+        if bar is not None:
+            bar.episode_done(last_eval_mean)
+    return False
+
+
+def train(cfg: TrainConfig, output: str | Path, *, resume: str | Path | None = None,
+          safetensors: bool = False, progress: bool = True,
+          on_event: Callable[[str, dict], None] | None = None) -> TrainResult:
+    """Train a DSQN; returns the summary. Ctrl-C writes the last checkpoint, then re-raises.
+
+    ``resume`` continues a ``<stem>.last.pt``; ``on_event("eval", {...})`` is called after every
+    evaluation. The steps: :meth:`_Run.train_episode`, :meth:`_Run.evaluate`, :meth:`_Run.save_best`
+    and :meth:`_Run.save_last` (module docstring for what each decides).
+    """
+    torch.set_flush_denormal(True)  # denormal gradients make CPU arithmetic ~20x slower
+    resume_payload = None
+    if resume is not None:
+        cfg, resume_payload = _load_resume(resume, cfg)
+    run = _Run(cfg, Path(output), resume_payload=resume_payload, safetensors=safetensors)
+    bar = _ProgressBar(run) if progress else None
+    try:
+        stopped_by_reward = _train_until_done(run, bar, on_event)
+        if bar is not None and stopped_by_reward:
+            bar.episode_done(run.prog.evals[-1].mean)
+        if not run.prog.evals or run.prog.evals[-1].episode != run.prog.episode:
+            run.evaluate(on_event)
+        run.save_last()
     except KeyboardInterrupt:
-        save_last()
-        if not output.exists():
-            save_best()
+        run.save_last()
+        if not run.output.exists():
+            run.save_best()
         raise
     finally:
         if bar is not None:
             bar.close()
-        env.close()
-        eval_env.close()
-    result = summary()
+        run.close()
+    result = run.summary()
     result["stopped_by_reward"] = stopped_by_reward
-    result["loss_history"] = [float(x) for x in prog.losses]
-    return TrainResult(summary=result, output=output, last=last_path)
+    result["loss_history"] = [float(x) for x in run.prog.losses]
+    return TrainResult(summary=result, output=run.output, last=run.last_path)
 
 
 def _random_state_plain(state: tuple) -> list:
