@@ -1,7 +1,5 @@
 site_name: dsqn-sdk
 site_description: Quantised spiking Q-networks on neuromorphic hardware and emulators
-repo_url: https://github.com/dsqn-sdk/dsqn-sdk
-edit_uri: ""
 strict: true
 
 theme:
@@ -15,9 +13,12 @@ theme:
 # never duplicated by hand under docs/.
 hooks:
   - docs/hooks.py
+exclude_docs: |
+  hooks.py
 
 markdown_extensions:
   - admonition
+  - pymdownx.details
   - attr_list
   - tables
   - toc:

@@ -1,65 +1,23 @@
 """One interface: every command's options checked against one table of shared options.
 
 An option name used by two or more commands means the same thing everywhere: the same names
-(short and long), the same kind of value and the same default. The table below is the single
-statement of that; a new command or option that reuses a name must match it, and a name that
-two commands share must be listed here.
+(short and long), the same kind of value and the same default. The table
+(dsqn_sdk.cli.shared_options.SHARED) is the single statement of that; a new command or option that
+reuses a name must match it, and a name that two commands share must be listed there.
 """
 
 from __future__ import annotations
 
 import json
 import warnings
-from dataclasses import dataclass
 
 import click
 import pytest
 from click.testing import CliRunner
 
 from dsqn_sdk.cli.main import COMMANDS, cli
+from dsqn_sdk.cli.shared_options import ANY, OLD_SPELLINGS, SHARED
 from dsqn_sdk.env_vars import ENV_VARS, PREFIX, env_value
-
-ANY = object()
-"""the default is not fixed by the table (documented per command)"""
-FROM_INPUT = None
-"""no default of its own: the value comes from the input file (checkpoint or model), as documented"""
-
-
-@dataclass(frozen=True)
-class Shared:
-    names: tuple[str, ...]
-    kind: str  # "flag", "int>=0", "int>=1", "int", "float", "text", "path", "choice:a|b"
-    defaults: tuple = (ANY,)
-    """allowed defaults; FROM_INPUT allowed where the input file supplies the value"""
-
-
-SHARED = {s.names[-1]: s for s in (
-    Shared(("-o", "--output"), "path"),
-    Shared(("--json",), "flag", (False,)),
-    Shared(("--seed",), "int>=0", (0,)),
-    Shared(("--backend",), "text", ("emulator",)),
-    Shared(("--episodes",), "int>=1"),
-    Shared(("--env",), "text", (FROM_INPUT,)),
-    Shared(("--layer-sizes",), "text", (FROM_INPUT,)),
-    Shared(("--encoding",), "choice:current|poisson|regular", ("regular", FROM_INPUT)),
-    Shared(("--rounding",), "choice:floor|nearest", ("floor", FROM_INPUT)),
-    Shared(("--max",), "choice:global|per-layer", ("per-layer", FROM_INPUT)),
-    Shared(("--lambda",), "text", (FROM_INPUT,)),
-    Shared(("--timing",), "choice:snntorch|spinnaker2", (FROM_INPUT,)),
-    Shared(("--T",), "int", (FROM_INPUT,)),
-    Shared(("--beta",), "float", (0.8, FROM_INPUT)),
-    Shared(("--threshold",), "float", (0.5, FROM_INPUT)),
-    Shared(("--beta-out",), "float", (1.0, FROM_INPUT)),
-    Shared(("--reset",), "choice:subtract|zero", ("subtract", FROM_INPUT)),
-    Shared(("--feature-scale",), "text", (FROM_INPUT,)),
-    Shared(("--plot",), "path", (FROM_INPUT,)),
-    Shared(("--plot-format",), "text", ("png,svg",)),
-    Shared(("--dt",), "float", (1e-4, FROM_INPUT)),
-)}
-
-OLD_SPELLINGS = {"--arch": "--layer-sizes", "--generator": "--encoding", "--quant-rounding": "--rounding",
-                 "--quant-max": "--max"}
-"""renamed options: still accepted (hidden, with a warning), never shown in --help"""
 
 
 def _commands() -> dict[str, click.Command]:

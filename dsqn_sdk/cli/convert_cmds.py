@@ -231,7 +231,8 @@ def import_nir_cmd(source: str, output_arg: str | None, output: str | None, T_si
             reset_delay=reset_delay, timing_mode=timing_mode, source_file=Path(source).name,
             source_sha256=file_sha256(source))
         write_qsnn(model, output)
-    doc = {"source": source, "output": output, **report.to_dict()}
+    fields = report.to_dict()
+    doc = {"source": source, "output": output, "value_sources": fields.pop("source"), **fields}
     if as_json:
         click.echo(json.dumps(doc, indent=2))
         return
