@@ -12,7 +12,7 @@ float32 arithmetic in the same order, so they agree exactly:
 Pick one with ``EmulatorBackend(engine=...)`` or the environment variable
 ``QSNN_EMULATOR_ENGINE`` (``numba`` | ``numpy``).
 
-Timing modes (spec "Neuron dynamics"): ``snntorch`` runs T_sim ticks and all
+Timing modes (equations: :mod:`dsqn_sdk.dynamics`; normative: spec "Neuron dynamics"): ``snntorch`` runs T_sim ticks and all
 layers update in the same tick, exactly as snnTorch's ``Leaky``;
 ``spinnaker2`` follows py-spinnaker2's ``lif_no_delay`` — each projection
 (input included) adds one tick, so it runs T_sim + n_layers ticks.
@@ -43,6 +43,7 @@ from dsqn_sdk.energy import (
     minimum_window_s,
     spinnaker2_model_energy,
 )
+from dsqn_sdk.dynamics import RESET_KINDS, TIMING_MODES
 from dsqn_sdk.env_vars import env_value
 from dsqn_sdk.format.model import QSNNModel
 from dsqn_sdk.spikes import InputLike, SpikeInputError, spike_lists_to_raster
@@ -57,8 +58,9 @@ DENSE_MAX_OUTPUTS = 8
 """numba engine: a spike-fed layer this narrow (the readout) sums its input as one int32 dot product
 per neuron instead of adding one weight row per spike (same exact integer sums, fewer loop starts)."""
 
-RESET_CODES = {"subtract": 0, "zero": 1, "none": 2}
-MODE_CODES = {"snntorch": 0, "spinnaker2": 1}
+RESET_CODES = {kind: code for code, kind in enumerate(RESET_KINDS)}
+"""the kernels' integer codes: subtract 0, zero 1, none 2 (the order of dsqn_sdk.dynamics.RESET_KINDS)"""
+MODE_CODES = {mode: code for code, mode in enumerate(TIMING_MODES)}
 
 HOST_ENERGY_UNAVAILABLE = EnergyEstimate.unavailable(
     RaplCounter.method,

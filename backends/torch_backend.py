@@ -1,8 +1,8 @@
 """Torch baseline backend: the .qsnn neuron dynamics as batched torch tensor operations.
 
 The GPU baseline of the design card. It runs on CUDA when available, else on
-the CPU, and implements both timing modes of spec/qsnn-format.md ("Neuron
-dynamics") with its own code (it does not import the emulator):
+the CPU, and implements both timing modes of :mod:`dsqn_sdk.dynamics` (normative: spec
+"Neuron dynamics") with its own code (it does not import the emulator):
 
 * ``snntorch``: T_sim ticks; every layer updates in the same tick with
   snnTorch ``Leaky`` arithmetic (reset flag from the stored membrane,
@@ -43,6 +43,7 @@ from dsqn_sdk.backend import (
 )
 from dsqn_sdk.decoding import decode_action
 from dsqn_sdk.energy import EnergyCounter, EnergyWindow, NvmlCounter, RaplCounter
+from dsqn_sdk.dynamics import TIMING_MODES
 from dsqn_sdk.format.model import QSNNModel
 from dsqn_sdk.spikes import InputLike, SpikeInputError, as_raster
 
@@ -83,7 +84,7 @@ class TorchBackend(Backend):
     @property
     def capabilities(self) -> Capabilities:
         return Capabilities(
-            timing_modes=frozenset({"snntorch", "spinnaker2"}),
+            timing_modes=frozenset(TIMING_MODES),
             generators=frozenset({"poisson", "regular", "current"}),
             batch=True, probes=frozenset({"latency", "energy-measured"}),
             max_neurons_per_layer=MAX_NEURONS_PER_LAYER, deterministic=self.device.type == "cpu")

@@ -59,10 +59,8 @@ def spinnaker2_float_q(net: FloatNetwork, rasters: np.ndarray) -> np.ndarray:
 
     As the reference emulator (py-spinnaker2 ``lif_no_delay``): every projection,
     the input's included, delays by one tick, so with L layers the run lasts
-    T_sim + L ticks. At tick t layer 0 receives raster[t - 1] (zero outside
-    1 <= t <= T_sim) and layer k > 0 the spikes layer k-1 emitted at tick t-1;
-    v = beta * v + W x + b; a spiking layer then emits s = v > theta and resets
-    in the same tick (subtract theta, or set to 0).
+    T_sim + L ticks; the equations are the ``spinnaker2`` timing mode of
+    :mod:`dsqn_sdk.dynamics`, here in float64 on the float weights.
     """
     x_in = np.asarray(rasters, dtype=np.float64)
     B, T, n_in = x_in.shape

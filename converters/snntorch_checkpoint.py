@@ -29,6 +29,8 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
+from dsqn_sdk.dynamics import HiddenResetKind, TimingMode
+
 from .float_network import ConversionError, FloatLayer, FloatNetwork
 from .quantize import FINE_TUNED_FOR_KEY, QuantAwareSettings
 
@@ -51,14 +53,14 @@ class Architecture(BaseModel):
     T_sim: int | None = None
     beta: float | None = None
     threshold: float | None = None
-    reset: Literal["subtract", "zero"] | None = None
+    reset: HiddenResetKind | None = None
     reset_delay: bool | None = None
     beta_out: float | None = None
     bias: bool | None = None
     generator: Literal["poisson", "regular", "current"] | None = None
     feature_scale: list[float] | None = None
     clip_max: float | None = None
-    timing_mode: Literal["snntorch", "spinnaker2"] | None = None
+    timing_mode: TimingMode | None = None
     tick_s: float | None = None
     action_labels: list[str] | None = None
 

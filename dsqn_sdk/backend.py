@@ -13,6 +13,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from .dynamics import RESET_KINDS
 from .energy import EnergyEstimate
 from .format.model import QSNNModel
 from .spikes import InputLike
@@ -39,7 +40,7 @@ class Capabilities:
     timing_modes: frozenset[str]
     generators: frozenset[str]
     """encodings it accepts: 'poisson', 'regular' (spikes), 'current' (analog)"""
-    resets: frozenset[str] = frozenset({"subtract", "zero", "none"})
+    resets: frozenset[str] = frozenset(RESET_KINDS)
     batch: bool = False
     probes: frozenset[str] = frozenset({"latency"})
     max_neurons_per_layer: int | None = None

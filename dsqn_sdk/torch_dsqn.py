@@ -7,6 +7,7 @@ layers has the same state_dict shape and converts the same way.
 Forward pass per environment step, with all state zeroed first:
 for t in 0..T-1: x_t = raster[:, t]; for each layer k: I = fc_k(x); s, mem_k = lif_k(I, mem_k); x = s.
 The readout ``Leaky`` (beta_out, reset 'none') never spikes; Q = its membrane at t = T-1.
+The equations: :mod:`dsqn_sdk.dynamics` (timing mode ``snntorch``).
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ import torch.nn.functional as F
 from pydantic import BaseModel, ConfigDict, Field
 
 import snntorch as snn
+
+from .dynamics import HiddenResetKind, TimingMode
 
 CHECKPOINT_FORMAT = "dsqn-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -35,14 +38,14 @@ class DSQNConfig(BaseModel):
     T_sim: int = 10
     beta: float = 0.8
     threshold: float = 0.5
-    reset: Literal["subtract", "zero"] = "subtract"
+    reset: HiddenResetKind = "subtract"
     reset_delay: bool = True
     beta_out: float = 1.0
     bias: bool = False
     generator: Literal["poisson", "regular", "current"] = "regular"
     feature_scale: list[float] = Field(description="per observation feature, divides before clipping")
     clip_max: float = 1.0
-    timing_mode: Literal["snntorch", "spinnaker2"] = "snntorch"
+    timing_mode: TimingMode = "snntorch"
     tick_s: float = 1e-3
     action_labels: list[str] | None = None
 

@@ -9,6 +9,7 @@ from typing import Any
 
 import click
 
+from dsqn_sdk.dynamics import HIDDEN_RESET_KINDS, TIMING_MODES
 from dsqn_sdk.format.errors import QSNNFormatError
 
 from .errors import EXIT_INVALID, fail
@@ -92,14 +93,14 @@ def _print_report(report: dict[str, Any]) -> None:
 @click.option("--beta", type=float, help="hidden-layer decay (overrides the checkpoint)")
 @click.option("--threshold", type=float, help="hidden-layer threshold, float domain (overrides the checkpoint)")
 @click.option("--beta-out", type=float, help="readout decay (1 = integrator)")
-@click.option("--reset", type=click.Choice(["subtract", "zero"]), help="hidden-layer reset")
+@click.option("--reset", type=click.Choice(HIDDEN_RESET_KINDS), help="hidden-layer reset")
 @click.option("--feature-scale", help="per observation feature, e.g. 2.4,3,0.21,3")
 @click.option("--lambda", "lam", help="spread factor: one value or one per layer (default: 1)")
 @click.option("--max", "max_mode", type=click.Choice(["per-layer", "global"]),
               help="max|w| per layer or over all layers (default: per-layer)")
 @click.option("--rounding", type=click.Choice(["floor", "nearest"]),
               help="floor (the paper's formula, the default) or round half to even")
-@click.option("--timing", "timing_mode", type=click.Choice(["snntorch", "spinnaker2"]),
+@click.option("--timing", "timing_mode", type=click.Choice(TIMING_MODES),
               help="timing mode written into the file (default: the checkpoint's)")
 @click.option("--encoding", "generator", type=click.Choice(["poisson", "regular", "current"]),
               help="input encoding generator (default: the checkpoint's)")
@@ -203,9 +204,9 @@ def export_nir_cmd(source: str, output_arg: str | None, output: str | None, dt: 
 @click.option("--encoding", "generator", type=click.Choice(["poisson", "regular", "current"]),
               help="input encoding generator")
 @renamed_option("--generator", "--encoding", "generator", type=click.Choice(["poisson", "regular", "current"]))
-@click.option("--timing", "timing_mode", type=click.Choice(["snntorch", "spinnaker2"]), help="timing mode")
+@click.option("--timing", "timing_mode", type=click.Choice(TIMING_MODES), help="timing mode")
 @click.option("--dt", type=float, help="dt of the graph's convention (default: metadata, else snnTorch's 1e-4)")
-@click.option("--reset", type=click.Choice(["subtract", "zero"]),
+@click.option("--reset", type=click.Choice(HIDDEN_RESET_KINDS),
               help="hidden-layer reset (default: metadata, else 'zero' as NIR's LIF)")
 @click.option("--reset-delay/--no-reset-delay", default=None,
               help="snnTorch reset one tick after the spike (default: metadata, else no delay)")

@@ -7,6 +7,7 @@ import sys
 
 import click
 
+from ..dynamics import HIDDEN_RESET_KINDS
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
 from .params import QsnnCommand, comma_list, renamed_option
 
@@ -35,7 +36,7 @@ def _terminate_like_ctrl_c() -> dict:
 @click.option("--T", "T_sim", type=int, default=None, help="Ticks per env step (CartPole 10, Acrobot 20).")
 @click.option("--beta", type=float, default=0.8, show_default=True, help="Leaky decay of hidden layers.")
 @click.option("--threshold", type=float, default=0.5, show_default=True)
-@click.option("--reset", type=click.Choice(["subtract", "zero"]), default="subtract", show_default=True)
+@click.option("--reset", type=click.Choice(HIDDEN_RESET_KINDS), default="subtract", show_default=True)
 @click.option("--beta-out", type=float, default=1.0, show_default=True, help="Readout decay (1 = integrator).")
 @click.option("--bias/--no-bias", default=False, show_default=True)
 @click.option("--init", type=click.Choice(["gain", "default"]), default="gain", show_default=True,

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -21,6 +21,11 @@ SUPPORTED_MAJOR = 1
 
 TimingMode = Literal["snntorch", "spinnaker2"]
 ResetKind = Literal["subtract", "zero", "none"]
+HiddenResetKind = Literal["subtract", "zero"]
+"""the resets a hidden (spiking) layer may have; 'none' is the readout's"""
+TIMING_MODES: tuple[str, ...] = get_args(TimingMode)
+RESET_KINDS: tuple[str, ...] = get_args(ResetKind)
+HIDDEN_RESET_KINDS: tuple[str, ...] = get_args(HiddenResetKind)
 Generator = Literal["poisson", "regular", "current"]
 
 

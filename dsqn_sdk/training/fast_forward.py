@@ -10,10 +10,8 @@ same numbers come out layer by layer instead:
 3. the non-spiking readout's last-tick membrane is a weighted sum over ticks,
    ``Q = sum_t beta_out^(T-1-t) (W s_t + b)``, i.e. one matrix product.
 
-The recurrence copies snnTorch ``Leaky`` (reset_delay=True) exactly:
-``r_t = H(mem_{t-1} - thr)`` (detached), ``mem_t = beta mem_{t-1} + I_t - thr r_t`` (subtract)
-or ``mem_t = beta (1 - r_t) mem_{t-1} + I_t`` (zero), ``s_t = H(mem_t - thr)`` (strict >),
-with the ATan surrogate ``dS/dU = (alpha/2) / (1 + (pi alpha U / 2)^2)``, alpha = 2.
+The recurrence is snnTorch ``Leaky`` with reset_delay=True, the ``snntorch`` timing mode of
+:mod:`dsqn_sdk.dynamics` (the reset flag detached, as in snnTorch), with the ATan surrogate ``dS/dU = (alpha/2) / (1 + (pi alpha U / 2)^2)``, alpha = 2.
 tests/test_training_fast_path.py checks outputs and gradients against the modules.
 """
 

@@ -1,8 +1,8 @@
 """Numba kernels for the LIF recurrence of the fast path (forward and its exact adjoint).
 
 Arrays are (T, M) float32 with M = batch x neurons contiguous; every operation is float32,
-in the same order as snnTorch ``Leaky`` (reset_delay=True):
-subtract: mem_t = (beta mem_{t-1} + I_t) - thr s_{t-1}; zero: mem_t = beta ((1 - s_{t-1}) mem_{t-1}) + I_t.
+in the same order as snnTorch ``Leaky`` (reset_delay=True): the ``snntorch`` timing mode of
+:mod:`dsqn_sdk.dynamics`, where s_{t-1} is the reset flag r.
 The loops are branch-free so that they vectorise.
 """
 

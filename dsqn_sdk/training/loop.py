@@ -36,6 +36,7 @@ import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict
 
+from ..dynamics import HiddenResetKind
 from ..torch_dsqn import DSQNConfig
 from .agent import DQNAgent, encode_one
 from .batch_encoding import encoder_for
@@ -64,7 +65,7 @@ class TrainConfig(BaseModel):
     T_sim: int | None = None
     beta: float = 0.8
     threshold: float = 0.5
-    reset: Literal["subtract", "zero"] = "subtract"
+    reset: HiddenResetKind = "subtract"
     beta_out: float = 1.0
     bias: bool = False
     init: Literal["gain", "default"] = "gain"
