@@ -13,8 +13,10 @@ theme:
 # never duplicated by hand under docs/.
 hooks:
   - docs/hooks.py
+# docs/results/*.md: measured figures per topic, appended to the results page by the hook
 exclude_docs: |
   hooks.py
+  results/
 
 markdown_extensions:
   - admonition
@@ -46,6 +48,7 @@ nav:
   - Install: install.md
   - Tutorial: tutorial.md
   - Guides:
+      - Working with .qsnn files: guide/files.md
       - Training: guide/training.md
       - Converting: guide/converting.md
       - Running: guide/running.md

@@ -5,7 +5,9 @@
 * reference/options.md is generated from dsqn_sdk.cli.shared_options.SHARED (the table the test
   suite checks every command against);
 * reference/json.md is generated from dsqn_sdk.json_reports.REPORTS (the models the test suite
-  loads every command's --json output into).
+  loads every command's --json output into);
+* results.md gets every fragment docs/results/<topic>.md appended, in name order, so a topic's
+  measured figures live in one file and appear on the one results page.
 """
 
 from __future__ import annotations
@@ -46,6 +48,8 @@ def options_page() -> str:
              "means the command takes the value from the checkpoint or model file unless you give it.", "",
              "| option | value | meaning | default | commands |", "|---|---|---|---|---|"]
     for long_name, opt in SHARED.items():
+        if long_name not in users:
+            continue  # declared for a command this build does not have
         defaults = ", ".join("from the input" if d is FROM_INPUT else "per command" if d == ANY else f"`{d}`"
                              for d in opt.defaults)
         commands = ", ".join(f"`{c}`" for c in users.get(long_name, []))
@@ -91,6 +95,13 @@ def json_page() -> str:
         lines += [f"    {line}" for line in json.dumps(schema, indent=2).splitlines()]
         lines += ["    ```", ""]
     return "\n".join(lines) + "\n"
+
+
+def on_page_markdown(markdown: str, page, config, files) -> str:
+    if page.file.src_uri != "results.md":
+        return markdown
+    fragments = sorted((ROOT / "docs" / "results").glob("*.md"))
+    return "\n\n".join([markdown.rstrip(), *(f.read_text(encoding="utf-8").strip() for f in fragments)]) + "\n"
 
 
 def on_files(files: Files, config) -> Files:

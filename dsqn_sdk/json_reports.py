@@ -96,14 +96,24 @@ class ConformanceReport(_Doc):
 
 
 class EvaluationRecord(_Doc):
-    """One greedy evaluation round during training."""
+    """One greedy evaluation round during training (also how checkpoints store their evaluation history)."""
 
-    episode: int
-    step: int
+    episode: int = Field(description="training episodes finished before it")
+    step: int = Field(description="env steps taken before it")
     mean: float
     std: float
     wall_s: float
     cpu_s: float
+
+    def to_dict(self) -> dict[str, float]:
+        return self.model_dump()
+
+    @classmethod
+    def from_stored(cls, row: dict | list) -> "EvaluationRecord":
+        """From a checkpoint: a dict, or the positional row [episode, step, mean, std, wall_s, cpu_s] of 0.1."""
+        if isinstance(row, dict):
+            return cls.model_validate(row)
+        return cls.model_validate(dict(zip(("episode", "step", "mean", "std", "wall_s", "cpu_s"), row)))
 
 
 class TrainReport(_Doc):

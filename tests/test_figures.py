@@ -75,6 +75,14 @@ def test_plot_run_returns_figures_and_saves_each_format(tmp_path):
         pyplot().close(fig)
 
 
+def test_single_figures_save_when_given_a_path(tmp_path):
+    traces = _traces(2, hidden=16)
+    fig = plot_spike_activity(traces, traces.episodes[0], tmp_path / "spikes.png", formats=["png", "pdf"])
+    assert isinstance(fig, Figure)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["spikes.pdf", "spikes.png"]
+    pyplot().close(fig)
+
+
 def test_png_is_written_at_200_dpi(tmp_path):
     plt = pyplot()
     fig = plt.figure(figsize=(2, 1))

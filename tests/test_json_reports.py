@@ -52,8 +52,13 @@ def test_invalid_file_report_of_check(workdir):
 
 
 def test_run_and_tune_reports(workdir):
-    rep = REPORTS["run"].model_validate(_json(["run", "cartpole", "--episodes", "1", "--json"]))
+    doc = _json(["run", "cartpole", "--episodes", "1", "--json"])
+    rep = REPORTS["run"].model_validate(doc)
     assert rep.summary.episodes == 1
+    # one shape for the same figure: the primary estimate is an object, every method's a list, in both places
+    for where in (doc["summary"], doc["episodes"][0]):
+        assert isinstance(where["energy_per_inference"], dict) and isinstance(where["energy_per_inference_all"], list)
+    assert doc["episodes"][0]["energy_per_inference"] == doc["episodes"][0]["energy_per_inference_all"][0]
     doc = _json(["tune", "cartpole", "-o", str(workdir / "t.qsnn"), "--episodes", "1", "--scales", "1.1",
                  "--layers", "0", "--validate", "1", "--json"])
     rep = REPORTS["tune"].model_validate(doc)
@@ -88,3 +93,11 @@ def test_a_renamed_field_fails_the_schema():
     doc["ok"] = doc.pop("valid")
     with pytest.raises(ValueError):
         REPORTS["check"].model_validate(doc)
+
+
+def test_evaluation_records_read_the_positional_rows_of_older_checkpoints():
+    from dsqn_sdk.json_reports import EvaluationRecord
+
+    old = EvaluationRecord.from_stored([30.0, 2911.0, 200.0, 0.0, 45.1, 30.2])
+    assert (old.episode, old.step, old.mean, old.cpu_s) == (30, 2911, 200.0, 30.2)
+    assert EvaluationRecord.from_stored(old.to_dict()) == old

@@ -153,11 +153,11 @@ def test_energy_is_labelled_and_never_zero_for_unknown():
     assert "reports no energy" in none.summary.energy_per_inference.source
     gaps = run_model(model, SpyBackend(energy="gaps"), episodes=2)
     assert gaps.summary.energy_per_inference.value is None
-    assert gaps.episodes[0].energy_per_episode[0].value is None
+    assert gaps.episodes[0].energy_per_episode.value is None
     full = run_model(model, SpyBackend(), episodes=2)
     ep = full.episodes[0]
-    assert ep.energy_per_inference[0].value == pytest.approx(2e-6)
-    assert ep.energy_per_episode[0].value == pytest.approx(2e-6 * ep.steps)
+    assert ep.energy_per_inference.value == pytest.approx(2e-6)
+    assert ep.energy_per_episode.value == pytest.approx(2e-6 * ep.steps)
     assert full.summary.energy_per_inference.kind == "modelled"
 
 

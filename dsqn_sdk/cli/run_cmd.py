@@ -53,8 +53,8 @@ def format_report(report) -> str:
     rows = []
     for ep in report.episodes:
         row = [str(ep.index), str(ep.env_seed), f"{ep.reward:g}", str(ep.steps), _si(ep.latency_s.median, "s"),
-               _si(ep.latency_s.p95, "s"), _energy_cell(ep.energy_per_inference[0]),
-               _energy_cell(ep.energy_per_episode[0]), f"{ep.spikes_per_inference.total:.1f}"]
+               _si(ep.latency_s.p95, "s"), _energy_cell(ep.energy_per_inference),
+               _energy_cell(ep.energy_per_episode), f"{ep.spikes_per_inference.total:.1f}"]
         if report.realtime and ep.deadline is not None:
             row.append(f"{ep.deadline.missed}/{ep.deadline.steps}")
         rows.append(row)

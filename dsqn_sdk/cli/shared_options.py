@@ -29,6 +29,7 @@ SHARED = {o.names[-1]: o for o in (
     SharedOption(("--json",), "flag", "print one JSON document instead of text (schemas: JSON reports)", (False,)),
     SharedOption(("--seed",), "int>=0", "seed of everything random; episode i uses env seed seed + i", (0,)),
     SharedOption(("--backend",), "text", "registered backend name (`qsnn backends`)", ("emulator",)),
+    SharedOption(("--backend-opt",), "text", "a backend setting KEY=VALUE (repeatable)"),
     SharedOption(("--episodes",), "int>=1", "closed-loop episodes to run"),
     SharedOption(("--env",), "text", "gymnasium environment id", (FROM_INPUT,)),
     SharedOption(("--layer-sizes",), "text", "layer sizes, e.g. 8,64,64,2 (first = 2 x observation features, "

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..figures import DEFAULT_FORMATS, PALETTE, figure_style, save_figure
+from ..figures import DEFAULT_FORMATS, FIGURE_FORMATS, PALETTE, figure_style, save_figure
 from .traces import EpisodeTrace, RunTraces
 
 ZOOM_STEPS = 20
@@ -46,8 +46,19 @@ def _labels(traces: RunTraces, n_actions: int) -> list[str]:
     return [str(labels[a]) if a < len(labels) else str(a) for a in range(n_actions)]
 
 
-def plot_output_voltage(traces: RunTraces, episode: EpisodeTrace):
-    """The readout of ``episode`` with its decisions visible (module docstring); returns the Figure."""
+def _saved(fig, path: str | os.PathLike[str] | None, formats: Iterable[str]):
+    if path is not None:
+        stem = Path(path)
+        save_figure(fig, stem.with_suffix("") if stem.suffix.lstrip(".") in FIGURE_FORMATS else stem, formats)
+    return fig
+
+
+def plot_output_voltage(traces: RunTraces, episode: EpisodeTrace, path: str | os.PathLike[str] | None = None, *,
+                        formats: Iterable[str] = DEFAULT_FORMATS):
+    """The readout of ``episode`` with its decisions visible (module docstring); returns the Figure.
+
+    With ``path`` (``figs/voltage`` or ``figs/voltage.png``) it is also saved in each of ``formats``.
+    """
     trace = np.asarray(episode.output_trace, dtype=np.float64)  # (steps, ticks, n_actions)
     steps, ticks, n_actions = trace.shape
     signal, ylabel = decision_signal(trace)
@@ -91,7 +102,7 @@ def plot_output_voltage(traces: RunTraces, episode: EpisodeTrace):
         ax_act.set_ylabel("action")
         for axis in (ax_zoom, ax_act):
             axis.set_xlabel("time (ms)")
-    return fig
+    return _saved(fig, path, formats)
 
 
 def rate_map(spikes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -101,8 +112,12 @@ def rate_map(spikes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return counts[order], order
 
 
-def plot_spike_activity(traces: RunTraces, episode: EpisodeTrace):
-    """Spikes per step and a sorted rate map per layer (input and every hidden layer); returns the Figure."""
+def plot_spike_activity(traces: RunTraces, episode: EpisodeTrace, path: str | os.PathLike[str] | None = None, *,
+                        formats: Iterable[str] = DEFAULT_FORMATS):
+    """Spikes per step and a sorted rate map per layer (input and every hidden layer); returns the Figure.
+
+    With ``path`` it is also saved in each of ``formats``, as :func:`plot_output_voltage`.
+    """
     layers = episode.stacked_spikes()  # each (steps, ticks, n)
     names = traces.layer_names[:len(layers)]
     steps = episode.steps
@@ -124,7 +139,7 @@ def plot_spike_activity(traces: RunTraces, episode: EpisodeTrace):
             ax.set_ylabel("neuron (sorted by activity)")
             fig.colorbar(image, ax=ax, location="bottom", shrink=0.8, label=f"spikes per step (of {ticks} ticks)")
         fig.suptitle(f"{traces.attrs.get('env_id', '')} episode {episode.index}: spike activity per layer")
-    return fig
+    return _saved(fig, path, formats)
 
 
 def _episode(traces: RunTraces, episode: int | None) -> EpisodeTrace:

@@ -67,9 +67,13 @@ class EpisodeReport(_Report):
     reward: float
     steps: int
     latency_s: LatencyStats
-    energy_per_inference: list[EnergyEstimate]
+    energy_per_inference: EnergyEstimate
+    """the backend's first (primary) energy figure, averaged over the episode's inferences"""
+    energy_per_episode: EnergyEstimate
+    """the primary figure summed over the episode"""
+    energy_per_inference_all: list[EnergyEstimate]
     """one figure per energy method the backend reports, in the backend's order"""
-    energy_per_episode: list[EnergyEstimate]
+    energy_per_episode_all: list[EnergyEstimate]
     spikes_per_inference: SpikeStats
     deadline: DeadlineStats | None = None
 

@@ -94,8 +94,9 @@ class _EpisodeLog:
         deadline = (deadline_stats(control_interval_s, self.inference_times, self.delays)
                     if control_interval_s is not None else None)
         return EpisodeReport(index=self.index, env_seed=self.env_seed, reward=self.reward, steps=self.steps,
-                             latency_s=latency_stats(self.latencies), energy_per_inference=per_inf,
-                             energy_per_episode=per_episode, spikes_per_inference=spike_stats(self.spikes),
+                             latency_s=latency_stats(self.latencies), energy_per_inference=per_inf[0],
+                             energy_per_episode=per_episode[0], energy_per_inference_all=per_inf,
+                             energy_per_episode_all=per_episode, spikes_per_inference=spike_stats(self.spikes),
                              deadline=deadline)
 
 

@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 import random
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Literal
 
@@ -37,6 +37,7 @@ import torch
 from pydantic import BaseModel, ConfigDict
 
 from ..dynamics import HiddenResetKind
+from ..json_reports import EvaluationRecord as Evaluation
 from ..torch_dsqn import DSQNConfig
 from .agent import DQNAgent, encode_one
 from .batch_encoding import encoder_for
@@ -112,32 +113,6 @@ class TrainResult:
     """the JSON summary (``qsnn train --json``): see :class:`dsqn_sdk.json_reports.TrainReport`"""
     output: Path
     last: Path
-
-
-@dataclass
-class Evaluation:
-    """One greedy evaluation round of the online network."""
-
-    episode: int
-    """training episodes finished before it"""
-    step: int
-    """env steps taken before it"""
-    mean: float
-    std: float
-    wall_s: float
-    cpu_s: float
-
-    def to_dict(self) -> dict[str, float]:
-        return asdict(self)
-
-    @classmethod
-    def from_stored(cls, row: dict | list) -> "Evaluation":
-        """From a checkpoint: a dict, or the positional row [episode, step, mean, std, wall_s, cpu_s] of 0.1."""
-        if isinstance(row, dict):
-            return cls(int(row["episode"]), int(row["step"]), float(row["mean"]), float(row["std"]),
-                       float(row["wall_s"]), float(row["cpu_s"]))
-        episode, step, mean, std, wall_s, cpu_s = row
-        return cls(int(episode), int(step), float(mean), float(std), float(wall_s), float(cpu_s))
 
 
 @dataclass
@@ -395,8 +370,8 @@ class _Run:
         prog, cfg = self.prog, self.cfg
         rets = evaluate(self.agent, self.eval_env, eval_seeds(cfg, prog.eval_round), cfg.seed)
         prog.eval_round += 1
-        ev = Evaluation(prog.episode, prog.step, float(np.mean(rets)), float(np.std(rets)), round(self.wall(), 2),
-                        round(self.cpu(), 2))
+        ev = Evaluation(episode=prog.episode, step=prog.step, mean=float(np.mean(rets)), std=float(np.std(rets)),
+                        wall_s=round(self.wall(), 2), cpu_s=round(self.cpu(), 2))
         prog.evals.append(ev)
         if ev.mean > prog.best_eval:
             prog.best_eval, prog.best_at = ev.mean, (prog.episode, prog.step)
