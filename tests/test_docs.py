@@ -114,3 +114,18 @@ def test_readme_quick_start_is_what_ci_runs():
     assert "bash scripts/test" in readme and "bash scripts/run-demo" in readme
     ci = (ROOT / ".ci/run").read_text(encoding="utf-8").strip().splitlines()
     assert ci[-1] == "bash scripts/test"
+
+
+@pytest.mark.parametrize("page", ["README.md", "docs/reference/api.md"])
+def test_python_examples_run_as_written(page, tmp_path, monkeypatch):
+    from dsqn_sdk.figures import pyplot
+
+    blocks = re.findall(r"```python\n(.*?)```", (ROOT / page).read_text(encoding="utf-8"), flags=re.S)
+    assert blocks, page
+    monkeypatch.chdir(tmp_path)
+    for code in blocks:
+        namespace: dict = {}
+        exec(compile(code, page, "exec"), namespace)
+        for fig in (namespace.get("figures") or {}).values():
+            pyplot().close(fig)
+    assert (tmp_path / "figs" / "output_voltage.png").exists() or page != "README.md"

@@ -1,0 +1,72 @@
+"""scripts/setup's torch step, run against a stand-in interpreter that logs what pip is asked to do."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+FAKE_PYTHON = """#!/usr/bin/env bash
+# stand-in for .venv/bin/python: logs each call; behaviour set by the FAKE_* variables
+echo "$*" >> "$FAKE_LOG"
+if [ "$1" = "-c" ]; then exit "${FAKE_TORCH_IMPORTED:-1}"; fi      # 'import torch' and friends
+case "$*" in
+  *"--index-url"*) exit "${FAKE_INDEX_RC:-0}" ;;
+  *"--dry-run"*) echo '{"install": [{"metadata": {"name": "torch"}}, {"metadata": {"name": "'"${FAKE_EXTRA:-sympy}"'"}}]}' ;;
+esac
+exit 0
+"""
+
+
+def _run(tmp_path: Path, **env: str) -> tuple[subprocess.CompletedProcess, list[str]]:
+    if shutil.which("bash") is None:
+        pytest.skip("needs bash")
+    (tmp_path / "scripts").mkdir()
+    shutil.copy(ROOT / "scripts" / "setup", tmp_path / "scripts" / "setup")
+    fake = tmp_path / ".venv" / "bin" / "python"
+    fake.parent.mkdir(parents=True)
+    fake.write_text(FAKE_PYTHON)
+    fake.chmod(0o755)
+    log = tmp_path / "calls.log"
+    proc = subprocess.run(["bash", str(tmp_path / "scripts" / "setup")], capture_output=True, text=True, timeout=60,
+                          env={**os.environ, "FAKE_LOG": str(log), **env})
+    return proc, log.read_text().splitlines()
+
+
+def _installs(calls: list[str]) -> list[str]:
+    return [c for c in calls if c.startswith("-m pip install") and "--dry-run" not in c and "--upgrade pip" not in c]
+
+
+def test_cpu_torch_comes_from_the_cpu_index_before_the_project(tmp_path):
+    proc, calls = _run(tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    installs = _installs(calls)
+    assert "--index-url https://download.pytorch.org/whl/cpu" in installs[0] and "torch==2.13.0" in installs[0]
+    assert "--timeout 15" in installs[0]
+    assert installs[-1].endswith('-e .[test,docs]')
+
+
+def test_fallback_installs_a_build_without_cuda_libraries(tmp_path):
+    proc, calls = _run(tmp_path, FAKE_INDEX_RC="1")
+    assert proc.returncode == 0, proc.stderr
+    assert "asking the default index" in proc.stderr
+    assert any(c.endswith("install -q torch==2.13.0") for c in _installs(calls))
+
+
+def test_fallback_refuses_a_cuda_build(tmp_path):
+    proc, calls = _run(tmp_path, FAKE_INDEX_RC="1", FAKE_EXTRA="nvidia-cublas-cu12")
+    assert proc.returncode == 1
+    assert "only a CUDA build" in proc.stderr and "QSNN_TORCH_INDEX" in proc.stderr
+    assert not any("torch==2.13.0" in c and "--index-url" not in c for c in _installs(calls))
+    assert not any(".[test,docs]" in c for c in calls)
+
+
+def test_an_installed_torch_is_kept(tmp_path):
+    proc, calls = _run(tmp_path, FAKE_TORCH_IMPORTED="0")
+    assert proc.returncode == 0, proc.stderr
+    assert not any("torch==" in c for c in calls)
