@@ -79,6 +79,11 @@ def test_shared_options_have_one_name_kind_and_default(name):
             assert _default(opt) in shared.defaults, (name, longest, _default(opt), shared.defaults)
 
 
+def test_every_option_has_help_text():
+    missing = [(name, opt.opts) for name, cmd in _commands().items() for opt in _visible_options(cmd) if not opt.help]
+    assert not missing
+
+
 def test_an_option_name_used_by_two_commands_is_in_the_shared_table():
     users: dict[str, set[str]] = {}
     for name, cmd in _commands().items():

@@ -160,7 +160,8 @@ def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bo
 @click.command(name="run")
 @click.argument("model", required=False)
 @click.option("--backend", "backend", default="emulator", show_default=True, help="registered backend name")
-@click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True)
+@click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True,
+              help="episodes to run (per model)")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="episode i uses env seed S+i and encoding keys (S, i, step)")
 @click.option("--realtime", is_flag=True, help="pace each step to T_ctrl = T_sim x tick (from the file)")

@@ -35,33 +35,40 @@ def _terminate_like_ctrl_c() -> dict:
 @renamed_option("--arch", "--layer-sizes", "layer_sizes")
 @click.option("--T", "T_sim", type=int, default=None, help="Ticks per env step (CartPole 10, Acrobot 20).")
 @click.option("--beta", type=float, default=0.8, show_default=True, help="Leaky decay of hidden layers.")
-@click.option("--threshold", type=float, default=0.5, show_default=True)
-@click.option("--reset", type=click.Choice(HIDDEN_RESET_KINDS), default="subtract", show_default=True)
+@click.option("--threshold", type=float, default=0.5, show_default=True, help="Threshold of hidden layers.")
+@click.option("--reset", type=click.Choice(HIDDEN_RESET_KINDS), default="subtract", show_default=True,
+              help="Reset of hidden layers after a spike.")
 @click.option("--beta-out", type=float, default=1.0, show_default=True, help="Readout decay (1 = integrator).")
-@click.option("--bias/--no-bias", default=False, show_default=True)
+@click.option("--bias/--no-bias", default=False, show_default=True, help="Learn a bias in every layer.")
 @click.option("--init", type=click.Choice(["gain", "default"]), default="gain", show_default=True,
               help="gain: W ~ N(0, gain/sqrt(fan_in)); default: PyTorch Linear init.")
-@click.option("--init-gain", type=float, default=2.0, show_default=True)
+@click.option("--init-gain", type=float, default=2.0, show_default=True, help="The gain of --init gain.")
 @click.option("--encoding", "generator", type=click.Choice(["regular", "poisson", "current"]), default="regular",
               show_default=True, help="Input generator (dsqn_sdk.encoding).")
 @click.option("--feature-scale", default=None, help="Per observation feature divisor, comma list (default per task).")
-@click.option("--clip-max", type=float, default=1.0, show_default=True)
-@click.option("--replay", "replay_size", type=int, default=10_000, show_default=True)
+@click.option("--clip-max", type=float, default=1.0, show_default=True,
+              help="Scaled observations are clipped to [0, clip-max] before encoding.")
+@click.option("--replay", "replay_size", type=int, default=10_000, show_default=True,
+              help="Replay memory size (transitions).")
 @click.option("--gamma", type=float, default=None, help="Discount (default 0.999; Acrobot preset 0.99).")
 @click.option("--lr", type=float, default=1e-3, show_default=True,
               help="Adam learning rate (may be lowered on --resume).")
-@click.option("--batch", "batch_size", type=int, default=128, show_default=True)
-@click.option("--loss", type=click.Choice(["mse", "huber"]), default="mse", show_default=True)
-@click.option("--double-dqn/--no-double-dqn", default=False, show_default=True)
+@click.option("--batch", "batch_size", type=int, default=128, show_default=True, help="Replay batch per update.")
+@click.option("--loss", type=click.Choice(["mse", "huber"]), default="mse", show_default=True,
+              help="TD loss.")
+@click.option("--double-dqn/--no-double-dqn", default=False, show_default=True,
+              help="Double DQN targets (the online network picks, the target network values).")
 @click.option("--grad-clip", type=float, default=None, help="Clip the gradient norm (off by default).")
 @click.option("--target-update", type=int, default=None,
               help="Target-network copy interval (default 10 episodes; Acrobot preset 250 steps).")
-@click.option("--target-update-unit", type=click.Choice(["episode", "step"]), default=None)
-@click.option("--eps-start", type=float, default=0.5, show_default=True)
-@click.option("--eps-end", type=float, default=0.05, show_default=True)
+@click.option("--target-update-unit", type=click.Choice(["episode", "step"]), default=None,
+              help="Unit of --target-update (default episode; Acrobot preset step).")
+@click.option("--eps-start", type=float, default=0.5, show_default=True, help="Initial exploration rate.")
+@click.option("--eps-end", type=float, default=0.05, show_default=True, help="Final exploration rate.")
 @click.option("--eps-decay", type=float, default=None,
               help="Multiplicative decay per unit (default 0.999/step; Acrobot 0.97/episode).")
-@click.option("--eps-decay-unit", type=click.Choice(["step", "episode"]), default=None)
+@click.option("--eps-decay-unit", type=click.Choice(["step", "episode"]), default=None,
+              help="Unit of --eps-decay (default step; Acrobot preset episode).")
 @click.option("--learning-starts", type=int, default=None, help="Transitions before the first update (default batch).")
 @click.option("--train-every", type=int, default=None,
               help="Env steps per gradient update (default 1; Acrobot preset 4).")
@@ -77,13 +84,15 @@ def _terminate_like_ctrl_c() -> dict:
 @click.option("--rounding", "quant_rounding", type=click.Choice(["floor", "nearest"]), default="floor",
               show_default=True, help="With --quant-aware: the qsnn convert --rounding the network is fine-tuned for.")
 @renamed_option("--quant-rounding", "--rounding", "quant_rounding", type=click.Choice(["floor", "nearest"]))
-@click.option("--max-episodes", type=int, default=None)
-@click.option("--max-steps", type=int, default=None)
+@click.option("--max-episodes", type=int, default=None,
+              help="Episode budget (default 1000 when no other budget is given).")
+@click.option("--max-steps", type=int, default=None, help="Env-step budget.")
 @click.option("--time-limit", "time_limit_s", type=float, default=None, help="Wall seconds of training.")
 @click.option("--cpu-limit", "cpu_limit_s", type=float, default=None,
               help="CPU seconds of training (this process); on a shared machine this is the fair budget.")
 @click.option("--eval-every", type=int, default=10, show_default=True, help="Episodes between greedy evaluations.")
-@click.option("--eval-episodes", type=int, default=20, show_default=True)
+@click.option("--eval-episodes", type=int, default=20, show_default=True,
+              help="Fresh-seed episodes per greedy evaluation.")
 @click.option("--stop-reward", type=float, default=None, help="Stop once a greedy evaluation reaches this mean.")
 @click.option("--final-eval", type=int, default=0, show_default=True,
               help="Afterwards, evaluate the best checkpoint greedily on this many fresh seeds.")
