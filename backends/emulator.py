@@ -10,9 +10,9 @@ float32 arithmetic in the same order, so they agree exactly:
 * ``numpy``: a plain per-tick NumPy loop, the fallback and the cross-check.
 
 Pick one with ``EmulatorBackend(engine=...)`` or the environment variable
-``DSQN_EMULATOR_ENGINE`` (``numba`` | ``numpy``).
+``QSNN_EMULATOR_ENGINE`` (``numba`` | ``numpy``).
 
-Timing modes (spec "Neuron dynamics"): ``snntorch`` runs T_sim ticks and all
+Timing modes (equations: :mod:`dsqn_sdk.dynamics`; normative: spec "Neuron dynamics"): ``snntorch`` runs T_sim ticks and all
 layers update in the same tick, exactly as snnTorch's ``Leaky``;
 ``spinnaker2`` follows py-spinnaker2's ``lif_no_delay`` — each projection
 (input included) adds one tick, so it runs T_sim + n_layers ticks.
@@ -20,7 +20,6 @@ layers update in the same tick, exactly as snnTorch's ``Leaky``;
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass
@@ -44,6 +43,8 @@ from dsqn_sdk.energy import (
     minimum_window_s,
     spinnaker2_model_energy,
 )
+from dsqn_sdk.dynamics import RESET_KINDS, TIMING_MODES
+from dsqn_sdk.env_vars import env_value
 from dsqn_sdk.format.model import QSNNModel
 from dsqn_sdk.spikes import InputLike, SpikeInputError, spike_lists_to_raster
 
@@ -57,8 +58,9 @@ DENSE_MAX_OUTPUTS = 8
 """numba engine: a spike-fed layer this narrow (the readout) sums its input as one int32 dot product
 per neuron instead of adding one weight row per spike (same exact integer sums, fewer loop starts)."""
 
-RESET_CODES = {"subtract": 0, "zero": 1, "none": 2}
-MODE_CODES = {"snntorch": 0, "spinnaker2": 1}
+RESET_CODES = {kind: code for code, kind in enumerate(RESET_KINDS)}
+"""the kernels' integer codes: subtract 0, zero 1, none 2 (the order of dsqn_sdk.dynamics.RESET_KINDS)"""
+MODE_CODES = {mode: code for code, mode in enumerate(TIMING_MODES)}
 
 HOST_ENERGY_UNAVAILABLE = EnergyEstimate.unavailable(
     RaplCounter.method,
@@ -402,7 +404,7 @@ class EmulatorBackend(Backend):
     description = "reference emulator of the .qsnn neuron dynamics (NumPy, numba-compiled when available)"
 
     def __init__(self, engine: str | None = None, batch_threads: int = 1):
-        engine = engine or os.environ.get("DSQN_EMULATOR_ENGINE") or "auto"
+        engine = engine or env_value("QSNN_EMULATOR_ENGINE") or "auto"
         if engine not in ("auto", "numba", "numpy"):
             raise ValueError(f"unknown emulator engine {engine!r}; choose 'numba', 'numpy' or 'auto'")
         if engine == "auto":

@@ -68,7 +68,6 @@ from __future__ import annotations
 import ipaddress
 import itertools
 import math
-import os
 import statistics
 import threading
 import time
@@ -89,6 +88,7 @@ from dsqn_sdk.backend import (
 )
 from dsqn_sdk.decoding import decode_action
 from dsqn_sdk.energy import EnergyEstimate, spinnaker2_model_energy
+from dsqn_sdk.env_vars import env_value
 from dsqn_sdk.format.model import QSNNModel
 from dsqn_sdk.spikes import InputLike, SpikeInputError, spike_lists_to_raster
 
@@ -116,7 +116,7 @@ NON_SPIKING_THRESHOLD = 1e9
 """Threshold that makes a lif_no_delay population non-spiking (used this way in the team's examples)."""
 RUN_TIMEOUT_S = 120.0
 """Default limit for one hardware run (map, load, run, read back), after which it is abandoned."""
-ENV_ETH_IP = "DSQN_SPINNAKER2_IP"
+ENV_ETH_IP = "QSNN_SPINNAKER2_IP"
 CONVERT_HINT = "qsnn convert CHECKPOINT.pt --target spinnaker2"
 
 
@@ -226,7 +226,7 @@ def _with_timeout(fn: Callable[[], object], timeout_s: float | None, what: str):
 class SpiNNaker2Backend(Backend):
     """Runs a spinnaker2-mode .qsnn model on a SpiNNaker2 chip or py-spinnaker2's Brian2 simulator.
 
-    Options (``qsnn run --backend-opt KEY=VALUE``): ``eth_ip`` (chip address, or $DSQN_SPINNAKER2_IP;
+    Options (``qsnn run --backend-opt KEY=VALUE``): ``eth_ip`` (chip address, or $QSNN_SPINNAKER2_IP;
     without one the simulator runs), ``simulator`` (force the simulator), ``sys_tick_in_s`` (tick
     override), ``max_atoms_per_core`` (neurons per PE), ``max_copies`` (network copies per run; default
     as many as fit one chip), ``run_timeout_s`` (limit of one hardware run, which then runs in a worker
@@ -240,13 +240,13 @@ class SpiNNaker2Backend(Backend):
     def __init__(self, *, eth_ip: str | None = None, simulator: bool | None = None,
                  sys_tick_in_s: float | None = None, max_atoms_per_core: int = MAX_ATOMS_PER_CORE,
                  max_copies: int | None = None, run_timeout_s: float | None = RUN_TIMEOUT_S) -> None:
-        """``eth_ip`` (or $DSQN_SPINNAKER2_IP) selects a chip; without one, or with ``simulator=True``,
+        """``eth_ip`` (or $QSNN_SPINNAKER2_IP) selects a chip; without one, or with ``simulator=True``,
         py-spinnaker2's ``brian2_sim.Brian2Backend`` runs the network."""
-        self.eth_ip = eth_ip or os.environ.get(ENV_ETH_IP) or None
+        self.eth_ip = eth_ip or env_value(ENV_ETH_IP) or None
         self.simulator = (self.eth_ip is None) if simulator is None else bool(simulator)
         if not self.simulator:
             if self.eth_ip is None:
-                raise BackendError("spinnaker2 backend: hardware needs eth_ip= or $DSQN_SPINNAKER2_IP")
+                raise BackendError("spinnaker2 backend: hardware needs eth_ip= or $QSNN_SPINNAKER2_IP")
             try:
                 ipaddress.ip_address(self.eth_ip)
             except ValueError:

@@ -8,7 +8,7 @@ once with ``num_envs = episodes`` (network copies side by side, as many per chip
 one episode at a time, and prints the number of ``hw.run`` calls, the measured host time and the
 chip time of each, their ratio, and the wall time they would take at ``seconds-per-run`` per run
 (the host cost py-spinnaker2 has per run on a chip). It uses py-spinnaker2 when installed (its
-simulator, or a chip with $DSQN_SPINNAKER2_IP), else ``--double`` runs the project's test double
+simulator, or a chip with $QSNN_SPINNAKER2_IP), else ``--double`` runs the project's test double
 of py-spinnaker2 (tests/fake_spinnaker2.py), whose host times say nothing about a chip.
 
 Part 2 counts the runs of the default 2-layer tune of ``cartpole-s2`` (``qsnn tune --dry-run``),

@@ -41,7 +41,7 @@ from .backend import Backend
 from .encoding import Encoder
 from .format import QSNNModel, TuningRecord, utc_now
 from .registry import check_backend_options, get_backend, get_backend_class
-from .runner import run_model
+from .runner import resolve_model, run_model
 from .runner.environment import check_env_matches, make_env_factory
 
 DEFAULT_SCALES = tuple(round(0.5 + 0.1 * i, 1) for i in range(11))
@@ -95,7 +95,7 @@ def _best(scales: Sequence[float], means: Sequence[float]) -> float:
     return min((s for s, m in zip(scales, means) if m == top), key=lambda s: (abs(s - 1.0), s))
 
 
-def tune_thresholds(model: QSNNModel, backend: str | Backend = "emulator", *, layers: Sequence[int] | None = None,
+def tune_thresholds(model: QSNNModel | str, backend: str | Backend = "emulator", *, layers: Sequence[int] | None = None,
                     scales: Sequence[float] = DEFAULT_SCALES, episodes: int = 5, seed: int = 0,
                     progress: Callable[[int, float, float], None] | None = None,
                     backend_options: dict[str, object] | None = None
@@ -104,8 +104,10 @@ def tune_thresholds(model: QSNNModel, backend: str | Backend = "emulator", *, la
 
     ``progress(layer, scale, mean_return)`` is called for each candidate once its layer's sweep
     has run. ``backend_options`` go to the backend's constructor when ``backend`` is a name. Raises
-    :class:`TuningInputError` for a bad request, and the backend's errors as they come.
+    :class:`TuningInputError` for a bad request, and the backend's errors as they come. ``model`` is a
+    :class:`QSNNModel`, a .qsnn path or a shipped name.
     """
+    model, _ = resolve_model(model)
     layers = list(hidden_layers(model) if layers is None else layers)
     scales = sorted({float(s) for s in scales} | {1.0})
     _check_request(model, layers, scales, episodes)

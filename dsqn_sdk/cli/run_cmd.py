@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import sys
 import tempfile
 from contextlib import contextmanager
@@ -12,8 +11,9 @@ from pathlib import Path
 import click
 
 from ..energy import EnergyEstimate
+from ..env_vars import env_value
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
-from .params import backend_options_option
+from .params import backend_options_option, figure_formats
 
 
 def _si(value: float, unit: str) -> str:
@@ -53,8 +53,8 @@ def format_report(report) -> str:
     rows = []
     for ep in report.episodes:
         row = [str(ep.index), str(ep.env_seed), f"{ep.reward:g}", str(ep.steps), _si(ep.latency_s.median, "s"),
-               _si(ep.latency_s.p95, "s"), _energy_cell(ep.energy_per_inference[0]),
-               _energy_cell(ep.energy_per_episode[0]), f"{ep.spikes_per_inference.total:.1f}"]
+               _si(ep.latency_s.p95, "s"), _energy_cell(ep.energy_per_inference),
+               _energy_cell(ep.energy_per_episode), f"{ep.spikes_per_inference.total:.1f}"]
         if report.realtime and ep.deadline is not None:
             row.append(f"{ep.deadline.missed}/{ep.deadline.steps}")
         rows.append(row)
@@ -121,7 +121,7 @@ def closed_loop_errors(backend: str):
     except (BackendError, ValueError, OSError) as exc:
         fail(f"{type(exc).__name__}: {exc}", EXIT_INVALID)
     except Exception as exc:  # a backend's own bug: one line, the traceback on request
-        if os.environ.get("QSNN_DEBUG") == "1":
+        if env_value("QSNN_DEBUG") == "1":
             raise
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         fail(f"unexpected {type(exc).__name__} while running on backend '{backend}': {first} "
@@ -129,9 +129,11 @@ def closed_loop_errors(backend: str):
 
 
 def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bool, num_envs: int,
-             record: Path | None, plot: Path | None, env_id: str | None, as_json: bool,
-             backend_options: dict[str, object]):
+             record: Path | None, plot: Path | None, plot_formats: tuple[str, ...], env_id: str | None,
+             as_json: bool, backend_options: dict[str, object]):
+    from ..figures import pyplot
     from ..runner import plot_run, read_traces, run_model
+    from ..runner.plots import save_figures
 
     bar = None
     if not as_json and sys.stderr.isatty():
@@ -151,7 +153,10 @@ def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bo
                                record=trace_file, env_id=env_id, progress=progress,
                                backend_options=backend_options)
             if plot is not None:
-                paths = plot_run(read_traces(trace_file, episodes={0}), plot)
+                figures = plot_run(read_traces(trace_file, episodes={0}))
+                paths = save_figures(figures, plot, plot_formats)
+                for fig in figures.values():
+                    pyplot().close(fig)
                 if not as_json:
                     click.echo("plots: " + ", ".join(str(p) for p in paths), err=True)
     finally:
@@ -161,13 +166,16 @@ def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bo
             scratch.cleanup()
     for w in report.warnings:
         click.echo(f"warning: {w}", err=True)
+    if scratch is not None:
+        report.record = None  # the traces behind --plot were a temporary file
     return report
 
 
 @click.command(name="run")
 @click.argument("model", required=False)
 @click.option("--backend", "backend", default="emulator", show_default=True, help="registered backend name")
-@click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True)
+@click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True,
+              help="episodes to run (per model)")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="episode i uses env seed S+i and encoding keys (S, i, step)")
 @click.option("--realtime", is_flag=True, help="pace each step to T_ctrl = T_sim x tick (from the file)")
@@ -176,11 +184,14 @@ def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bo
 @click.option("--record", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="write per-step traces (membranes, actions, spikes) to this HDF5 file")
 @click.option("--plot", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="write PNG figures of the first episode into this folder")
+              help="write the readout-voltage and spike-activity figures of the first episode into this folder")
+@click.option("--plot-format", default="png,svg", show_default=True, callback=figure_formats,
+              help="comma list of figure formats for --plot: png (200 dpi), svg, pdf")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON document instead of the table")
 @click.option("--env", "env_id", default=None, help="force another gymnasium env id than the file's (warns)")
 @backend_options_option
-def run_cmd(model, backend, episodes, seed, realtime, num_envs, record, plot, as_json, env_id, backend_options):
+def run_cmd(model, backend, episodes, seed, realtime, num_envs, record, plot, plot_format, as_json, env_id,
+            backend_options):
     """Run MODEL (a .qsnn file or a shipped name: cartpole, acrobot, cartpole-s2, acrobot-s2) in closed loop.
 
     With no MODEL, the default shipped models (cartpole, acrobot) run in turn.
@@ -205,8 +216,8 @@ def run_cmd(model, backend, episodes, seed, realtime, num_envs, record, plot, as
     for name in models:
         sub_plot = plot / name if plot is not None and model is None else plot
         report = _run_one(name, backend=backend, episodes=episodes, seed=seed, realtime=realtime,
-                          num_envs=num_envs, record=record, plot=sub_plot, env_id=env_id, as_json=as_json,
-                          backend_options=backend_options)
+                          num_envs=num_envs, record=record, plot=sub_plot, plot_formats=plot_format, env_id=env_id,
+                          as_json=as_json, backend_options=backend_options)
         reports.append(report)
         if not as_json:
             click.echo(format_report(report))

@@ -7,8 +7,9 @@ import sys
 
 import click
 
+from ..dynamics import HIDDEN_RESET_KINDS
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
-from .params import comma_list
+from .params import QsnnCommand, comma_list, renamed_option
 
 
 def _terminate_like_ctrl_c() -> dict:
@@ -22,43 +23,52 @@ def _terminate_like_ctrl_c() -> dict:
     return {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGINT)}
 
 
-@click.command(name="train", help="Train a DSQN with snnTorch on a gymnasium task (DQN, paper defaults).")
+@click.command(name="train", cls=QsnnCommand, help="Train a DSQN with snnTorch on a gymnasium task (DQN, paper defaults).")
 @click.option("--env", "env_id", required=True, help="gymnasium id with a 1-D Box observation and Discrete actions.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
               help="Best-evaluation checkpoint (model.pt); the resumable state goes to <stem>.last.pt.")
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Seed of everything random: weights, exploration, replay sampling, episode seeds.")
 @click.option("--seeds", default=None, help="Comma list: run these seeds in parallel processes -> <stem>-s<seed>.pt.")
 @click.option("--jobs", type=int, default=None, help="Processes for --seeds (default: min(#seeds, #cpus)).")
-@click.option("--arch", default=None, help="Layer sizes, e.g. 8,64,64,2 (default per task; first = 2 x obs).")
+@click.option("--layer-sizes", default=None, help="Layer sizes, e.g. 8,64,64,2 (default per task; first = 2 x obs).")
+@renamed_option("--arch", "--layer-sizes", "layer_sizes")
 @click.option("--T", "T_sim", type=int, default=None, help="Ticks per env step (CartPole 10, Acrobot 20).")
 @click.option("--beta", type=float, default=0.8, show_default=True, help="Leaky decay of hidden layers.")
-@click.option("--threshold", type=float, default=0.5, show_default=True)
-@click.option("--reset", type=click.Choice(["subtract", "zero"]), default="subtract", show_default=True)
+@click.option("--threshold", type=float, default=0.5, show_default=True, help="Threshold of hidden layers.")
+@click.option("--reset", type=click.Choice(HIDDEN_RESET_KINDS), default="subtract", show_default=True,
+              help="Reset of hidden layers after a spike.")
 @click.option("--beta-out", type=float, default=1.0, show_default=True, help="Readout decay (1 = integrator).")
-@click.option("--bias/--no-bias", default=False, show_default=True)
+@click.option("--bias/--no-bias", default=False, show_default=True, help="Learn a bias in every layer.")
 @click.option("--init", type=click.Choice(["gain", "default"]), default="gain", show_default=True,
               help="gain: W ~ N(0, gain/sqrt(fan_in)); default: PyTorch Linear init.")
-@click.option("--init-gain", type=float, default=2.0, show_default=True)
+@click.option("--init-gain", type=float, default=2.0, show_default=True, help="The gain of --init gain.")
 @click.option("--encoding", "generator", type=click.Choice(["regular", "poisson", "current"]), default="regular",
               show_default=True, help="Input generator (dsqn_sdk.encoding).")
 @click.option("--feature-scale", default=None, help="Per observation feature divisor, comma list (default per task).")
-@click.option("--clip-max", type=float, default=1.0, show_default=True)
-@click.option("--replay", "replay_size", type=int, default=10_000, show_default=True)
+@click.option("--clip-max", type=float, default=1.0, show_default=True,
+              help="Scaled observations are clipped to [0, clip-max] before encoding.")
+@click.option("--replay", "replay_size", type=int, default=10_000, show_default=True,
+              help="Replay memory size (transitions).")
 @click.option("--gamma", type=float, default=None, help="Discount (default 0.999; Acrobot preset 0.99).")
 @click.option("--lr", type=float, default=1e-3, show_default=True,
               help="Adam learning rate (may be lowered on --resume).")
-@click.option("--batch", "batch_size", type=int, default=128, show_default=True)
-@click.option("--loss", type=click.Choice(["mse", "huber"]), default="mse", show_default=True)
-@click.option("--double-dqn/--no-double-dqn", default=False, show_default=True)
+@click.option("--batch", "batch_size", type=int, default=128, show_default=True, help="Replay batch per update.")
+@click.option("--loss", type=click.Choice(["mse", "huber"]), default="mse", show_default=True,
+              help="TD loss.")
+@click.option("--double-dqn/--no-double-dqn", default=False, show_default=True,
+              help="Double DQN targets (the online network picks, the target network values).")
 @click.option("--grad-clip", type=float, default=None, help="Clip the gradient norm (off by default).")
 @click.option("--target-update", type=int, default=None,
               help="Target-network copy interval (default 10 episodes; Acrobot preset 250 steps).")
-@click.option("--target-update-unit", type=click.Choice(["episode", "step"]), default=None)
-@click.option("--eps-start", type=float, default=0.5, show_default=True)
-@click.option("--eps-end", type=float, default=0.05, show_default=True)
+@click.option("--target-update-unit", type=click.Choice(["episode", "step"]), default=None,
+              help="Unit of --target-update (default episode; Acrobot preset step).")
+@click.option("--eps-start", type=float, default=0.5, show_default=True, help="Initial exploration rate.")
+@click.option("--eps-end", type=float, default=0.05, show_default=True, help="Final exploration rate.")
 @click.option("--eps-decay", type=float, default=None,
               help="Multiplicative decay per unit (default 0.999/step; Acrobot 0.97/episode).")
-@click.option("--eps-decay-unit", type=click.Choice(["step", "episode"]), default=None)
+@click.option("--eps-decay-unit", type=click.Choice(["step", "episode"]), default=None,
+              help="Unit of --eps-decay (default step; Acrobot preset episode).")
 @click.option("--learning-starts", type=int, default=None, help="Transitions before the first update (default batch).")
 @click.option("--train-every", type=int, default=None,
               help="Env steps per gradient update (default 1; Acrobot preset 4).")
@@ -68,17 +78,21 @@ def _terminate_like_ctrl_c() -> dict:
               help="Fine-tune this qsnn train checkpoint (network, encoding and weights come from it).")
 @click.option("--quant-aware", is_flag=True,
               help="Quantisation-aware: the forward pass uses the int8 grid weights of a lambda-1 conversion.")
-@click.option("--quant-max", type=click.Choice(["per-layer", "global"]), default="per-layer", show_default=True,
+@click.option("--max", "quant_max", type=click.Choice(["per-layer", "global"]), default="per-layer", show_default=True,
               help="With --quant-aware: the qsnn convert --max the network is fine-tuned for.")
-@click.option("--quant-rounding", type=click.Choice(["floor", "nearest"]), default="nearest", show_default=True,
-              help="With --quant-aware: the qsnn convert --rounding the network is fine-tuned for.")
-@click.option("--max-episodes", type=int, default=None)
-@click.option("--max-steps", type=int, default=None)
+@renamed_option("--quant-max", "--max", "quant_max", type=click.Choice(["per-layer", "global"]))
+@click.option("--rounding", "quant_rounding", type=click.Choice(["floor", "nearest"]), default="floor",
+              show_default=True, help="With --quant-aware: the qsnn convert --rounding the network is fine-tuned for.")
+@renamed_option("--quant-rounding", "--rounding", "quant_rounding", type=click.Choice(["floor", "nearest"]))
+@click.option("--max-episodes", type=int, default=None,
+              help="Episode budget (default 1000 when no other budget is given).")
+@click.option("--max-steps", type=int, default=None, help="Env-step budget.")
 @click.option("--time-limit", "time_limit_s", type=float, default=None, help="Wall seconds of training.")
 @click.option("--cpu-limit", "cpu_limit_s", type=float, default=None,
               help="CPU seconds of training (this process); on a shared machine this is the fair budget.")
 @click.option("--eval-every", type=int, default=10, show_default=True, help="Episodes between greedy evaluations.")
-@click.option("--eval-episodes", type=int, default=20, show_default=True)
+@click.option("--eval-episodes", type=int, default=20, show_default=True,
+              help="Fresh-seed episodes per greedy evaluation.")
 @click.option("--stop-reward", type=float, default=None, help="Stop once a greedy evaluation reaches this mean.")
 @click.option("--final-eval", type=int, default=0, show_default=True,
               help="Afterwards, evaluate the best checkpoint greedily on this many fresh seeds.")
@@ -88,7 +102,7 @@ def _terminate_like_ctrl_c() -> dict:
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary at the end.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @click.pass_context
-def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, feature_scale, resume, safetensors,
+def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, layer_sizes, feature_scale, resume, safetensors,
               as_json, quiet, final_eval, **opts) -> None:
     from concurrent.futures.process import BrokenProcessPool
 
@@ -101,7 +115,7 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
 
     given = {k: v for k, v in opts.items()
              if ctx.get_parameter_source(k) is not click.core.ParameterSource.DEFAULT}
-    fields = dict(opts, env_id=env_id, seed=seed, layer_sizes=comma_list(arch, int, "--arch"),
+    fields = dict(opts, env_id=env_id, seed=seed, layer_sizes=comma_list(layer_sizes, int, "--layer-sizes"),
                   feature_scale=comma_list(feature_scale, float, "--feature-scale"))
     try:
         cfg = TrainConfig(**fields)
@@ -112,7 +126,7 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
                  "beta_out": "--beta-out", "bias": "--bias/--no-bias", "generator": "--encoding",
                  "clip_max": "--clip-max"}
         fixed = [flag for name, flag in flags.items() if name in given]
-        fixed += [flag for flag, v in (("--arch", arch), ("--feature-scale", feature_scale)) if v]
+        fixed += [flag for flag, v in (("--layer-sizes", layer_sizes), ("--feature-scale", feature_scale)) if v]
         if fixed:
             fail(f"--init-from takes the network and encoding from the checkpoint; drop {', '.join(fixed)}",
                  EXIT_USAGE)
