@@ -53,9 +53,11 @@ MAX_NEURONS_PER_LAYER = 4096
 PARALLEL_MIN_BATCH = 64
 """Batches at least this large run through the threaded batch kernel (on ``batch_threads`` threads)."""
 
-DENSE_MAX_OUTPUTS = 8
-"""numba engine: a spike-fed layer this narrow (the readout) sums its input as one int32 dot product
-per neuron instead of adding one weight row per spike (same exact integer sums, fewer loop starts)."""
+SUMMATION_PATHS = ("auto", "gather", "dense")
+"""numba engine: how a spike-fed layer sums its input each tick — 'auto' picks per layer and tick from
+the spike count just measured (a row gather when spikes are sparse, a dense int32 dot product when they
+are dense or the layer is narrow); 'gather' and 'dense' force one (for tests and benchmarks). All give
+the same exact integer sums."""
 
 RESET_CODES = {"subtract": 0, "zero": 1, "none": 2}
 MODE_CODES = {"snntorch": 0, "spinnaker2": 1}
@@ -314,36 +316,60 @@ class NumpyEngine:
 class NumbaEngine:
     """Packs a plan into flat arrays once and runs the compiled kernel on them."""
 
-    def __init__(self, plan: EmulatorPlan, batch_threads: int = 1):
+    def __init__(self, plan: EmulatorPlan, batch_threads: int = 1, summation: str = "auto"):
         import numba
 
         from . import _emulator_numba_kernels as kernels
 
+        if summation not in SUMMATION_PATHS:
+            raise ValueError(f"unknown summation path {summation!r}; choose one of {', '.join(SUMMATION_PATHS)}")
         self.numba = numba
         self.kernels = kernels
         self.plan = plan
         self.batch_threads = max(1, min(int(batch_threads), numba.config.NUMBA_NUM_THREADS))
         L = plan.n_layers
         sizes = plan.sizes
-        self.wt = np.ascontiguousarray(np.concatenate([w.ravel() for w in plan.weights_t]), dtype=np.float32)
-        self.w_off = np.concatenate([[0], np.cumsum([w.size for w in plan.weights_t])[:-1]]).astype(np.uint64)
-        self.nparams = np.ascontiguousarray(np.stack([np.concatenate(plan.thresholds), np.concatenate(plan.betas),
-                                                      np.concatenate(plan.biases)]), dtype=np.float32)
-        self.n_off = np.concatenate([[0], np.cumsum(sizes[1:])]).astype(np.uint64)
-        self.wint = np.ascontiguousarray(np.concatenate([w.ravel() for w in plan.weights]), dtype=np.int32)
-        self.layer_cfg = np.array([[sizes[k], sizes[k + 1], plan.resets[k], int(plan.has_bias[k]),
-                                    int(k > 0 and sizes[k + 1] <= DENSE_MAX_OUTPUTS)]
-                                   for k in range(L)], dtype=np.uint64)
-        self.rec_off = np.concatenate([[0], np.cumsum(sizes[:-1])]).astype(np.uint64)
-        self.n_rec = int(self.rec_off[-1])
+        wt = np.concatenate([w.ravel() for w in plan.weights_t]).astype(np.float32)
+        sections = dict(
+            wt=wt,   # row i of layer k: the weights input i feeds
+            wint=np.concatenate([w.ravel() for w in plan.weights]).astype(np.int32),   # row j: neuron j's weights
+            wt8=wt.astype(np.int8),   # wt's integers (int8 by the format), a quarter of the bytes
+            thr=np.concatenate(plan.thresholds), beta=np.concatenate(plan.betas), bias=np.concatenate(plan.biases))
+        self.model, model_offsets = kernels.pack_model([sections[name] for name in kernels.MODEL_SECTIONS])
+        w_off = np.concatenate([[0], np.cumsum([w.size for w in plan.weights_t])])
+        n_off = np.concatenate([[0], np.cumsum(sizes[1:])])
+        rec_off = np.concatenate([[0], np.cumsum(sizes[:-1])])
+        rows = [[sizes[k], sizes[k + 1], plan.resets[k], int(plan.has_bias[k]), w_off[k], n_off[k], rec_off[k]]
+                for k in range(L)]
+        rows.append([max(sizes), 0, 0, 0, w_off[L], n_off[L], rec_off[L]])   # totals; N_IN: the widest layer
+        rows.append(model_offsets)
+        self.layout = np.array(rows, dtype=np.uint64)
+        self.rec_off = rec_off
+        self.n_rec = int(rec_off[L])
+        self.n_scratch = kernels.scratch_bytes(self.layout)
+        self.scratch = np.zeros(self.n_scratch, np.uint8)   # for calls on this thread (the kernels hold the GIL)
+        path = SUMMATION_PATHS.index(summation)
         self.run_cfg = {}
         for rs in (False, True):
             for rt in (False, True):
                 self.run_cfg[rs, rt] = np.array(
                     [plan.mode, int(plan.reset_delay), int(plan.analog_input), plan.T_sim, plan.ticks, int(rs),
-                     int(rt)], dtype=np.uint64)
+                     int(rt), path], dtype=np.uint64)
         self.no_spikes = np.zeros((1, 1, 1), np.uint8)
         self.no_trace = np.zeros((1, 1, 1), np.float32)
+        self._plain_cfg = self.run_cfg[False, False]
+
+    def run_plain_single(self, raster: np.ndarray) -> tuple[np.ndarray, list[int], int, float]:
+        """One raster (1, T_sim, n_in), nothing recorded: (output, counts row, action, latency_s)."""
+        out = np.empty((1, self.plan.sizes[-1]), np.float32)
+        counts = np.empty((1, self.plan.n_counts), np.uint64)
+        t0 = time.perf_counter_ns()
+        action = self.kernels.run_single(raster, self.model, self.layout, self._plain_cfg, out, counts,
+                                         self.no_spikes, self.no_trace, self.scratch)
+        latency_s = (time.perf_counter_ns() - t0) * 1e-9
+        if action < 0:
+            raise SpikeInputError(INPUT_ERRORS[-action])
+        return out[0], counts[0].tolist(), action, latency_s
 
     def run(self, rasters: np.ndarray, record: frozenset[str]) -> RawRun:
         """``rasters``: C-contiguous float32 (B, T_sim, n_in), shape already checked."""
@@ -354,18 +380,17 @@ class NumbaEngine:
         counts = np.empty((B, plan.n_counts), np.uint64)
         spk = np.zeros((B, plan.ticks, self.n_rec), np.uint8) if rs else self.no_spikes
         trace = np.empty((B, plan.ticks, plan.sizes[-1]), np.float32) if rt else self.no_trace
-        args = (rasters, self.wt, self.wint, self.w_off, self.nparams, self.n_off, self.layer_cfg, self.rec_off,
-                self.run_cfg[rs, rt], out, counts, spk, trace)
+        args = (rasters, self.model, self.layout, self.run_cfg[rs, rt], out, counts, spk, trace)
         t0 = time.perf_counter_ns()
         if B >= PARALLEL_MIN_BATCH:
             previous = self.numba.get_num_threads()
             self.numba.set_num_threads(self.batch_threads)
             try:
-                code = self.kernels.run_batch_parallel(*args, 4 * self.batch_threads)
+                code = self.kernels.run_batch_parallel(*args, 4 * self.batch_threads, self.n_scratch)
             finally:
                 self.numba.set_num_threads(previous)
         else:
-            code = self.kernels.run_batch(*args)
+            code = self.kernels.run_batch(*args, self.scratch)
         latency_s = (time.perf_counter_ns() - t0) * 1e-9
         if code != self.kernels.INPUT_OK:
             raise SpikeInputError(INPUT_ERRORS[code])
@@ -395,13 +420,15 @@ class EmulatorBackend(Backend):
 
     ``engine``: 'numba' (default when importable) or 'numpy'. ``batch_threads``: threads a large
     ``infer_batch`` may use (numba engine; default 1, since on a busy machine waking a second
-    thread can cost milliseconds; raise it on a dedicated multi-core machine).
+    thread can cost milliseconds; raise it on a dedicated multi-core machine). ``summation``
+    (numba engine): 'auto' (default) chooses per layer and tick between a row gather and a dense dot
+    product from the measured spike count; 'gather' or 'dense' force one. Results are identical.
     """
 
     name = "emulator"
     description = "reference emulator of the .qsnn neuron dynamics (NumPy, numba-compiled when available)"
 
-    def __init__(self, engine: str | None = None, batch_threads: int = 1):
+    def __init__(self, engine: str | None = None, batch_threads: int = 1, summation: str = "auto"):
         engine = engine or os.environ.get("DSQN_EMULATOR_ENGINE") or "auto"
         if engine not in ("auto", "numba", "numpy"):
             raise ValueError(f"unknown emulator engine {engine!r}; choose 'numba', 'numpy' or 'auto'")
@@ -409,8 +436,11 @@ class EmulatorBackend(Backend):
             engine = "numba" if _numba_importable() else "numpy"
         elif engine == "numba" and not _numba_importable():
             raise BackendUnavailable("emulator engine 'numba' needs the numba package (pip install numba)")
+        if summation not in SUMMATION_PATHS:
+            raise ValueError(f"unknown summation path {summation!r}; choose one of {', '.join(SUMMATION_PATHS)}")
         self.engine = engine
         self.batch_threads = batch_threads
+        self.summation = summation
         self.plan: EmulatorPlan | None = None
         self._fill_raster = None
 
@@ -441,11 +471,13 @@ class EmulatorBackend(Backend):
     def _prepare(self, model: QSNNModel) -> None:
         self.plan = make_plan(model)
         if self.engine == "numba":
-            engine = NumbaEngine(self.plan, self.batch_threads)
+            engine = NumbaEngine(self.plan, self.batch_threads, self.summation)
             self._run = engine.run
+            self._run_plain_single = engine.run_plain_single
             self._fill_raster = engine.kernels.fill_raster_from_events
         else:
             self._run = NumpyEngine(self.plan).run
+            self._run_plain_single = None
             self._fill_raster = None
 
     # ---------------------------------------------------------------- input checks
@@ -501,9 +533,13 @@ class EmulatorBackend(Backend):
         excluded); ``energy`` holds the two modelled SpiNNaker2 figures
         (chip time = ticks simulated x tick_s) and the unavailable host figure.
         """
-        rec = check_record(record) if record else frozenset()
         raster = self._raster(spikes)
         plan = self.plan
+        if not record and self._run_plain_single is not None:   # the closed loop's case, kept lean
+            out, c, action, latency_s = self._run_plain_single(raster[None])
+            return InferResult(output=out, action=action, counts=OpCounts(c[0], c[1], c[2:]), latency_s=latency_s,
+                               energy=EmulatorEnergy(c[0], c[1], plan.ticks * plan.tick_s))
+        rec = check_record(record) if record else frozenset()
         raw = self._run(raster[None], rec)
         out = raw.output[0]
         c = raw.counts[0]

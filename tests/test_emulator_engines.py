@@ -105,3 +105,40 @@ def test_large_batches_on_threads_equal_single_calls():
             one = backend.infer(rasters[b])
             np.testing.assert_array_equal(batch.output[b], one.output)
             assert batch.counts[b] == one.counts
+
+
+@pytest.mark.parametrize("summation", ["gather", "dense"])
+@pytest.mark.parametrize("mode", ["snntorch", "spinnaker2"])
+def test_each_forced_summation_path_equals_the_numpy_engine(summation, mode):
+    """'auto' picks gather or dense per layer and tick; each path alone must give the same bits."""
+    for seed in range(6):
+        model, rasters = random_case(seed, mode, "subtract", bool(seed % 2), "poisson")
+        forced = EmulatorBackend(engine="numba", summation=summation)
+        forced.prepare(model)
+        ref = EmulatorBackend(engine="numpy")
+        ref.prepare(model)
+        a = forced.infer_batch(rasters, record=RECORD)
+        b = ref.infer_batch(rasters, record=RECORD)
+        np.testing.assert_array_equal(a.output_trace, b.output_trace)
+        for x, y in zip(a.spikes, b.spikes):
+            np.testing.assert_array_equal(x, y)
+        assert list(a.counts) == list(b.counts)
+
+
+def test_batch_one_fast_path_gives_the_recorded_paths_output_action_and_counts():
+    model, rasters = random_case(3, "snntorch", "subtract", True, "poisson")
+    backend = EmulatorBackend(engine="numba")
+    backend.prepare(model)
+    silent = np.zeros_like(rasters[0])   # all-zero readout: a tie, which the lowest index must win
+    for raster in list(rasters) + [silent]:
+        lean = backend.infer(raster)
+        full = backend.infer(raster, record=RECORD)
+        np.testing.assert_array_equal(lean.output, full.output)
+        assert lean.action == full.action == int(np.argmax(full.output))
+        assert lean.counts == full.counts
+        assert list(lean.energy) == list(full.energy)
+
+
+def test_an_unknown_summation_path_is_refused():
+    with pytest.raises(ValueError, match="unknown summation path 'sparse'"):
+        EmulatorBackend(engine="numba", summation="sparse")
