@@ -98,6 +98,18 @@ class EmulatorEnergy(Sequence):
     def __len__(self) -> int:
         return 3
 
+    @classmethod
+    def sum_figures(cls, items: Sequence["EmulatorEnergy"], weights: Sequence[float]) -> list[EnergyEstimate]:
+        """The figures of the weighted sum of many calls' work, built once: the model is linear in the
+        counts and the chip time, so this equals the sum of every call's figures (up to rounding)."""
+        events = updates = chip_time_s = 0.0
+        for item, w in zip(items, weights):
+            e, u, t = item._args
+            events += w * e
+            updates += w * u
+            chip_time_s += w * t
+        return cls(events, updates, chip_time_s)._built()
+
     def __eq__(self, other: object) -> bool:
         return list(self) == list(other) if isinstance(other, Sequence) else NotImplemented
 
@@ -121,6 +133,11 @@ class BatchOpCounts(Sequence):
 
     def __len__(self) -> int:
         return len(self._counts)
+
+    @property
+    def spikes_per_layer(self) -> np.ndarray:
+        """(B, 1 + hidden layers) spikes per sample, input first: every item's ``spikes_per_layer`` at once."""
+        return self._counts[:, 2:]
 
     def __eq__(self, other: object) -> bool:
         return list(self) == list(other) if isinstance(other, Sequence) else NotImplemented

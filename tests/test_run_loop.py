@@ -13,7 +13,7 @@ from dsqn_sdk.decoding import decode_action
 from dsqn_sdk.encoding import Encoder
 from dsqn_sdk.energy import EnergyEstimate
 from dsqn_sdk.runner import EnvMismatch, run_model
-from dsqn_sdk.spikes import as_raster
+from dsqn_sdk.spikes import as_raster, raster_to_spike_lists
 
 
 class SpyBackend(Backend):
@@ -82,7 +82,7 @@ def model(request):
     return random_model(generator=request.param, seed=4)
 
 
-def test_each_step_feeds_the_encoders_spike_lists_and_applies_the_decoded_action(model):
+def test_each_step_feeds_the_encoders_raster_and_applies_the_decoded_action(model):
     spy = SpyBackend()
     report = run_model(model, spy, episodes=2, seed=11, keep_traces=True)
     enc = Encoder.for_model(model)
@@ -90,7 +90,9 @@ def test_each_step_feeds_the_encoders_spike_lists_and_applies_the_decoded_action
              for t, (obs, action, out) in enumerate(zip(ep.observation, ep.action, ep.output))]
     assert len(spy.inputs) == len(steps) == report.summary.total_steps
     for given, (episode, t, obs, action, out) in zip(spy.inputs, steps):
-        assert given == enc.spike_lists(obs, 11, episode, t)   # key (seed, episode, step)
+        assert isinstance(given, np.ndarray)   # the raster as encoded: no round trip through spike lists
+        np.testing.assert_array_equal(given, enc.raster(obs, 11, episode, t))   # key (seed, episode, step)
+        assert raster_to_spike_lists(given) == enc.spike_lists(obs, 11, episode, t)
         assert action == decode_action(out)
 
 

@@ -44,3 +44,124 @@ def check_env_matches(env: gym.Env, model: QSNNModel, env_id: str) -> None:
     if int(np.asarray(act_space.start)) != 0:
         raise EnvMismatch(f"environment '{env_id}' numbers its actions from {act_space.start}; the model's "
                           "action i is readout neuron i, from 0")
+
+
+VECTOR_MODES = ("auto", "native", "sync", "async")
+"""How ``run_model`` steps several environments: 'native' is the task's own vectorised implementation
+(gymnasium ``make_vec(..., vectorization_mode="vector_entry_point")``), usable when the runner knows how
+to start one of its sub-environments at a seeded episode start (see :data:`NATIVE_STARTS`); 'sync' and
+'async' are gymnasium's ``SyncVectorEnv`` / ``AsyncVectorEnv`` over copies of the single env; 'auto'
+takes 'native' when possible, 'sync' otherwise."""
+
+
+class VectorTask:
+    """K environments stepped together, each sub-env started at a seeded episode start on request.
+
+    ``start(seeds)`` starts a new episode in every sub-env j whose seeds[j] is not None, with the same
+    initial observation as ``gym.make(env_id).reset(seed=seeds[j])``; the others are left alone.
+    """
+
+    def start(self, seeds: list[int | None]) -> np.ndarray:
+        """Observations of every sub-env after starting the episodes asked for."""
+        raise NotImplementedError
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(observations, rewards, terminated, truncated) of every sub-env; a finished sub-env must be
+        started again before its next result means anything."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+
+class GymVectorTask(VectorTask):
+    """gymnasium's Sync/AsyncVectorEnv with autoreset *disabled*: gymnasium's autoreset modes reset a
+    finished sub-env without a seed, so sub-envs are reset here, explicitly, with their seeds."""
+
+    def __init__(self, make_env: Callable[[], gym.Env], k: int, asynchronous: bool = False):
+        vector = gym.vector.AsyncVectorEnv if asynchronous else gym.vector.SyncVectorEnv
+        kwargs = {} if asynchronous else {"copy": False}
+        self.envs = vector([make_env] * k, autoreset_mode=gym.vector.AutoresetMode.DISABLED, **kwargs)
+        self.k = k
+        self._started = False
+        self._finished = np.zeros(k, dtype=bool)
+
+    def start(self, seeds: list[int | None]) -> np.ndarray:
+        if not self._started:
+            self._started = True
+            obs, _ = self.envs.reset(seed=list(seeds))
+            return obs
+        # finished sub-envs without a new episode are reset too (unseeded; their results are unused),
+        # because a disabled-autoreset vector env must not step a finished sub-env
+        mask = self._finished | np.array([s is not None for s in seeds])
+        obs, _ = self.envs.reset(seed=list(seeds), options={"reset_mask": mask})
+        self._finished[mask] = False
+        return obs
+
+    def step(self, actions):
+        obs, rewards, terminated, truncated, _ = self.envs.step(actions)
+        self._finished |= terminated | truncated
+        return obs, rewards, terminated, truncated
+
+    def close(self) -> None:
+        self.envs.close()
+
+
+def _start_cartpole(vector_env, scalar_env: gym.Env, j: int, seed: int) -> np.ndarray:
+    """Put sub-env j of gymnasium's CartPoleVectorEnv at the start ``CartPoleEnv.reset(seed)`` gives;
+    returns that start's observation."""
+    obs, _ = scalar_env.reset(seed=seed)
+    vector_env.state[:, j] = scalar_env.unwrapped.state
+    vector_env.steps[j] = 0
+    vector_env.prev_done[j] = False   # no autoreset of this sub-env at the next step
+    return obs
+
+
+NATIVE_STARTS: dict[str, Callable] = {
+    "gymnasium.envs.classic_control.cartpole:CartPoleVectorEnv": _start_cartpole,
+}
+"""Vector entry points whose sub-envs the runner can start at a seeded single-env start (verified
+step for step equal to the single env), by entry point, with the function that does it."""
+
+
+class NativeVectorTask(VectorTask):
+    """The task's own vectorised implementation; sub-env episodes started through :data:`NATIVE_STARTS`."""
+
+    def __init__(self, env_id: str, make_env: Callable[[], gym.Env], k: int):
+        self.envs = gym.make_vec(env_id, num_envs=k, vectorization_mode="vector_entry_point")
+        self._start_one = NATIVE_STARTS[gym.spec(env_id).vector_entry_point]
+        self._scalar = make_env()
+        # allocates the state; every episode start is then placed explicitly
+        self._obs, _ = self.envs.reset(seed=0)
+
+    def start(self, seeds: list[int | None]) -> np.ndarray:
+        vector_env = self.envs.unwrapped
+        for j, seed in enumerate(seeds):
+            if seed is not None:
+                self._obs[j] = self._start_one(vector_env, self._scalar, j, seed)
+        return self._obs
+
+    def step(self, actions):
+        self._obs, rewards, terminated, truncated, _ = self.envs.step(actions)
+        return self._obs, rewards, terminated, truncated
+
+    def close(self) -> None:
+        self.envs.close()
+        self._scalar.close()
+
+
+def native_vector_available(env_id: str) -> bool:
+    """Whether ``env_id`` has a vector entry point whose sub-env episode starts the runner can place."""
+    return gym.spec(env_id).vector_entry_point in NATIVE_STARTS
+
+
+def make_vector_task(env_id: str, make_env: Callable[[], gym.Env], k: int, mode: str = "auto") -> VectorTask:
+    """K environments of ``env_id`` for the vectorised loop (``mode``: one of :data:`VECTOR_MODES`)."""
+    if mode not in VECTOR_MODES:
+        raise ValueError(f"unknown vector mode {mode!r}; choose one of {', '.join(VECTOR_MODES)}")
+    if mode == "native" and not native_vector_available(env_id):
+        raise EnvMismatch(f"environment '{env_id}' has no vectorised implementation the runner can seed per "
+                          f"episode (vector entry point: {gym.spec(env_id).vector_entry_point or 'none'})")
+    if mode == "native" or (mode == "auto" and native_vector_available(env_id)):
+        return NativeVectorTask(env_id, make_env, k)
+    return GymVectorTask(make_env, k, asynchronous=mode == "async")

@@ -151,6 +151,14 @@ def spike_stats(spikes_per_layer: Sequence[Sequence[int]]) -> SpikeStats:
     return SpikeStats(total=float(per_layer.sum()), per_layer=[float(v) for v in per_layer])
 
 
+def spike_stats_from_total(total: Sequence[float], inferences: int) -> SpikeStats:
+    """Mean spikes per inference from the per-layer totals over ``inferences`` inferences."""
+    if inferences == 0:
+        return SpikeStats(total=0.0, per_layer=[])
+    per_layer = np.asarray(total, dtype=np.float64) / inferences
+    return SpikeStats(total=float(per_layer.sum()), per_layer=[float(v) for v in per_layer])
+
+
 def _weakest_kind(kinds: Sequence[str]) -> str:
     return max(kinds, key=lambda k: _KIND_RANK[k])
 
@@ -161,14 +169,53 @@ class EnergyTally:
     A method that lacks a value at any inference, or is missing from one, comes out unavailable with
     the reason; if the backend reports no estimate at all, one unavailable figure says so. The kind
     of a method is the weakest seen (unavailable > modelled > measured).
+
+    Adding is cheap: estimates are kept as given and summed when figures are asked for (or every
+    ``FLUSH_EVERY`` additions). A backend whose energy sequence type has a classmethod
+    ``sum_figures(items, weights)`` (the figures of the weighted sum of those inferences, one per method in
+    the usual order) is summed without building every inference's figures.
     """
+
+    FLUSH_EVERY = 8192
 
     def __init__(self) -> None:
         self.inferences = 0
         self._methods: dict[str, list] = {}   # method -> [first estimate, total, count, reason, kind]
+        self._pending: list[tuple[Sequence[EnergyEstimate], float]] = []
 
-    def add(self, estimates: Sequence[EnergyEstimate]) -> None:
+    def add(self, estimates: Sequence[EnergyEstimate], weight: float = 1.0) -> None:
+        """One inference's figures, each value scaled by ``weight`` (one item's share of a batch)."""
         self.inferences += 1
+        self._pending.append((estimates, weight))
+        if len(self._pending) >= self.FLUSH_EVERY:
+            self._flush()
+
+    def add_many(self, estimates: Sequence[Sequence[EnergyEstimate]], weights: Sequence[float]) -> None:
+        """One inference per entry (as :meth:`add` for each)."""
+        self.inferences += len(estimates)
+        self._pending.extend(zip(estimates, weights))
+        if len(self._pending) >= self.FLUSH_EVERY:
+            self._flush()
+
+    def _flush(self) -> None:
+        pending, self._pending = self._pending, []
+        i = 0
+        while i < len(pending):   # runs of one summable type at once, anything else one by one
+            kind = type(pending[i][0])
+            summed = getattr(kind, "sum_figures", None)
+            j = i + 1
+            if summed is not None:
+                while j < len(pending) and type(pending[j][0]) is kind:
+                    j += 1
+                run = pending[i:j]
+                self._tally(summed([e for e, _ in run], [w for _, w in run]), j - i)
+            else:
+                estimates, weight = pending[i]
+                self._tally([e if e.value is None or weight == 1.0 else e.model_copy(update={"value": e.value * weight})
+                             for e in estimates], 1)
+            i = j
+
+    def _tally(self, estimates: Sequence[EnergyEstimate], count: int) -> None:
         for e in estimates:
             acc = self._methods.get(e.method)
             if acc is None:
@@ -177,12 +224,14 @@ class EnergyTally:
                 acc[3] = acc[3] or e.source
             else:
                 acc[1] += e.value
-            acc[2] += 1
+            acc[2] += count
             if _KIND_RANK[e.kind] > _KIND_RANK[acc[4]]:
                 acc[4] = e.kind
 
     def merge(self, other: "EnergyTally") -> None:
         """Add ``other``'s inferences to this tally."""
+        other._flush()
+        self._flush()
         self.inferences += other.inferences
         for method, (first, total, count, reason, kind) in other._methods.items():
             acc = self._methods.get(method)
@@ -197,6 +246,7 @@ class EnergyTally:
 
     def figures(self, backend: str) -> tuple[list[EnergyEstimate], list[EnergyEstimate]]:
         """(per-inference means, totals), one figure per method in the backend's order."""
+        self._flush()
         if not self._methods:
             none = EnergyEstimate.unavailable("none", f"backend '{backend}' reports no energy estimate")
             return [none], [none]
@@ -230,7 +280,7 @@ def deadline_stats(control_interval_s: float, inference_times: Sequence[float],
 
 
 def summarise(episodes: Sequence[EpisodeReport], *, latencies: Sequence[float],
-              energy: EnergyTally, spikes: Sequence[Sequence[int]],
+              energy: EnergyTally, spikes: SpikeStats,
               deadline: DeadlineStats | None, backend: str, wall_time_s: float) -> Summary:
     """The summary over every episode (latency and energy over every inference of the run)."""
     rewards = np.asarray([e.reward for e in episodes], dtype=np.float64)
@@ -247,6 +297,6 @@ def summarise(episodes: Sequence[EpisodeReport], *, latencies: Sequence[float],
         min_reward=float(rewards.min()) if rewards.size else 0.0,
         max_reward=float(rewards.max()) if rewards.size else 0.0,
         total_steps=total_steps, latency_s=latency_stats(latencies), energy_per_inference=primary,
-        energy_per_episode=per_episode, energy_per_inference_all=per_inf, spikes_per_inference=spike_stats(spikes),
+        energy_per_episode=per_episode, energy_per_inference_all=per_inf, spikes_per_inference=spikes,
         deadline=deadline, wall_time_s=wall_time_s,
         env_steps_per_s=total_steps / wall_time_s if wall_time_s > 0 else 0.0)

@@ -2,15 +2,21 @@
 
 One control step is one straight line::
 
-    observation -> Encoder.spike_lists / .raster, key (seed, episode, step) -> backend.infer
+    observation -> Encoder.raster, key (seed, episode, step) -> backend.infer
                 -> decode_action(result.output) -> [real-time wait] -> env.step(action)
 
+The encoder's raster goes to the backend as it is (every backend takes a raster or spike lists; the
+spike lists of a raster are ``dsqn_sdk.spikes.raster_to_spike_lists(raster)``), so no step converts
+between the two forms. Per-step figures are appended to flat lists and summarised per episode;
+energy figures are summed lazily (see :class:`~dsqn_sdk.runner.report.EnergyTally`), and traces
+and real-time pacing cost nothing unless asked for.
+
 Episode ``i`` always runs with env seed ``seed + i`` and encoding keys ``(seed, i, step)``, so a run
-with ``num_envs=K`` (gymnasium ``SyncVectorEnv`` + ``backend.infer_batch``) gives the same
-per-episode rewards as K single runs. The vector env runs with autoreset *disabled*: gymnasium's
-default NEXT_STEP mode and SAME_STEP both reset a finished sub-env without a seed, which would
-break the episode-to-seed rule, so finished sub-envs are reset here, explicitly, with
-``reset(seed=..., options={"reset_mask": done})``.
+with ``num_envs=K`` (K environments + ``backend.infer_batch``) gives the same per-episode rewards as
+K single runs. The K environments are the task's own vectorised implementation when gymnasium has one
+the runner can seed per episode (CartPole), gymnasium's ``SyncVectorEnv`` (or ``AsyncVectorEnv``)
+otherwise; either way every sub-env episode starts exactly where ``env.reset(seed=seed + i)`` starts
+(see :mod:`dsqn_sdk.runner.environment`).
 """
 
 from __future__ import annotations
@@ -29,11 +35,10 @@ from pydantic import PrivateAttr
 from ..backend import Backend, BatchInferResult
 from ..decoding import decode_action
 from ..encoding import Encoder
-from ..energy import EnergyEstimate
 from ..format import QSNNModel, read_qsnn
 from ..models import SHIPPED, shipped_model_path
 from ..registry import get_backend
-from .environment import EnvMismatch, check_env_matches, make_env_factory
+from .environment import VECTOR_MODES, EnvMismatch, VectorTask, check_env_matches, make_env_factory, make_vector_task
 from .pacing import RealtimePacer
 from .report import (
     EpisodeReport,
@@ -42,7 +47,7 @@ from .report import (
     EnergyTally,
     deadline_stats,
     latency_stats,
-    spike_stats,
+    spike_stats_from_total,
     summarise,
 )
 from .traces import EpisodeTrace, RunTraces, TraceWriter, layer_names
@@ -84,7 +89,8 @@ class _EpisodeLog:
     steps: int = 0
     latencies: list[float] = field(default_factory=list)
     energy: EnergyTally = field(default_factory=EnergyTally)
-    spikes: list[list[int]] = field(default_factory=list)
+    spike_total: np.ndarray | None = None
+    """spikes per layer (input first) summed over the episode's inferences"""
     inference_times: list[float] = field(default_factory=list)
     delays: list[float] = field(default_factory=list)
     trace: EpisodeTrace | None = None
@@ -93,15 +99,18 @@ class _EpisodeLog:
         per_inf, per_episode = self.energy.figures(backend)
         deadline = (deadline_stats(control_interval_s, self.inference_times, self.delays)
                     if control_interval_s is not None else None)
+        spikes = spike_stats_from_total(self.spike_total if self.spike_total is not None else [], self.steps)
         return EpisodeReport(index=self.index, env_seed=self.env_seed, reward=self.reward, steps=self.steps,
                              latency_s=latency_stats(self.latencies), energy_per_inference=per_inf,
-                             energy_per_episode=per_episode, spikes_per_inference=spike_stats(self.spikes),
-                             deadline=deadline)
+                             energy_per_episode=per_episode, spikes_per_inference=spikes, deadline=deadline)
 
 
-def _batch_item_energy(result: BatchInferResult, batch: int) -> list[EnergyEstimate]:
-    """Energy of one item of a batch: the backend's batch figures shared equally over its items."""
-    return [e if e.value is None else e.model_copy(update={"value": e.value / batch}) for e in result.energy]
+def _spikes_per_layer(result: BatchInferResult) -> np.ndarray:
+    """(B, layers) spikes per item of a batch result, from the counts' array form when they offer one."""
+    as_array = getattr(result.counts, "spikes_per_layer", None)
+    if as_array is not None:
+        return np.asarray(as_array, dtype=np.int64)
+    return np.array([c.spikes_per_layer for c in result.counts], dtype=np.int64)
 
 
 def run_model(
@@ -117,6 +126,7 @@ def run_model(
     keep_traces: bool = False,
     env_id: str | None = None,
     progress: Callable[[EpisodeReport], None] | None = None,
+    vector_mode: str = "auto",
 ) -> TracedRunReport:
     """Run ``model`` in closed loop for ``episodes`` episodes and report per episode and overall.
 
@@ -129,7 +139,10 @@ def run_model(
     (see :mod:`dsqn_sdk.runner.traces`), streamed episode by episode and renamed into place at the
     end; ``keep_traces`` keeps them on ``report.traces`` (every episode in memory: mind long runs).
     ``env_id`` forces another environment than the file's (a warning is added). ``progress`` is
-    called with each finished episode's report.
+    called with each finished episode's report. ``vector_mode`` picks the K environments of
+    ``num_envs`` > 1: 'auto' (the task's own vectorised implementation when the runner can seed it,
+    else 'sync'), 'native', 'sync' (gymnasium ``SyncVectorEnv``) or 'async' (``AsyncVectorEnv``); the
+    rewards are the same whichever runs.
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
@@ -137,6 +150,8 @@ def run_model(
         raise ValueError(f"start_episode must be >= 0, got {start_episode}")
     if num_envs < 1:
         raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+    if vector_mode not in VECTOR_MODES:
+        raise ValueError(f"unknown vector_mode {vector_mode!r}; choose one of {', '.join(VECTOR_MODES)}")
     qmodel, model_path = resolve_model(model)
     meta = qmodel.metadata
     run_warnings: list[str] = []
@@ -185,7 +200,8 @@ def run_model(
                 if num_envs == 1:
                     logs = loop.run_single(make_env, episodes)
                 else:
-                    logs = loop.run_vector(make_env, episodes, min(num_envs, episodes))
+                    k = min(num_envs, episodes)
+                    logs = loop.run_vector(make_vector_task(env_id, make_env, k, vector_mode), episodes, k)
             wall = time.perf_counter() - t_start
         except BaseException:
             if writer is not None:
@@ -202,9 +218,11 @@ def run_model(
     run_energy = EnergyTally()
     for log in logs:
         run_energy.merge(log.energy)
+    spike_totals = [log.spike_total for log in logs if log.spike_total is not None]
     summary = summarise(
         reports, latencies=[x for log in logs for x in log.latencies],
-        energy=run_energy, spikes=[s for log in logs for s in log.spikes],
+        energy=run_energy, spikes=spike_stats_from_total(np.sum(spike_totals, axis=0) if spike_totals else [],
+                                                         sum(log.steps for log in logs)),
         # per control step (one batch is one step of K envs)
         deadline=deadline_stats(control_interval, pacer.inference_times, pacer.delays, pacer.starts) if pacer else None,
         backend=be.name, wall_time_s=wall)
@@ -236,11 +254,6 @@ class _Loop:
     writer: TraceWriter | None
     keep_traces: bool
 
-    def _encode(self, obs: np.ndarray, episode: int, step: int):
-        if self.encoder.generator == "current":
-            return self.encoder.raster(obs, self.seed, episode, step)
-        return self.encoder.spike_lists(obs, self.seed, episode, step)
-
     def _finish(self, log: _EpisodeLog) -> None:
         if self.writer is not None:
             self.writer.write_episode(log.trace)
@@ -260,96 +273,135 @@ class _Loop:
         logs = []
         try:
             for episode in range(self.first_episode, self.first_episode + episodes):
-                log = self._new_log(episode)
-                obs, _ = env.reset(seed=self.seed + episode)
-                done = False
-                while not done:
-                    if self.pacer:
-                        self.pacer.start()
-                    spikes = self._encode(obs, episode, log.steps)
-                    result = self.backend.infer(spikes, record=self.record)
-                    action = decode_action(result.output)
-                    if self.pacer:
-                        self.pacer.wait()
-                        log.inference_times.append(self.pacer.inference_times[-1])
-                        log.delays.append(self.pacer.delays[-1])
-                    if log.trace is not None:
-                        log.trace.add_step(obs, action, result.output, result.output_trace, result.spikes)
-                    obs, reward, terminated, truncated, _ = env.step(action)
-                    log.reward += float(reward)
-                    log.steps += 1
-                    log.latencies.append(result.latency_s)
-                    log.energy.add(result.energy)
-                    log.spikes.append(result.counts.spikes_per_layer)
-                    if log.trace is not None:
-                        log.trace.add_reward(reward)
-                    done = terminated or truncated
+                log = self._run_episode(env, episode)
                 logs.append(log)
                 self._finish(log)
         finally:
             env.close()
         return logs
 
-    def run_vector(self, make_env: Callable[[], gym.Env], episodes: int, k: int) -> list[_EpisodeLog]:
-        envs = gym.vector.SyncVectorEnv([make_env] * k, copy=False,
-                                        autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+    def _run_episode(self, env: gym.Env, episode: int) -> _EpisodeLog:
+        log = self._new_log(episode)
+        encode, infer, pacer, trace, record = self.encoder.raster, self.backend.infer, self.pacer, log.trace, self.record
+        seed = self.seed
+        latencies, energies, spikes = log.latencies, [], []
+        reward_sum = 0.0
+        step = 0
+        obs, _ = env.reset(seed=seed + episode)
+        done = False
+        while not done:
+            if pacer:
+                pacer.start()
+            result = infer(encode(obs, seed, episode, step), record=record)
+            action = decode_action(result.output)
+            if pacer:
+                pacer.wait()
+            if trace is not None:
+                trace.add_step(obs, action, result.output, result.output_trace, result.spikes)
+            obs, reward, terminated, truncated, _ = env.step(action)
+            reward_sum += float(reward)
+            step += 1
+            latencies.append(result.latency_s)
+            energies.append(result.energy)
+            spikes.append(result.counts.spikes_per_layer)
+            if trace is not None:
+                trace.add_reward(reward)
+            done = terminated or truncated
+        log.reward, log.steps = reward_sum, step
+        log.energy.add_many(energies, [1.0] * step)
+        log.spike_total = np.asarray(spikes, dtype=np.int64).sum(axis=0)
+        if pacer:
+            log.inference_times = pacer.inference_times[-step:]
+            log.delays = pacer.delays[-step:]
+        return log
+
+    def run_vector(self, envs: VectorTask, episodes: int, k: int) -> list[_EpisodeLog]:
+        """K episodes at a time; slot j's episode runs on consecutive control steps, so its per-step
+        figures are a range of the run's per-step lists."""
         logs: list[_EpisodeLog] = []
         first, end = self.first_episode, self.first_episode + episodes
         slots: list[_EpisodeLog | None] = [self._new_log(first + j) for j in range(k)]
+        first_step = np.zeros(k, dtype=np.int64)        # control step at which slot j's episode began
+        steps = np.zeros(k, dtype=np.int64)
+        rewards_sum = np.zeros(k, dtype=np.float64)
+        episode_of = np.arange(first, first + k, dtype=np.int64)
+        live = np.ones(k, dtype=bool)
+        spike_sum: np.ndarray | None = None
+        step_latency: list[float] = []      # per control step: batch latency / live envs
+        step_energy: list = []              # per control step: the batch's energy figures
+        step_share: list[float] = []        # per control step: 1 / live envs
+        pacer, record = self.pacer, self.record
         next_episode = first + k
         try:
-            obs, _ = envs.reset(seed=[self.seed + first + j for j in range(k)])
-            while any(s is not None for s in slots):
-                active = [j for j, s in enumerate(slots) if s is not None]
-                if self.pacer:
-                    self.pacer.start()
-                rasters = self.encoder.rasters(obs[active], self.seed, [slots[j].index for j in active],
-                                               [slots[j].steps for j in active])
-                result = self.backend.infer_batch(rasters, record=self.record)
+            obs = envs.start([self.seed + first + j for j in range(k)])
+            n_step = 0
+            while live.any():
+                active = np.flatnonzero(live)
+                if pacer:
+                    pacer.start()
+                rasters = self.encoder.rasters(obs[active], self.seed, episode_of[active], steps[active])
+                result = self.backend.infer_batch(rasters, record=record)
                 chosen = decode_action(result.output)
-                if self.pacer:
-                    self.pacer.wait()
+                if pacer:
+                    pacer.wait()
                 actions = np.zeros(k, dtype=np.int64)
                 actions[active] = chosen
-                energy = _batch_item_energy(result, len(active))
-                latency = result.latency_s / len(active)
-                for b, j in enumerate(active):
+                step_latency.append(result.latency_s / len(active))
+                step_energy.append(result.energy)
+                step_share.append(1.0 / len(active))
+                per_item = _spikes_per_layer(result)
+                if spike_sum is None:
+                    spike_sum = np.zeros((k, per_item.shape[1]), dtype=np.int64)
+                spike_sum[active] += per_item
+                if record:
+                    for b, j in enumerate(active):
+                        slots[j].trace.add_step(
+                            obs[j], int(chosen[b]), result.output[b],
+                            result.output_trace[b] if result.output_trace is not None else None,
+                            [s[b] for s in result.spikes] if result.spikes is not None else None)
+                obs, rewards, terminated, truncated = envs.step(actions)
+                n_step += 1
+                rewards_sum[active] += rewards[active]
+                steps[active] += 1
+                if record:
+                    for j in active:
+                        slots[j].trace.add_reward(rewards[j])
+                done = (terminated | truncated) & live
+                if not done.any():
+                    continue
+                seeds: list[int | None] = [None] * k
+                for j in np.flatnonzero(done):
                     log = slots[j]
-                    if log.trace is not None:
-                        log.trace.add_step(obs[j], int(chosen[b]), result.output[b],
-                                           result.output_trace[b] if result.output_trace is not None else None,
-                                           [s[b] for s in result.spikes] if result.spikes is not None else None)
-                obs, rewards, terminated, truncated, _ = envs.step(actions)
-                done = terminated | truncated
-                reset_seeds: list[int | None] = [None] * k
-                for b, j in enumerate(active):
-                    log = slots[j]
-                    log.reward += float(rewards[j])
-                    log.steps += 1
-                    log.latencies.append(latency)
-                    log.energy.add(energy)
-                    log.spikes.append(result.counts[b].spikes_per_layer)
-                    if self.pacer:
-                        log.inference_times.append(self.pacer.inference_times[-1])
-                        log.delays.append(self.pacer.delays[-1])
-                    if log.trace is not None:
-                        log.trace.add_reward(rewards[j])
-                    if done[j]:
-                        logs.append(log)
-                        self._finish(log)
-                        if next_episode < end:
-                            slots[j] = self._new_log(next_episode)
-                            reset_seeds[j] = self.seed + next_episode
-                            next_episode += 1
-                        else:
-                            slots[j] = None
-                if done.any():
-                    # idle sub-envs that finished are reset too (unseeded; their results are unused),
-                    # because a disabled-autoreset vector env must not step a finished sub-env
-                    obs, _ = envs.reset(seed=reset_seeds, options={"reset_mask": done.copy()})
+                    self._close_slot(log, int(steps[j]), float(rewards_sum[j]), spike_sum[j],
+                                     slice(int(first_step[j]), n_step), step_latency, step_energy, step_share)
+                    logs.append(log)
+                    self._finish(log)
+                    if next_episode < end:
+                        slots[j] = self._new_log(next_episode)
+                        seeds[j] = self.seed + next_episode
+                        episode_of[j] = next_episode
+                        next_episode += 1
+                    else:
+                        slots[j] = None
+                        live[j] = False
+                    first_step[j] = n_step
+                    steps[j] = 0
+                    rewards_sum[j] = 0.0
+                    spike_sum[j] = 0
+                obs = envs.start(seeds)
         finally:
             envs.close()
         return logs
+
+    def _close_slot(self, log: _EpisodeLog, steps: int, reward: float, spike_total: np.ndarray, span: slice,
+                    step_latency: list[float], step_energy: list, step_share: list[float]) -> None:
+        """Fill a finished vector-run episode's log from the run's per-step lists (its steps: ``span``)."""
+        log.steps, log.reward, log.spike_total = steps, reward, spike_total.copy()
+        log.latencies = step_latency[span]
+        log.energy.add_many(step_energy[span], step_share[span])
+        if self.pacer:
+            log.inference_times = self.pacer.inference_times[span]
+            log.delays = self.pacer.delays[span]
 
 
 __all__ = ["EnvMismatch", "TracedRunReport", "resolve_model", "run_model"]
