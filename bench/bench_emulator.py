@@ -113,8 +113,9 @@ def load_model(name: str, shape: dict, rasters_for_calibration):
     return random_model_at_rate(shape, rasters_for_calibration), "random int8 (~20 % hidden rate)"
 
 
-def snntorch_network(model):
-    """nn.Linear + snn.Leaky with the model's weights, thresholds, betas, resets and reset_delay."""
+def snntorch_batched_network(model):
+    """nn.Linear + snn.Leaky with the model's weights, thresholds, betas, resets and reset_delay:
+    forward(rasters (T, B, n_in) tensor) -> readout membrane (B, n_actions), tick by tick."""
     import torch
     import torch.nn as nn
 
@@ -133,16 +134,22 @@ def snntorch_network(model):
                               reset_mechanism="none" if k == last else layer.meta.reset,
                               reset_delay=model.metadata.timing.reset_delay))
 
-    def forward(raster: "torch.Tensor") -> "torch.Tensor":
-        mems = [torch.zeros(1, fc.out_features) for fc in fcs]
-        for t in range(raster.shape[0]):
-            x = raster[t:t + 1]
+    def forward(rasters: "torch.Tensor") -> "torch.Tensor":
+        mems = [torch.zeros(rasters.shape[1], fc.out_features) for fc in fcs]
+        for t in range(rasters.shape[0]):
+            x = rasters[t]
             for k in range(len(fcs)):
                 spk, mems[k] = lifs[k](fcs[k](x), mems[k])
                 x = spk
-        return mems[-1][0]
+        return mems[-1]
 
     return forward
+
+
+def snntorch_network(model):
+    """As :func:`snntorch_batched_network` for one raster (T, n_in) -> readout (n_actions,)."""
+    batched = snntorch_batched_network(model)
+    return lambda raster: batched(raster[:, None])[0]
 
 
 def percentiles(samples_ns: list[int]) -> tuple[float, float]:
