@@ -51,7 +51,7 @@ MAX_NEURONS_PER_LAYER = 4096
 """Per-layer limit: keeps every integer weight sum (|sum| <= 128 x 4096 < 2**24) exact in float32."""
 
 PARALLEL_MIN_BATCH = 64
-"""Batches at least this large run through the threaded batch kernel (on ``batch_threads`` threads)."""
+"""Batches at least this large run through the threaded batch kernel when ``batch_threads`` > 1."""
 
 SUMMATION_PATHS = ("auto", "gather", "dense")
 """numba engine: how a spike-fed layer sums its input each tick — 'auto' picks per layer and tick from
@@ -375,18 +375,18 @@ class NumbaEngine:
         self.no_spikes = np.zeros((1, 1, 1), np.uint8)
         self.no_trace = np.zeros((1, 1, 1), np.float32)
         self._plain_cfg = self.run_cfg[False, False]
+        self._counts = np.empty((1, plan.n_counts), np.uint64)   # read out at once by run_plain_single
 
     def run_plain_single(self, raster: np.ndarray) -> tuple[np.ndarray, list[int], int, float]:
         """One raster (1, T_sim, n_in), nothing recorded: (output, counts row, action, latency_s)."""
         out = np.empty((1, self.plan.sizes[-1]), np.float32)
-        counts = np.empty((1, self.plan.n_counts), np.uint64)
         t0 = time.perf_counter_ns()
-        action = self.kernels.run_single(raster, self.model, self.layout, self._plain_cfg, out, counts,
+        action = self.kernels.run_single(raster, self.model, self.layout, self._plain_cfg, out, self._counts,
                                          self.no_spikes, self.no_trace, self.scratch)
         latency_s = (time.perf_counter_ns() - t0) * 1e-9
         if action < 0:
             raise SpikeInputError(INPUT_ERRORS[-action])
-        return out[0], counts[0].tolist(), action, latency_s
+        return out[0], self._counts[0].tolist(), action, latency_s
 
     def run(self, rasters: np.ndarray, record: frozenset[str]) -> RawRun:
         """``rasters``: C-contiguous float32 (B, T_sim, n_in), shape already checked."""
@@ -399,7 +399,9 @@ class NumbaEngine:
         trace = np.empty((B, plan.ticks, plan.sizes[-1]), np.float32) if rt else self.no_trace
         args = (rasters, self.model, self.layout, self.run_cfg[rs, rt], out, counts, spk, trace)
         t0 = time.perf_counter_ns()
-        if B >= PARALLEL_MIN_BATCH:
+        if B >= PARALLEL_MIN_BATCH and self.batch_threads > 1:
+            # numba's thread count is process-wide state (with the OpenMP layer, torch's too): touched
+            # only when threads were asked for, and restored after
             previous = self.numba.get_num_threads()
             self.numba.set_num_threads(self.batch_threads)
             try:

@@ -1,14 +1,15 @@
-"""Closed-loop throughput: CartPole-v0 on the emulator, one env vs a 64-env vector, side by side.
+"""Closed-loop throughput: CartPole-v0 on the emulator, one env vs a K-env vector, side by side.
 
     python bench/bench_closed_loop.py [--model cartpole] [--episodes 64] [--num-envs 64] [--repeats 3]
+                                      [--vector-mode auto|native|sync|async]
 
 Runs the same model, seeds and episodes once with ``num_envs=1`` and once with ``num_envs=K``,
 ``repeats`` times each (interleaved, best of each kept, so both see the same machine load), and
 prints env steps per second of the control loop (model load and backend preparation excluded), the
-ratio, and whether the vector run's per-episode rewards equal the single run's. The target of issue 6 is
->= 20,000 env steps/s with K = 64 on the project's 2-core machine. Uses the shipped CartPole model;
-if it is not built yet, a hand-wired 8-64-64-2 controller that balances for 200 steps stands in
-(said so in the output).
+ratio, and whether the vector run's per-episode rewards equal the single run's. ``--vector-mode`` picks
+the K environments (``run_model(vector_mode=...)``: 'auto' is CartPole's own vectorised env).
+Uses the shipped CartPole model; if it is not built yet, a hand-wired 8-64-64-2 controller that
+balances for 200 steps stands in (said so in the output).
 """
 
 from __future__ import annotations
@@ -57,6 +58,7 @@ def main() -> None:
     ap.add_argument("--num-envs", type=int, default=64)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--vector-mode", default="auto", choices=["auto", "native", "sync", "async"])
     args = ap.parse_args()
 
     model, label = args.model, args.model
@@ -71,14 +73,16 @@ def main() -> None:
     for _ in range(args.repeats):
         for k in best:
             t0 = time.perf_counter()
-            rep = run_model(model, "emulator", episodes=args.episodes, num_envs=k, seed=args.seed)
+            rep = run_model(model, "emulator", episodes=args.episodes, num_envs=k, seed=args.seed,
+                            vector_mode=args.vector_mode)
             wall = time.perf_counter() - t0
             best[k] = max(best[k], rep.summary.env_steps_per_s)
             rewards[k] = [e.reward for e in rep.episodes]
             steps[k] = (rep.summary.total_steps, wall, rep.summary.mean_reward)
     single, vec = best[1], best[args.num_envs]
     print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; "
-          f"model: {label}; backend: emulator; {args.episodes} episodes of CartPole-v0, best of {args.repeats}")
+          f"model: {label}; backend: emulator; {args.episodes} episodes of CartPole-v0, best of {args.repeats}; "
+          f"vector mode {args.vector_mode}")
     print(f"{'num_envs':>9} {'env steps':>10} {'mean reward':>12} {'env steps/s':>12}")
     for k, rate in ((1, single), (args.num_envs, vec)):
         print(f"{k:>9} {steps[k][0]:>10} {steps[k][2]:>12.2f} {rate:>12,.0f}")

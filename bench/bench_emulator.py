@@ -1,4 +1,4 @@
-"""Emulator speed, side by side with snnTorch, for the CartPole and Acrobot shapes (issue 3 targets).
+"""Emulator speed, side by side with snnTorch, for the CartPole and Acrobot shapes.
 
     python bench/bench_emulator.py [--calls 10000] [--batch 10000] [--torch-calls 300] [--json out.json]
 

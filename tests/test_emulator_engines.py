@@ -142,3 +142,22 @@ def test_batch_one_fast_path_gives_the_recorded_paths_output_action_and_counts()
 def test_an_unknown_summation_path_is_refused():
     with pytest.raises(ValueError, match="unknown summation path 'sparse'"):
         EmulatorBackend(engine="numba", summation="sparse")
+
+
+def test_a_large_batch_on_one_thread_leaves_the_thread_settings_alone():
+    """numba's thread count is process-wide (and shared with torch under the OpenMP layer)."""
+    import numba
+    import torch
+
+    model, rasters = random_case(2, "snntorch", "subtract", True, "poisson")
+    big = np.resize(rasters, (100,) + rasters.shape[1:])
+    backend = EmulatorBackend(engine="numba")   # batch_threads=1
+    backend.prepare(model)
+    torch_before, numba_before = torch.get_num_threads(), numba.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        backend.infer_batch(big)
+        assert torch.get_num_threads() == 1
+        assert numba.get_num_threads() == numba_before
+    finally:
+        torch.set_num_threads(torch_before)
