@@ -28,6 +28,10 @@ from dsqn_sdk.models import shipped_model_path  # noqa: E402
 from dsqn_sdk.runner import run_model  # noqa: E402
 
 
+SINGLE_TARGET = 30_000
+VECTOR_TARGET = 250_000   # with 256 envs
+
+
 def stand_in_model():
     """A hand-wired CartPole-v0 controller with the paper's 8-64-64-2 shape ('current' input).
 
@@ -86,8 +90,11 @@ def main() -> None:
     print(f"{'num_envs':>9} {'env steps':>10} {'mean reward':>12} {'env steps/s':>12}")
     for k, rate in ((1, single), (args.num_envs, vec)):
         print(f"{k:>9} {steps[k][0]:>10} {steps[k][2]:>12.2f} {rate:>12,.0f}")
-    print(f"speed-up num_envs={args.num_envs} vs 1: {vec / single:.1f}x; target >= 20,000 steps/s: "
-          f"{'met' if vec >= 20_000 else 'NOT met'} ({vec:,.0f})")
+    print(f"speed-up num_envs={args.num_envs} vs 1: {vec / single:.1f}x")
+    print(f"targets: 1 env >= {SINGLE_TARGET:,} steps/s: {'met' if single >= SINGLE_TARGET else 'NOT met'} "
+          f"({single:,.0f}); 256 envs >= {VECTOR_TARGET:,} steps/s: "
+          + (f"{'met' if vec >= VECTOR_TARGET else 'NOT met'} ({vec:,.0f})" if args.num_envs == 256
+             else "not measured (run with --num-envs 256)"))
     print(f"per-episode rewards identical between the two runs: {rewards[1] == rewards[args.num_envs]}")
 
 
