@@ -181,38 +181,41 @@ class EnergyTally:
     def __init__(self) -> None:
         self.inferences = 0
         self._methods: dict[str, list] = {}   # method -> [first estimate, total, count, reason, kind]
-        self._pending: list[tuple[Sequence[EnergyEstimate], float]] = []
+        self._items: list[Sequence[EnergyEstimate]] = []   # not yet summed: each inference's figures
+        self._weights: list[float] = []
 
     def add(self, estimates: Sequence[EnergyEstimate], weight: float = 1.0) -> None:
         """One inference's figures, each value scaled by ``weight`` (one item's share of a batch)."""
         self.inferences += 1
-        self._pending.append((estimates, weight))
-        if len(self._pending) >= self.FLUSH_EVERY:
+        self._items.append(estimates)
+        self._weights.append(weight)
+        if len(self._items) >= self.FLUSH_EVERY:
             self._flush()
 
     def add_many(self, estimates: Sequence[Sequence[EnergyEstimate]], weights: Sequence[float]) -> None:
         """One inference per entry (as :meth:`add` for each)."""
         self.inferences += len(estimates)
-        self._pending.extend(zip(estimates, weights))
-        if len(self._pending) >= self.FLUSH_EVERY:
+        self._items.extend(estimates)
+        self._weights.extend(weights)
+        if len(self._items) >= self.FLUSH_EVERY:
             self._flush()
 
     def _flush(self) -> None:
-        pending, self._pending = self._pending, []
+        items, weights = self._items, self._weights
+        self._items, self._weights = [], []
         i = 0
-        while i < len(pending):   # runs of one summable type at once, anything else one by one
-            kind = type(pending[i][0])
+        while i < len(items):   # runs of one summable type at once, anything else one by one
+            kind = type(items[i])
             summed = getattr(kind, "sum_figures", None)
             j = i + 1
             if summed is not None:
-                while j < len(pending) and type(pending[j][0]) is kind:
+                while j < len(items) and type(items[j]) is kind:
                     j += 1
-                run = pending[i:j]
-                self._tally(summed([e for e, _ in run], [w for _, w in run]), j - i)
+                self._tally(summed(items[i:j], weights[i:j]), j - i)
             else:
-                estimates, weight = pending[i]
-                self._tally([e if e.value is None or weight == 1.0 else e.model_copy(update={"value": e.value * weight})
-                             for e in estimates], 1)
+                w = weights[i]
+                self._tally([e if e.value is None or w == 1.0 else e.model_copy(update={"value": e.value * w})
+                             for e in items[i]], 1)
             i = j
 
     def _tally(self, estimates: Sequence[EnergyEstimate], count: int) -> None:
