@@ -376,9 +376,10 @@ class NumbaEngine:
         self.no_trace = np.zeros((1, 1, 1), np.float32)
         self._plain_cfg = self.run_cfg[False, False]
         self._counts = np.empty((1, plan.n_counts), np.uint64)   # read out at once by run_plain_single
+        self._chip_time_s = plan.ticks * plan.tick_s
 
-    def run_plain_single(self, raster: np.ndarray) -> tuple[np.ndarray, list[int], int, float]:
-        """One raster (1, T_sim, n_in), nothing recorded: (output, counts row, action, latency_s)."""
+    def run_plain_single(self, raster: np.ndarray) -> InferResult:
+        """One raster (1, T_sim, n_in), nothing recorded, straight to its :class:`InferResult`."""
         out = np.empty((1, self.plan.sizes[-1]), np.float32)
         t0 = time.perf_counter_ns()
         action = self.kernels.run_single(raster, self.model, self.layout, self._plain_cfg, out, self._counts,
@@ -386,7 +387,9 @@ class NumbaEngine:
         latency_s = (time.perf_counter_ns() - t0) * 1e-9
         if action < 0:
             raise SpikeInputError(INPUT_ERRORS[-action])
-        return out[0], self._counts[0].tolist(), action, latency_s
+        c = self._counts[0].tolist()
+        return InferResult(out[0], action, OpCounts(c[0], c[1], c[2:]), latency_s,
+                           EmulatorEnergy(c[0], c[1], self._chip_time_s))
 
     def run(self, rasters: np.ndarray, record: frozenset[str]) -> RawRun:
         """``rasters``: C-contiguous float32 (B, T_sim, n_in), shape already checked."""
@@ -489,6 +492,7 @@ class EmulatorBackend(Backend):
 
     def _prepare(self, model: QSNNModel) -> None:
         self.plan = make_plan(model)
+        self._raster_shape = (self.plan.T_sim, self.plan.sizes[0])
         if self.engine == "numba":
             engine = NumbaEngine(self.plan, self.batch_threads, self.summation)
             self._run = engine.run
@@ -502,6 +506,9 @@ class EmulatorBackend(Backend):
     # ---------------------------------------------------------------- input checks
     def _raster(self, spikes: InputLike) -> np.ndarray:
         plan = self._plan()
+        if (type(spikes) is np.ndarray and spikes.dtype == np.float32 and spikes.shape == self._raster_shape
+                and spikes.flags.c_contiguous):
+            return spikes   # the encoder's own form: nothing to convert (values are checked in the kernel)
         n_in, T = plan.sizes[0], plan.T_sim
         if isinstance(spikes, np.ndarray):
             if spikes.shape != (T, n_in):
@@ -555,9 +562,7 @@ class EmulatorBackend(Backend):
         raster = self._raster(spikes)
         plan = self.plan
         if not record and self._run_plain_single is not None:   # the closed loop's case, kept lean
-            out, c, action, latency_s = self._run_plain_single(raster[None])
-            return InferResult(output=out, action=action, counts=OpCounts(c[0], c[1], c[2:]), latency_s=latency_s,
-                               energy=EmulatorEnergy(c[0], c[1], plan.ticks * plan.tick_s))
+            return self._run_plain_single(raster[None])
         rec = check_record(record) if record else frozenset()
         raw = self._run(raster[None], rec)
         out = raw.output[0]
