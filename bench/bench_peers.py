@@ -7,6 +7,9 @@ Peers, all on one thread in this one process (``XLA_FLAGS`` one-thread Eigen, ``
 * **JAX LIF** (``jax.lax.scan`` over ticks, the whole inference one ``jax.jit`` function; compile time
   excluded by a warm-up call per input shape). Needs ``pip install "dsqn-sdk[bench]"``; skipped if jax
   is missing.
+* **spyx** (if installed: ``pip install spyx``): flax.nnx ``Linear`` + ``spyx.nn.LIF`` / ``LI`` layers
+  run by ``spyx.nn.run`` (a ``jax.lax.scan``) under ``jax.jit``; one empty input tick per hidden layer
+  is appended because spyx passes spikes on one tick later.
 * **snnTorch**: ``nn.Linear`` + ``snn.Leaky`` per layer, tick by tick, ``torch.no_grad``.
 * **torch layer-wise**: each layer's input currents for every tick in one matmul, then the membrane
   recurrence over ticks (valid for feed-forward snntorch-mode models), ``torch.inference_mode``.
@@ -134,6 +137,46 @@ def jax_lif_network(model) -> Callable:
         v0 = tuple(jnp.zeros((b, p["w"].shape[0]), jnp.float32) for p in layers)
         v, counts = jax.lax.scan(tick, v0, rasters)
         return v[-1], counts.sum(axis=0)
+
+    return run
+
+
+def spyx_network(model) -> Callable | None:
+    """spyx (flax.nnx ``Linear`` + ``spyx.nn.LIF`` layers, ``LI`` readout, ``spyx.nn.run``) under one
+    ``jax.jit``: fn(rasters (T, B, n_in)) -> readout (B, n_actions); None when the model is outside what
+    spyx's neurons express here (per-layer scalar beta and threshold, subtract reset, no bias).
+
+    spyx's LIF emits the spike of the stored membrane, the same reset rule as snnTorch's delayed reset,
+    so each hidden layer passes its spikes on one tick later: the input gets one empty tick per hidden
+    layer appended, and the readout after them equals the emulator's.
+    """
+    import flax.nnx as nnx
+    import jax
+    import jax.numpy as jnp
+    import spyx
+
+    require_peer_timing(model)
+    last = len(model.layers) - 1
+    if any(layer.bias is not None or np.size(layer.beta) != 1 or np.size(layer.threshold) != 1
+           or (k < last and layer.meta.reset != "subtract") for k, layer in enumerate(model.layers)):
+        return None
+    rngs = nnx.Rngs(0)
+    layers = []
+    for k, layer in enumerate(model.layers):
+        linear = nnx.Linear(layer.n_in, layer.n_out, use_bias=False, rngs=rngs)
+        linear.kernel.value = jnp.asarray(np.asarray(layer.weight, np.float32).T)
+        layers.append(linear)
+        if k == last:
+            layers.append(spyx.nn.LI((layer.n_out,), beta=float(layer.beta), rngs=rngs))
+        else:
+            layers.append(spyx.nn.LIF((layer.n_out,), beta=float(layer.beta), threshold=float(layer.threshold),
+                                      rngs=rngs))
+    graph, params = nnx.split(spyx.nn.Sequential(*layers))
+
+    @jax.jit
+    def run(rasters):
+        outputs, _ = spyx.nn.run(nnx.merge(graph, params), jnp.pad(rasters, ((0, last), (0, 0), (0, 0))))
+        return outputs[-1]
 
     return run
 
@@ -323,7 +366,19 @@ def peer_fns(model, have_jax: bool):
         def jax_fn(r):
             return np.asarray(jax_run(jnp.asarray(np.swapaxes(r, 0, 1)))[0])
         fns = {"JAX LIF": jax_fn, **fns}
+        spyx_run = spyx_network(model) if have_spyx() else None
+        if spyx_run is not None:
+            fns = {"JAX LIF": jax_fn, "spyx": lambda r: np.asarray(spyx_run(jnp.asarray(np.swapaxes(r, 0, 1)))),
+                   **{k: v for k, v in fns.items() if k != "JAX LIF"}}
     return fns
+
+
+def have_spyx() -> bool:
+    try:
+        import spyx  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def bench_shape(name: str, args, have_jax: bool) -> dict:
@@ -338,7 +393,7 @@ def bench_shape(name: str, args, have_jax: bool) -> dict:
     emu.prepare(model)
     single = list(rasters)
     one = {"emulator": emu.infer, **{p: (lambda r, f=f: f(r[None])) for p, f in peers.items()}}
-    calls = {p: args.calls if p in ("emulator", "JAX LIF") else args.torch_calls for p in one}
+    calls = {p: args.calls if p in ("emulator", "JAX LIF", "spyx") else args.torch_calls for p in one}
     res["batch1_s"] = interleaved_calls(one, single, calls)
     big = np.ascontiguousarray(np.resize(rasters, (args.batch,) + rasters.shape[1:]))
     many = {"emulator": lambda: emu.infer_batch(big), **{p: (lambda f=f: f(big)) for p, f in peers.items()}}
@@ -450,6 +505,13 @@ def versions(have_jax: bool) -> str:
         import jaxlib
 
         parts.append(f"jax {jax.__version__}, jaxlib {jaxlib.__version__}")
+        if have_spyx():
+            import flax
+            import spyx
+
+            parts.append(f"spyx {spyx.__version__}, flax {flax.__version__}")
+        else:
+            parts.append("spyx not installed (pip install spyx): spyx peer skipped")
     else:
         parts.append("jax not installed (pip install 'dsqn-sdk[bench]'): JAX peer skipped")
     parts.append(f"XLA_FLAGS={os.environ.get('XLA_FLAGS')!r}; torch threads {torch.get_num_threads()}; "
