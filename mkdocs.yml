@@ -57,6 +57,7 @@ nav:
   - How-to:
       - Write a backend: howto/backend.md
       - Run on SpiNNaker2: spinnaker2.md
+      - Performance: performance.md
   - Reference:
       - Command line: reference/cli.md
       - Options shared by the commands: reference/options.md
