@@ -1,0 +1,27 @@
+"""The experiment engine under ``qsnn sweep``, ``qsnn bench`` and ``qsnn tune``.
+
+A grid of :class:`Job` (each keyed by a hash of model bytes, backend, settings and seeds) runs
+through an executor (``local`` processes or ``ray``); every finished job is appended to a journal on
+disk, so a killed run resumes with the same command and ends with the result of an uninterrupted one.
+"""
+
+from .atomic import atomic_write_bytes, atomic_write_text, check_writable_folder
+from .engine import JOURNAL_NAME, GridError, GridResult, run_grid
+from .executors import (
+    EXECUTORS,
+    Executor,
+    ExecutorError,
+    LocalExecutor,
+    RayExecutor,
+    check_ray_address,
+    make_executor,
+)
+from .jobs import Job, JobRecord, canonical_json, execute_job, file_sha256
+from .journal import Journal, JournalError
+
+__all__ = [
+    "EXECUTORS", "JOURNAL_NAME", "Executor", "ExecutorError", "GridError", "GridResult", "Job", "JobRecord",
+    "Journal", "JournalError", "LocalExecutor", "RayExecutor", "atomic_write_bytes", "atomic_write_text",
+    "canonical_json", "check_ray_address", "check_writable_folder", "execute_job", "file_sha256", "make_executor",
+    "run_grid",
+]

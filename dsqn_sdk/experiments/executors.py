@@ -1,0 +1,186 @@
+"""Where jobs run: ``local`` (this process, or worker processes on this machine) or ``ray``.
+
+An executor takes a list of :class:`~.jobs.Job` and yields a :class:`~.jobs.JobRecord` for each as it
+finishes, in any order; the engine journals and orders them. Every job is a pure function of its
+params, so the records do not depend on the executor or the number of workers.
+
+Worker processes of the local executor are fresh Pythons (the ``spawn`` start method) started in
+safe-path mode (``PYTHONSAFEPATH=1``, as ``python -P``) and with the working directory and ``''``
+taken off the path they inherit, so a module lying in the folder a run is started from is never
+imported in place of an installed one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import os
+import socket
+import sys
+from collections.abc import Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+
+from .jobs import Job, JobRecord, execute_job
+
+RAY_CONNECT_TIMEOUT_S = 5.0
+"""how long the ray executor waits for a TCP answer from ``--ray-address`` before giving up"""
+RAY_INSTALL_HINT = "Ray is not installed: pip install 'dsqn-sdk[ray]'"
+
+
+class ExecutorError(RuntimeError):
+    """The executor cannot run (Ray missing or not answering, a worker process died)."""
+
+
+class Executor:
+    name = "executor"
+
+    def run(self, jobs: Sequence[Job]) -> Iterator[JobRecord]:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Release workers or a cluster connection this executor opened."""
+
+    def __enter__(self) -> "Executor":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _worker_init() -> None:
+    """Each worker is one CPU's worth of work: keep BLAS and torch to one thread."""
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    try:
+        import torch
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+
+
+@contextlib.contextmanager
+def _safe_child_start() -> Iterator[None]:
+    """While worker processes start: children run with PYTHONSAFEPATH and inherit a path without the cwd."""
+    saved_env = os.environ.get("PYTHONSAFEPATH")
+    saved_path = list(sys.path)
+    unsafe = {"", ".", os.getcwd()}
+    os.environ["PYTHONSAFEPATH"] = "1"
+    sys.path[:] = [p for p in sys.path if p not in unsafe]
+    try:
+        yield
+    finally:
+        sys.path[:] = saved_path
+        if saved_env is None:
+            os.environ.pop("PYTHONSAFEPATH", None)
+        else:
+            os.environ["PYTHONSAFEPATH"] = saved_env
+
+
+@dataclass
+class LocalExecutor(Executor):
+    """``workers`` = 1 runs the jobs one after another in this process; more start that many worker processes."""
+
+    workers: int = 1
+    name = "local"
+
+    def __post_init__(self) -> None:
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+
+    def run(self, jobs: Sequence[Job]) -> Iterator[JobRecord]:
+        if self.workers == 1 or len(jobs) <= 1:
+            for job in jobs:
+                yield execute_job(job)
+            return
+        context = multiprocessing.get_context("spawn")
+        pool = ProcessPoolExecutor(max_workers=min(self.workers, len(jobs)), mp_context=context,
+                                   initializer=_worker_init)
+        try:
+            with _safe_child_start():  # every worker is started by one of these submits
+                pending = {pool.submit(execute_job, job) for job in jobs}
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for future in done:
+                    try:
+                        yield future.result()
+                    except Exception as exc:  # BrokenProcessPool: a worker died (killed, out of memory)
+                        raise ExecutorError(f"a local worker process died: {type(exc).__name__}: {exc}") from None
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+def check_ray_address(address: str, timeout_s: float = RAY_CONNECT_TIMEOUT_S) -> None:
+    """Raise :class:`ExecutorError` unless ``host:port`` (or ``ray://host:port``) accepts a TCP connection."""
+    if address in ("auto", "local"):
+        return
+    hostport = address.split("://", 1)[-1].rstrip("/")
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit():
+        raise ExecutorError(f"Ray address {address!r} is not host:port or ray://host:port")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        reason = "no answer" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
+        raise ExecutorError(f"Ray address {address} does not answer within {timeout_s:g} s ({reason}); "
+                            "start the cluster (ray start --head) or check the address") from None
+
+
+class RayExecutor(Executor):
+    """Jobs as Ray tasks: on a local Ray started here (``num_cpus=workers``) or on the cluster at ``address``."""
+
+    name = "ray"
+
+    def __init__(self, workers: int | None = None, address: str | None = None) -> None:
+        try:
+            import ray
+        except ImportError:
+            raise ExecutorError(RAY_INSTALL_HINT) from None
+        self._ray = ray
+        self.address = address
+        self._started_here = False
+        if ray.is_initialized():
+            return
+        if address is not None:
+            check_ray_address(address)
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+            self._started_here = True
+
+    def run(self, jobs: Sequence[Job]) -> Iterator[JobRecord]:
+        ray = self._ray
+        remote = ray.remote(num_cpus=1, max_retries=0)(_ray_execute)
+        pending = [remote.remote(job) for job in jobs]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for ref in done:
+                try:
+                    yield ray.get(ref)
+                except ray.exceptions.RayError as exc:
+                    raise ExecutorError(f"a Ray worker failed: {type(exc).__name__}: {exc}") from None
+
+    def close(self) -> None:
+        if self._started_here:
+            self._ray.shutdown()
+            self._started_here = False
+
+
+def _ray_execute(job: Job) -> JobRecord:
+    _worker_init()
+    return execute_job(job)
+
+
+EXECUTORS = ("local", "ray")
+
+
+def make_executor(name: str = "local", *, workers: int = 1, ray_address: str | None = None) -> Executor:
+    """An executor by name; ``ray_address`` only with ``ray``."""
+    if name == "local":
+        if ray_address is not None:
+            raise ValueError("--ray-address needs --executor ray")
+        return LocalExecutor(workers=workers)
+    if name == "ray":
+        return RayExecutor(workers=workers, address=ray_address)
+    raise ValueError(f"unknown executor {name!r}; known: {', '.join(EXECUTORS)}")

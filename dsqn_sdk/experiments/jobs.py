@@ -1,0 +1,103 @@
+"""Evaluation jobs: what one grid point runs, how it is keyed, and what it records.
+
+A :class:`Job` names a task (``"module:function"``, importable in a fresh Python), the hashed
+``params`` that determine its result (model bytes hash, backend, settings, seeds) and unhashed
+``inputs`` that only say where things are (file paths). Its :attr:`Job.key` is the SHA-256 of the
+task and the params in canonical JSON, so the same point of the same experiment has the same key on
+any machine, in any folder, under any executor.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import json
+import math
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict
+
+JobStatus = Literal["ok", "failed"]
+
+
+def canonical_json(value: Any) -> str:
+    """JSON with sorted keys and no spaces: the same value always gives the same text."""
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 of a file's bytes (a model's identity in a job key)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+@dataclass(frozen=True)
+class Job:
+    """One evaluation: ``task(**params, **inputs)`` returns a JSON-able dict."""
+
+    task: str
+    """``"package.module:function"``"""
+    params: dict[str, Any]
+    """everything the result depends on; hashed into :attr:`key`"""
+    point: dict[str, Any]
+    """the grid point, for reports and error messages"""
+    inputs: dict[str, Any] = field(default_factory=dict)
+    """where things are (paths); not hashed"""
+
+    @property
+    def key(self) -> str:
+        return hashlib.sha256(canonical_json({"task": self.task, "params": self.params}).encode()).hexdigest()
+
+    def describe(self) -> str:
+        return ", ".join(f"{k}={v}" for k, v in self.point.items())
+
+
+class JobRecord(BaseModel):
+    """The journal line of one finished job."""
+
+    model_config = ConfigDict(frozen=True)
+
+    key: str
+    point: dict[str, Any]
+    status: JobStatus
+    result: dict[str, Any] | None = None
+    error: str | None = None
+
+    def to_line(self) -> bytes:
+        return (canonical_json(self.model_dump()) + "\n").encode("utf-8")
+
+
+def _clean(value: Any) -> Any:
+    """A JSON round trip of ``value`` with non-finite floats as None, so every executor returns the same."""
+    def scrub(v: Any) -> Any:
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if isinstance(v, dict):
+            return {str(k): scrub(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [scrub(x) for x in v]
+        return v
+    return json.loads(canonical_json(scrub(value)))
+
+
+def resolve_task(task: str):
+    module, _, attr = task.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def execute_job(job: Job) -> JobRecord:
+    """Run one job here; an exception becomes a failed record carrying its message (the run goes on)."""
+    try:
+        result = resolve_task(job.task)(**job.params, **job.inputs)
+        return JobRecord(key=job.key, point=job.point, status="ok", result=_clean(result))
+    except Exception as exc:  # a job's failure is data: it is journaled with its grid point
+        where = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
+        origin = f" (at {Path(where.filename).name}:{where.lineno})" if where else ""
+        return JobRecord(key=job.key, point=job.point, status="failed",
+                         error=f"{type(exc).__name__}: {exc}{origin}")
