@@ -110,21 +110,34 @@ class LocalExecutor(Executor):
             pool.shutdown(wait=True, cancel_futures=True)
 
 
+HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])
+"""the HTTP/2 client preface and an empty SETTINGS frame: Ray's GCS and client servers speak gRPC over HTTP/2"""
+
+
 def check_ray_address(address: str, timeout_s: float = RAY_CONNECT_TIMEOUT_S) -> None:
-    """Raise :class:`ExecutorError` unless ``host:port`` (or ``ray://host:port``) accepts a TCP connection."""
+    """Raise :class:`ExecutorError` unless ``host:port`` (or ``ray://host:port``) answers like a gRPC server.
+
+    A TCP accept alone is not enough (a proxy or a stuck process accepts too): the server must send an
+    HTTP/2 SETTINGS frame within ``timeout_s``. ``auto`` and ``local`` are left to Ray.
+    """
     if address in ("auto", "local"):
         return
     hostport = address.split("://", 1)[-1].rstrip("/")
     host, sep, port = hostport.rpartition(":")
-    if not sep or not port.isdigit():
+    if not sep or not port.isdigit() or not host:
         raise ExecutorError(f"Ray address {address!r} is not host:port or ray://host:port")
     try:
-        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
-            pass
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s) as conn:
+            conn.settimeout(timeout_s)
+            conn.sendall(HTTP2_PREFACE)
+            header = conn.recv(9)
     except OSError as exc:
         reason = "no answer" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
         raise ExecutorError(f"Ray address {address} does not answer within {timeout_s:g} s ({reason}); "
                             "start the cluster (ray start --head) or check the address") from None
+    if len(header) < 4 or header[3] != 0x04:
+        raise ExecutorError(f"Ray address {address} does not answer as a Ray (gRPC) server; check the address "
+                            "and port (the head node's GCS port, 6379 by default, or ray://host:10001)")
 
 
 class RayExecutor(Executor):
@@ -132,7 +145,9 @@ class RayExecutor(Executor):
 
     name = "ray"
 
-    def __init__(self, workers: int | None = None, address: str | None = None) -> None:
+    def __init__(self, workers: int | None = None, address: str | None = None,
+                 runtime_env: dict | None = None) -> None:
+        """``runtime_env`` is passed to ``ray.init`` (e.g. ``{"env_vars": {...}}`` or code to ship to a cluster)."""
         try:
             import ray
         except ImportError:
@@ -144,9 +159,9 @@ class RayExecutor(Executor):
             return
         if address is not None:
             check_ray_address(address)
-            ray.init(address=address, log_to_driver=False)
+            ray.init(address=address, log_to_driver=False, runtime_env=runtime_env)
         else:
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, runtime_env=runtime_env)
             self._started_here = True
 
     def run(self, jobs: Sequence[Job]) -> Iterator[JobRecord]:

@@ -1,0 +1,22 @@
+"""Small job tasks for the experiment-engine tests (imported by worker processes by module name)."""
+
+from __future__ import annotations
+
+import os
+import time
+
+
+def square(*, x: int, delay_s: float = 0.0, fail_at: int | None = None) -> dict:
+    """x squared; raises for x == fail_at; sleeps delay_s first (to be killed midway)."""
+    if delay_s:
+        time.sleep(delay_s)
+    if x == fail_at:
+        raise ValueError(f"point {x} is broken")
+    return {"x": x, "square": x * x}
+
+
+def where_imported(*, x: int) -> dict:
+    """The file the worker imported dsqn_sdk from, and whether PYTHONSAFEPATH was set."""
+    import dsqn_sdk
+
+    return {"x": x, "dsqn_sdk": dsqn_sdk.__file__, "safe_path": os.environ.get("PYTHONSAFEPATH")}
