@@ -79,14 +79,16 @@ class EmulatorEnergy(Sequence):
 
     __slots__ = ("_args", "_items")
 
-    def __init__(self, synaptic_events: int, neuron_updates: int, chip_time_s: float):
-        self._args = (synaptic_events, neuron_updates, chip_time_s)
+    def __init__(self, synaptic_events: int, neuron_updates: int, chip_time_s: float, sim_time_s: float,
+                 inferences: int):
+        self._args = (synaptic_events, neuron_updates, chip_time_s, sim_time_s, inferences)
         self._items: list[EnergyEstimate] | None = None
 
     def _built(self) -> list[EnergyEstimate]:
         if self._items is None:
-            events, updates, chip_time_s = self._args
-            self._items = spinnaker2_model_energy(events, updates, chip_time_s=chip_time_s) + [
+            events, updates, chip_time_s, sim_time_s, inferences = self._args
+            self._items = spinnaker2_model_energy(events, updates, chip_time_s=chip_time_s, sim_time_s=sim_time_s,
+                                                  inferences=inferences) + [
                 HOST_ENERGY_UNAVAILABLE]
         return self._items
 
@@ -541,4 +543,6 @@ class EmulatorBackend(Backend):
     def _energy(self, events: int, updates: int, ticks: int) -> EmulatorEnergy:
         """Modelled SpiNNaker2 figures for the counted work (chip time = ticks x tick), plus the
         unavailable host measurement; built when first read."""
-        return EmulatorEnergy(events, updates, ticks * self.plan.tick_s)
+        inferences = ticks // self.plan.ticks
+        return EmulatorEnergy(events, updates, ticks * self.plan.tick_s,
+                              sim_time_s=inferences * self.plan.T_sim * self.plan.tick_s, inferences=inferences)

@@ -221,7 +221,8 @@ class SpiNNaker2Backend(Backend):
         counts = OpCounts(synaptic_events=sum(c * f for c, f in zip(n_spk, self._fan_out)),
                           neuron_updates=sum(self._sizes[1:]) * self._ticks, spikes_per_layer=n_spk)
         energy = spinnaker2_model_energy(counts.synaptic_events, counts.neuron_updates,
-                                         chip_time_s=self._ticks * self._tick_s) + [
+                                         chip_time_s=self._ticks * self._tick_s,
+                                         sim_time_s=self._T * self._tick_s) + [
             EnergyEstimate.unavailable("spinnaker2-board-power",
                                        "no board power measurement: py-spinnaker2's power API is UNCONFIRMED "
                                        "and not used")]

@@ -59,12 +59,27 @@ P_DYN_PAPER_W = 0.334
 Acrobot-v1, Arfa et al. 2025, table of latency/power/energy)."""
 
 
-def spinnaker2_model_energy(synaptic_events: int, neuron_updates: int, chip_time_s: float) -> list[EnergyEstimate]:
-    """The two modelled SpiNNaker2 figures for one inference, each labelled.
+HOST_ROUND_TRIP_S = 0.010
+"""Host round trip of one SpiNNaker2 inference in the paper's setup, 10 ms: its latencies are 0.020 s
+(CartPole, T_sim = 10) and 0.030 s (Acrobot, T_sim = 20) at 1 ms ticks, i.e. 10 ms + T_sim x tick
+(Arfa, Vogginger, Mayr 2025, table of latency/power/energy)."""
 
-    ``chip_time_s`` is ticks simulated x tick duration.
+
+def paper_duration_s(sim_time_s: float, inferences: int = 1) -> float:
+    """The paper's time for ``inferences`` inferences: each a host round trip plus T_sim x tick (``sim_time_s``)."""
+    return inferences * HOST_ROUND_TRIP_S + sim_time_s
+
+
+def spinnaker2_model_energy(synaptic_events: int, neuron_updates: int, chip_time_s: float, *,
+                            sim_time_s: float | None = None, inferences: int = 1) -> list[EnergyEstimate]:
+    """The two modelled SpiNNaker2 figures for ``inferences`` inferences (default one), each labelled.
+
+    ``chip_time_s`` is ticks simulated x tick duration (the static term runs over it). The
+    paper-calibrated figure runs over the paper's duration, a host round trip per inference plus
+    ``sim_time_s`` = T_sim x tick per inference summed (default: ``chip_time_s``).
     """
     ops = synaptic_events * E_SYN_J + neuron_updates * E_NEURON_J + P_STATIC_W * chip_time_s
+    duration = paper_duration_s(chip_time_s if sim_time_s is None else sim_time_s, inferences)
     return [
         EnergyEstimate(
             value=ops, kind="modelled", method="spinnaker2-ops: events*e_syn + updates*e_neuron + P_static*t_chip",
@@ -72,8 +87,10 @@ def spinnaker2_model_energy(synaptic_events: int, neuron_updates: int, chip_time
                    f"secondary, +-100%); P_static={P_STATIC_W} W (SpiNNaker2 chip paper summary, +-50%)",
             uncertainty=1.0),
         EnergyEstimate(
-            value=P_DYN_PAPER_W * chip_time_s, kind="modelled", method="spinnaker2-paper-calibrated: P_dyn*t_chip",
-            source=f"P_dyn={P_DYN_PAPER_W} W from Arfa, Vogginger, Mayr 2025 (SpiNNaker2 DSQN table)",
+            value=P_DYN_PAPER_W * duration, kind="modelled",
+            method="spinnaker2-paper-calibrated: P_dyn*(t_host + T_sim*tick)",
+            source=f"P_dyn={P_DYN_PAPER_W} W, t_host={HOST_ROUND_TRIP_S:g} s per inference, from Arfa, Vogginger, "
+                   "Mayr 2025 (SpiNNaker2 DSQN table: 0.020 s, 6 mJ CartPole; 0.030 s, 10 mJ Acrobot)",
             uncertainty=0.15),
     ]
 

@@ -248,7 +248,9 @@ def test_op_counts_follow_recorded_spikes(engine, mode):
     kinds = [e.kind for e in res.energy]
     assert kinds == ["modelled", "modelled", "unavailable"]
     expected = spinnaker2_model_energy(res.counts.synaptic_events, res.counts.neuron_updates, ticks * 1e-3)
-    assert [e.value for e in res.energy[:2]] == pytest.approx([e.value for e in expected])
+    assert res.energy[0].value == pytest.approx(expected[0].value)
+    # paper-calibrated: 0.334 W over the paper's duration, 10 ms host round trip + T_sim x 1 ms
+    assert res.energy[1].value == pytest.approx(0.334 * (0.010 + 10 * 1e-3))
     assert res.latency_s > 0
 
 
@@ -262,7 +264,8 @@ def test_batch_energy_covers_the_whole_batch(engine):
     assert updates == 6 * (16 + 16 + 2) * 13
     expected = spinnaker2_model_energy(events, updates, 6 * 13 * 1e-3)
     assert len(res.energy) == 3
-    assert [e.value for e in res.energy[:2]] == pytest.approx([e.value for e in expected])
+    assert res.energy[0].value == pytest.approx(expected[0].value)
+    assert res.energy[1].value == pytest.approx(0.334 * 6 * (0.010 + 10 * 1e-3))  # six paper-length inferences
     assert res.energy[2].kind == "unavailable" and res.energy[2].value is None
 
 

@@ -176,10 +176,12 @@ def test_nvml_without_bindings_is_unavailable_with_reason():
 
 # ----------------------------------------------------------------------------- SpiNNaker2 model
 def test_spinnaker2_model_terms_are_the_documented_formula():
-    ops, paper = spinnaker2_model_energy(1000, 200, 0.01)
+    ops, paper = spinnaker2_model_energy(1000, 200, 0.013, sim_time_s=0.010)
     assert ops.kind == paper.kind == "modelled"
-    assert ops.value == pytest.approx(1000 * 0.45e-9 + 200 * 2.19e-9 + 0.075 * 0.01, rel=1e-12)
-    assert paper.value == pytest.approx(0.334 * 0.01, rel=1e-12)
+    assert ops.value == pytest.approx(1000 * 0.45e-9 + 200 * 2.19e-9 + 0.075 * 0.013, rel=1e-12)
+    assert paper.value == pytest.approx(0.334 * (0.010 + 0.010), rel=1e-12)  # host round trip + T_sim x tick
+    _, four = spinnaker2_model_energy(4000, 800, 4 * 0.013, sim_time_s=4 * 0.010, inferences=4)
+    assert four.value == pytest.approx(4 * paper.value, rel=1e-12)
     assert (E_SYN_J, E_NEURON_J, P_STATIC_W, P_DYN_PAPER_W) == (0.45e-9, 2.19e-9, 0.075, 0.334)
 
 
@@ -192,10 +194,8 @@ def test_paper_calibrated_figure_reproduces_the_papers_table():
     energies rounded to whole mJ (6 mJ stands for 0.335 W x 20 ms = 6.7 mJ, 11 % apart) and the
     0.334 W constant is the mean of the two rows' powers.
     """
-    _, chip_only = spinnaker2_model_energy(8_960, 1_300, 10 * 1e-3)
-    assert chip_only.value == pytest.approx(0.334 * 0.010, rel=1e-9)
-    _, cartpole = spinnaker2_model_energy(8_960, 1_300, 0.010 + 10 * 1e-3)
-    _, acrobot = spinnaker2_model_energy(268_288, 10_300, 0.010 + 20 * 1e-3)
+    _, cartpole = spinnaker2_model_energy(8_960, 1_300, 13 * 1e-3, sim_time_s=10 * 1e-3)
+    _, acrobot = spinnaker2_model_energy(268_288, 10_300, 23 * 1e-3, sim_time_s=20 * 1e-3)
     assert cartpole.value == pytest.approx(6e-3, rel=0.15)
     assert acrobot.value == pytest.approx(10e-3, rel=0.15)
 
@@ -207,8 +207,8 @@ def test_operation_term_is_a_tiny_share_of_the_paper_figure():
     ops_ac, _ = spinnaker2_model_energy(268_288, 10_300, 0.0)
     assert ops_cp.value == pytest.approx(6.9e-6, rel=0.02)
     assert ops_ac.value == pytest.approx(143e-6, rel=0.01)
-    _, cal_cp = spinnaker2_model_energy(8_960, 1_300, 0.020)
-    _, cal_ac = spinnaker2_model_energy(268_288, 10_300, 0.030)
+    _, cal_cp = spinnaker2_model_energy(8_960, 1_300, 0.0, sim_time_s=0.010)
+    _, cal_ac = spinnaker2_model_energy(268_288, 10_300, 0.0, sim_time_s=0.020)
     assert ops_cp.value / cal_cp.value == pytest.approx(0.001, abs=0.0005)
     assert ops_ac.value / cal_ac.value == pytest.approx(0.014, abs=0.001)
 

@@ -109,7 +109,8 @@ def test_energy_is_modelled_plus_an_unavailable_measurement(fake):
     assert res.spikes is None and res.output_trace is None
     assert res.counts.spikes_per_layer[0] == 5 and res.counts.neuron_updates == (16 + 16 + 2) * ticks
     expected = spinnaker2_model_energy(res.counts.synaptic_events, res.counts.neuron_updates, ticks * 1e-3)
-    assert [e.value for e in res.energy[:2]] == [e.value for e in expected]
+    assert res.energy[0].value == expected[0].value
+    assert res.energy[1].value == pytest.approx(0.334 * (0.010 + 10 * 1e-3))  # paper: host 10 ms + T_sim x tick
     assert res.energy[2].kind == "unavailable" and res.energy[2].value is None
     assert res.latency_s > 0
 
