@@ -38,7 +38,9 @@ def plot_sweep(result, folder: str | os.PathLike[str]) -> list[Path]:
         pts = sorted(pts, key=lambda p: p.lam)
         ax.errorbar([p.lam for p in pts], [p.reward_mean for p in pts], yerr=[p.reward_std for p in pts],
                     marker="o", capsize=3, label=f"{mode} max, {rounding}" + (", tuned" if tuned else ""))
+    lams = sorted({p.lam for p in ok})
     ax.set_xscale("log", base=2)
+    ax.set_xticks(lams, [f"{v:g}" for v in lams])
     ax.set_xlabel("lambda (weight spread factor)")
     ax.set_ylabel(f"reward, mean +- std over {result.episodes} episodes")
     ax.set_title(f"{result.checkpoint} on {result.backend}: reward vs lambda")
@@ -56,6 +58,7 @@ def plot_sweep(result, folder: str | os.PathLike[str]) -> list[Path]:
         for k, name in enumerate(pts[0].layers):
             ax.plot([p.lam for p in pts], [100 * p.clipped_fraction[k] for p in pts], marker="o", label=name)
         ax.set_xscale("log", base=2)
+        ax.set_xticks(lams, [f"{v:g}" for v in lams])
         ax.set_xlabel("lambda")
         ax.set_ylabel("weights clipped (%)")
         ax.set_title(f"{mode} max, {first_rounding} rounding")
@@ -67,23 +70,23 @@ def plot_sweep(result, folder: str | os.PathLike[str]) -> list[Path]:
 
 
 def plot_bars(folder: str | os.PathLike[str], name: str, title: str, labels: Sequence[str],
-              values: Sequence[float | None], unit: str, notes: Sequence[str], log: bool = True) -> Path:
-    """One bar per label, log scale, the value (or 'unavailable') and a note written on each bar."""
+              values: Sequence[float | None], unit: str, texts: Sequence[str], log: bool = True) -> Path:
+    """One bar per label (log scale), with its text (value and label, or 'unavailable') written on it."""
     plt = _pyplot()
     out = check_writable_folder(folder)
-    fig, ax = plt.subplots(figsize=(1.6 + 1.5 * len(labels), 4.2))
-    shown = [v if v is not None and v > 0 else float("nan") for v in values]
-    bars = ax.bar(range(len(labels)), [0 if v != v else v for v in shown], color="#4c72b0")
-    finite = [v for v in shown if v == v]
-    if log and finite:
+    fig, ax = plt.subplots(figsize=(1.6 + 1.8 * len(labels), 4.2))
+    known = [v for v in values if v is not None and v > 0]
+    floor = min(known) / 5 if known else 1.0
+    heights = [v if v is not None and v > 0 else floor for v in values]
+    colours = ["#4c72b0" if v is not None and v > 0 else "#cccccc" for v in values]
+    ax.bar(range(len(labels)), heights, color=colours)
+    if log and known:
         ax.set_yscale("log")
-        ax.set_ylim(min(finite) / 5, max(finite) * 5)
-    for i, (bar, v, note) in enumerate(zip(bars, values, notes)):
-        text = "unavailable" if v is None else f"{v:.3g} {unit}"
-        y = v if v is not None and v > 0 else (min(finite) if finite else 1)
-        ax.text(i, y, f"{text}\n{note}", ha="center", va="bottom", fontsize=7)
+        ax.set_ylim(floor, max(known) * 20)
+    for i, (height, text) in enumerate(zip(heights, texts)):
+        ax.text(i, height, text, ha="center", va="bottom", fontsize=7)
     ax.set_xticks(range(len(labels)), labels)
     ax.set_ylabel(unit)
-    ax.set_title(title, fontsize=10)
+    ax.set_title(title, fontsize=9)
     fig.tight_layout()
     return _save(fig, out / f"{name}.png")
