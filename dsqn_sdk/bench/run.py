@@ -126,7 +126,6 @@ def _tick(n: int = 1) -> None:
 def bench_backend(*, model_sha256: str, backend: str, episodes: int, seed: int, warmup: int, window_s: float,
                   core_power_w: float, model_path: str) -> dict[str, Any]:
     """The job of one backend (module docstring); returns a :class:`BenchRow` as a dict."""
-    from ..encoding import Encoder
     from ..format import read_qsnn
     from ..registry import get_backend
     from ..runner import run_model
@@ -142,9 +141,7 @@ def bench_backend(*, model_sha256: str, backend: str, episodes: int, seed: int, 
         for _ in range(warmup):
             be.infer(idle)
         run = run_model(model, be, episodes=episodes, seed=seed, progress=lambda _ep: _tick())
-        recorded = run_model(model, be, episodes=1, seed=seed, keep_traces=True)
-        encoder = Encoder.for_model(model)
-        rasters = [encoder.raster(obs, seed, 0, step) for step, obs in enumerate(recorded.traces.episodes[0].observation)]
+        rasters = [] if backend in DEVICE_MODEL_BACKENDS else _episode_rasters(model, be, seed)
         steps_mean = run.summary.total_steps / episodes
         latency = _latency(run, warmup, model)
         energy = _energy(be, model, run, rasters, steps_mean, window_s, core_power_w)
@@ -165,6 +162,16 @@ def bench_backend(*, model_sha256: str, backend: str, episodes: int, seed: int, 
             "command": f"qsnn bench MODEL --backends {backend} --episodes {episodes} --seed {seed} "
                        f"--warmup {warmup} --energy-window {window_s:g} --core-power {core_power_w:g}"})
     return row.model_dump()
+
+
+def _episode_rasters(model, be, seed: int) -> list[np.ndarray]:
+    """The input rasters episode 0 fed the backend, step by step (re-encoded from its recorded observations)."""
+    from ..encoding import Encoder
+    from ..runner import run_model
+
+    recorded = run_model(model, be, episodes=1, seed=seed, keep_traces=True)
+    encoder = Encoder.for_model(model)
+    return [encoder.raster(obs, seed, 0, step) for step, obs in enumerate(recorded.traces.episodes[0].observation)]
 
 
 def _latency(run, warmup: int, model) -> LatencyFigures:
