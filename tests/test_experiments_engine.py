@@ -99,7 +99,8 @@ def test_two_jobs_with_one_key_are_refused(tmp_path):
 
 def test_local_with_one_and_two_workers_give_identical_records_and_journals(tmp_path):
     one = run_grid(squares(5, fail_at=3), tmp_path / "one.jsonl", LocalExecutor(1))
-    two = run_grid(squares(5, fail_at=3), tmp_path / "two.jsonl", LocalExecutor(2))
+    with LocalExecutor(2) as two_workers:
+        two = run_grid(squares(5, fail_at=3), tmp_path / "two.jsonl", two_workers)
     assert one.records == two.records
     assert (tmp_path / "one.jsonl").read_bytes() == (tmp_path / "two.jsonl").read_bytes()
 
@@ -112,7 +113,8 @@ def test_workers_import_nothing_from_the_working_directory(tmp_path, monkeypatch
     monkeypatch.chdir(tmp_path)
     monkeypatch.syspath_prepend("")  # as `python -c` or an interactive session has it
     jobs = [Job(task="experiment_tasks:where_imported", params={"x": x}, point={"x": x}) for x in range(2)]
-    result = run_grid(jobs, tmp_path / "j.jsonl", LocalExecutor(2))
+    with LocalExecutor(2) as two_workers:
+        result = run_grid(jobs, tmp_path / "j.jsonl", two_workers)
     assert [r.status for r in result.records] == ["ok", "ok"], result.failure_lines()
     for r in result.records:
         assert not r.result["dsqn_sdk"].startswith(str(tmp_path)) and r.result["safe_path"] == "1"
@@ -125,7 +127,8 @@ KILL_SCRIPT = textwrap.dedent("""
     if __name__ == "__main__":  # worker processes are spawned: they import this file as a module
         jobs = [Job(task="experiment_tasks:square", params={{"x": x, "delay_s": 0.4}}, point={{"x": x}})
                 for x in range(8)]
-        run_grid(jobs, sys.argv[1], LocalExecutor(int(sys.argv[2])))
+        with LocalExecutor(int(sys.argv[2])) as executor:
+            run_grid(jobs, sys.argv[1], executor)
 """)
 
 

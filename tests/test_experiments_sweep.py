@@ -116,7 +116,8 @@ def test_sweep_killed_with_sigkill_midway_resumes_to_the_uninterrupted_journal_a
 def test_local_one_and_two_workers_and_a_real_local_ray_give_identical_records(tmp_path):
     spec = small(lambdas=[1, 3, 32])
     one = run_sweep(spec, tmp_path / "one", LocalExecutor(1))
-    two = run_sweep(spec, tmp_path / "two", LocalExecutor(2))
+    with LocalExecutor(2) as two_workers:
+        two = run_sweep(spec, tmp_path / "two", two_workers)
     with RayExecutor(workers=2) as ray_ex:  # a local Ray with num_cpus=2, started here
         import ray
 

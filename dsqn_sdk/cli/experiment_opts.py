@@ -42,10 +42,11 @@ def experiment_errors() -> Iterator[None]:
     from ..backend import BackendError
     from ..experiments import ExecutorError, GridError, JournalError
     from ..format import QSNNFormatError
+    from ..registry import UnknownBackend
 
     try:
         yield
-    except (GridError, click.BadParameter) as exc:
+    except (GridError, UnknownBackend, click.BadParameter) as exc:
         fail(str(exc), EXIT_USAGE)
     except (ExecutorError, JournalError, BackendError, QSNNFormatError) as exc:
         fail(str(exc), EXIT_INVALID)

@@ -1,12 +1,15 @@
-"""``qsnn tune``: a thin shell over :func:`dsqn_sdk.tuning.tune_thresholds`."""
+"""``qsnn tune``: a thin shell over :func:`dsqn_sdk.experiments.tuning_jobs.tune_on_engine`
+(the search of :func:`dsqn_sdk.tuning.tune_thresholds`, every candidate a resumable engine job)."""
 
 from __future__ import annotations
 
 import json
+import os
 
 import click
 
-from .errors import EXIT_USAGE, fail
+from .errors import EXIT_INVALID, EXIT_USAGE, fail
+from .experiment_opts import executor_options, experiment_errors
 from .params import comma_list
 from .run_cmd import closed_loop_errors
 
@@ -26,33 +29,58 @@ from .run_cmd import closed_loop_errors
 @click.option("--validate", type=click.IntRange(min=0), default=0, show_default=True,
               help="afterwards run the input and the tuned model on N held-out episodes (env seeds seed+100000+i)")
 @click.option("--json", "as_json", is_flag=True, help="print the sweeps as JSON")
+@click.option("--plot", "plot_dir", type=click.Path(file_okay=False),
+              help="write tuning.png (mean return per threshold scale, one panel per layer) into this folder")
+@click.option("--journal", type=click.Path(dir_okay=False),
+              help="journal of finished candidates (default: OUTPUT.journal.jsonl); a killed tune resumes from it")
+@executor_options
 def tune_cmd(model: str, output: str, backend: str, layers: str | None, scales: str | None, episodes: int,
-             seed: int, validate: int, as_json: bool) -> None:
+             seed: int, validate: int, as_json: bool, plot_dir: str | None, journal: str | None, workers: int,
+             executor: str, ray_address: str | None) -> None:
     """Sweep each hidden layer's threshold scale on BACKEND and keep the best (the paper's grid search).
 
     MODEL is a .qsnn file or a shipped name. Each sweep is recorded in the output's
     /provenance@tuning_json.
     """
+    from ..experiments import check_writable_folder, make_executor
+    from ..experiments.tuning_jobs import TuningJobError, tune_on_engine
     from ..format import write_qsnn
+    from ..registry import get_backend_class
     from ..runner import resolve_model
-    from ..tuning import DEFAULT_SCALES, TuningInputError, holdout_returns, tune_thresholds
+    from ..tuning import DEFAULT_SCALES, TuningInputError, holdout_returns
 
     layer_list = comma_list(layers, int, "--layers")
     scale_list = comma_list(scales, float, "--scales") or list(DEFAULT_SCALES)
 
-    def progress(layer: int, scale: float, mean: float) -> None:
+    def stage_done(record) -> None:
         if not as_json:
-            click.echo(f"  layer {layer}  threshold x {scale:<5g} mean return {mean:g}", err=True)
+            click.echo(f"  {record.parameter}: x{record.chosen:g} of {len(record.values)} scales", err=True)
 
-    with closed_loop_errors(backend):
-        qmodel, _ = resolve_model(model)
+    with closed_loop_errors(backend), experiment_errors():
+        qmodel, path = resolve_model(model)
+        cls = get_backend_class(backend)  # an unknown backend: a usage error before anything runs
+        ok, reason = cls.availability()
+        if not ok:
+            fail(f"backend '{backend}' is unavailable: {reason}", EXIT_INVALID)
+        if os.path.isdir(output):
+            fail(f"output {output} is a folder; give a .qsnn file name", EXIT_USAGE)
+        check_writable_folder(os.path.dirname(os.path.abspath(output)))
+        if plot_dir:
+            check_writable_folder(plot_dir)
         try:
-            tuned, records = tune_thresholds(qmodel, backend, layers=layer_list, scales=scale_list,
-                                             episodes=episodes, seed=seed, progress=progress)
+            with make_executor(executor, workers=workers, ray_address=ray_address) as ex:
+                tuned, records = tune_on_engine(path, backend, journal=journal or f"{output}.journal.jsonl",
+                                                layers=layer_list, scales=scale_list, episodes=episodes, seed=seed,
+                                                executor=ex, progress=not as_json, on_stage=stage_done)
         except TuningInputError as exc:
             fail(str(exc), EXIT_USAGE)
+        except TuningJobError as exc:
+            fail(str(exc), EXIT_INVALID)
         write_qsnn(tuned, output)
         held_out = holdout_returns([qmodel, tuned], backend, episodes=validate, seed=seed) if validate else None
+        if plot_dir:
+            from ..experiments.plots import plot_tuning
+            plot_tuning(records, plot_dir, title=f"{model} on {backend}, {episodes} episodes per candidate")
     doc = {"model": model, "output": output, "backend": backend,
            "sweeps": [r.model_dump(exclude_none=True) for r in records]}
     if held_out is not None:

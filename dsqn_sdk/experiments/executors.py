@@ -19,7 +19,6 @@ import socket
 import sys
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import dataclass
 
 from .jobs import Job, JobRecord, execute_job
 
@@ -77,28 +76,29 @@ def _safe_child_start() -> Iterator[None]:
             os.environ["PYTHONSAFEPATH"] = saved_env
 
 
-@dataclass
 class LocalExecutor(Executor):
-    """``workers`` = 1 runs the jobs one after another in this process; more start that many worker processes."""
+    """``workers`` = 1 runs the jobs one after another in this process; more use that many worker processes,
+    started on the first run and kept until :meth:`close` (so a multi-stage tune pays their start once)."""
 
-    workers: int = 1
     name = "local"
 
-    def __post_init__(self) -> None:
-        if self.workers < 1:
-            raise ValueError(f"workers must be >= 1, got {self.workers}")
+    def __init__(self, workers: int = 1) -> None:
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        self.workers = workers
+        self._pool: ProcessPoolExecutor | None = None
 
     def run(self, jobs: Sequence[Job]) -> Iterator[JobRecord]:
         if self.workers == 1 or len(jobs) <= 1:
             for job in jobs:
                 yield execute_job(job)
             return
-        context = multiprocessing.get_context("spawn")
-        pool = ProcessPoolExecutor(max_workers=min(self.workers, len(jobs)), mp_context=context,
-                                   initializer=_worker_init)
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                             initializer=_worker_init)
+        with _safe_child_start():  # every worker is started by one of these submits
+            pending = {self._pool.submit(execute_job, job) for job in jobs}
         try:
-            with _safe_child_start():  # every worker is started by one of these submits
-                pending = {pool.submit(execute_job, job) for job in jobs}
             while pending:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for future in done:
@@ -107,7 +107,13 @@ class LocalExecutor(Executor):
                     except Exception as exc:  # BrokenProcessPool: a worker died (killed, out of memory)
                         raise ExecutorError(f"a local worker process died: {type(exc).__name__}: {exc}") from None
         finally:
-            pool.shutdown(wait=True, cancel_futures=True)
+            for future in pending:
+                future.cancel()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
 
 
 HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])

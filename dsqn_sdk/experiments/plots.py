@@ -90,3 +90,21 @@ def plot_bars(folder: str | os.PathLike[str], name: str, title: str, labels: Seq
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
     return _save(fig, out / f"{name}.png")
+
+
+def plot_tuning(records, folder: str | os.PathLike[str], title: str = "") -> Path:
+    """``tuning.png``: one panel per stage (layer), mean return per threshold scale, the chosen bar marked."""
+    plt = _pyplot()
+    out = check_writable_folder(folder)
+    fig, axes = plt.subplots(1, max(len(records), 1), figsize=(4.6 * max(len(records), 1), 3.8), squeeze=False)
+    for ax, rec in zip(axes[0], records):
+        colours = ["#dd8452" if v == rec.chosen else "#4c72b0" for v in rec.values]
+        ax.bar([f"{v:g}" for v in rec.values], rec.results, color=colours)
+        for i, r in enumerate(rec.results):
+            ax.text(i, r, f"{r:.0f}", ha="center", va="bottom", fontsize=7)
+        ax.set_xlabel(f"{rec.parameter} (chosen x{rec.chosen:g})")
+        ax.set_ylabel("mean return")
+        ax.tick_params(axis="x", labelsize=7)
+    fig.suptitle(title or "threshold tuning per stage", fontsize=10)
+    fig.tight_layout()
+    return _save(fig, out / "tuning.png")

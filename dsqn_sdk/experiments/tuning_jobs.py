@@ -1,0 +1,108 @@
+"""Threshold tuning as engine jobs: the paper's sequential search, each stage's candidates in parallel.
+
+Same search as :func:`dsqn_sdk.tuning.tune_thresholds` (same candidates, seeds, choice rule and
+records): stages are the hidden layers in order; within a stage every candidate scale is one job
+(the model with the earlier stages' chosen scales applied and this layer's thresholds x the
+candidate, run for ``episodes`` greedy episodes on env seeds ``seed ..``). A stage waits for the one
+before it, since its jobs depend on that stage's choice. Every finished candidate is journaled, so a
+killed tune resumes with the same command; workers and executors do not change the result.
+
+The tuning records' ``created_utc`` is the time each record is made; everything else in the records,
+the journal and the tuned model is the same for an interrupted and an uninterrupted tune.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from ..format import QSNNModel, TuningRecord, read_qsnn, utc_now, write_qsnn
+from ..tuning import DEFAULT_SCALES, _best, _check_request, hidden_layers, with_threshold_scale
+from .engine import run_grid
+from .executors import Executor
+from .jobs import Job, JobRecord, file_sha256
+from .journal import Journal
+
+TASK = "dsqn_sdk.experiments.tuning_jobs:evaluate_candidate"
+
+
+class TuningJobError(RuntimeError):
+    """A candidate's evaluation failed; the message names the layer and scale."""
+
+
+def evaluate_candidate(*, model_sha256: str, backend: str, applied: list[list[float]], layer: int, scale: float,
+                       episodes: int, seed: int, model_path: str) -> dict[str, Any]:
+    """Mean return of the input model with ``applied`` [(layer, scale), ...] and then ``layer`` x ``scale``."""
+    from ..runner import run_model
+
+    if file_sha256(model_path) != model_sha256:
+        raise TuningJobError(f"{model_path} changed since the tune started (its SHA-256 differs)")
+    model = read_qsnn(model_path)
+    for k, s in applied:
+        model = with_threshold_scale(model, int(k), s)
+    report = run_model(with_threshold_scale(model, layer, scale), backend, episodes=episodes, seed=seed,
+                       num_envs=episodes)
+    return {"mean_return": report.summary.mean_reward, "returns": [float(e.reward) for e in report.episodes]}
+
+
+def stage_jobs(sha: str, model_path: str, backend: str, applied: list[tuple[int, float]], layer: int,
+               scales: Sequence[float], episodes: int, seed: int) -> list[Job]:
+    return [Job(task=TASK, point={"layer": layer, "scale": s}, inputs={"model_path": model_path},
+                params={"model_sha256": sha, "backend": backend, "applied": [[k, c] for k, c in applied],
+                        "layer": layer, "scale": s, "episodes": episodes, "seed": seed}) for s in scales]
+
+
+def tune_on_engine(model: QSNNModel | str | os.PathLike[str], backend: str = "emulator", *,
+                   journal: str | os.PathLike[str], layers: Sequence[int] | None = None,
+                   scales: Sequence[float] = DEFAULT_SCALES, episodes: int = 5, seed: int = 0,
+                   executor: Executor | None = None, progress: bool = False,
+                   on_stage: Callable[[TuningRecord], None] | None = None) -> tuple[QSNNModel, list[TuningRecord]]:
+    """Tune ``model`` (a model or a .qsnn path) with every candidate a job; returns (tuned model, records).
+
+    Raises :class:`~dsqn_sdk.tuning.TuningInputError` for a bad request before any job runs, and
+    :class:`TuningJobError` naming the layer and scale of a candidate that failed.
+    """
+    with tempfile.TemporaryDirectory(prefix="qsnn-tune-") as scratch:
+        if isinstance(model, QSNNModel):
+            path = str(write_qsnn(model, Path(scratch) / "input.qsnn"))
+            qmodel = read_qsnn(path)
+        else:
+            path, qmodel = str(model), read_qsnn(model)
+        return _tune(qmodel, path, backend, Path(journal), layers, scales, episodes, seed, executor, progress,
+                     on_stage)
+
+
+def _tune(qmodel: QSNNModel, path: str, backend: str, journal: Path, layers, scales, episodes: int, seed: int,
+          executor, progress: bool, on_stage) -> tuple[QSNNModel, list[TuningRecord]]:
+    layers = list(hidden_layers(qmodel) if layers is None else layers)
+    scales = sorted({float(s) for s in scales} | {1.0})
+    _check_request(qmodel, layers, scales, episodes)
+    sha = file_sha256(path)
+    applied: list[tuple[int, float]] = []
+    all_records: list[JobRecord] = []
+    tuned, records = qmodel, []
+    for k in layers:
+        grid = run_grid(stage_jobs(sha, path, backend, applied, k, scales, episodes, seed), journal, executor,
+                        progress=progress, description=f"tune layer {k}")
+        all_records += grid.records
+        if grid.failed:
+            raise TuningJobError("; ".join(f"layer {r.point['layer']}, threshold x {r.point['scale']:g}: {r.error}"
+                                           for r in grid.failed))
+        means = [r.result["mean_return"] for r in grid.records]
+        chosen = _best(scales, means)
+        applied.append((k, chosen))
+        tuned = with_threshold_scale(tuned, k, chosen)
+        record = TuningRecord(
+            parameter=f"threshold_scale.{k}", values=scales, backend=backend, metric="mean_return", results=means,
+            chosen=chosen, created_utc=utc_now(),
+            note=f"layer {k} thresholds x scale, other layers as tuned so far; {episodes} greedy episodes, "
+                 f"env seeds {seed}..{seed + episodes - 1}")
+        records.append(record)
+        if on_stage is not None:
+            on_stage(record)
+    Journal(journal).compact(all_records)  # the stages in order, as an uninterrupted tune leaves it
+    tuned.metadata.provenance.tuning = [*qmodel.metadata.provenance.tuning, *records]
+    return tuned, records
