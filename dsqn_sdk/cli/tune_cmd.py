@@ -62,8 +62,6 @@ def tune_cmd(model: str, output: str, backend: str, layers: str | None, scales: 
         ok, reason = cls.availability()
         if not ok:
             fail(f"backend '{backend}' is unavailable: {reason}", EXIT_INVALID)
-        if os.path.isdir(output):
-            fail(f"output {output} is a folder; give a .qsnn file name", EXIT_USAGE)
         check_writable_folder(os.path.dirname(os.path.abspath(output)))
         if plot_dir:
             check_writable_folder(plot_dir)
