@@ -48,14 +48,12 @@ class Executor:
 
 
 def _worker_init() -> None:
-    """Each worker is one CPU's worth of work: keep BLAS and torch to one thread."""
+    """Each worker is one CPU's worth of work: BLAS, OpenMP (torch reads it when imported) and numba on one thread."""
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
         os.environ.setdefault(var, "1")
-    try:
-        import torch
+    torch = sys.modules.get("torch")  # already imported (a Ray worker reused): set it directly
+    if torch is not None:
         torch.set_num_threads(1)
-    except ImportError:
-        pass
 
 
 @contextlib.contextmanager
