@@ -155,3 +155,20 @@ def test_spinnaker2_row_reproduces_the_papers_energy_per_inference(tmp_path, mon
     assert row.latency.modelled_per_inference.value == pytest.approx(paper_s)
     assert head.power.value == pytest.approx(0.334)
     assert "py-spinnaker2" in row.provenance["device"]
+
+
+def test_cli_outputs_csv_markdown_json_and_log_scale_plots(tmp_path):
+    base = ["bench", "cartpole", "--backends", "emulator", "--episodes", "1", "--warmup", "1", "--energy-window",
+            "0.2"]
+    runner = CliRunner()
+    res = runner.invoke(cli, [*base, "--csv", "--plot", str(tmp_path / "plots")])
+    assert res.exit_code == 0, res.output
+    assert res.stdout.startswith('backend,reward,"latency/inf (median, p95)",latency/episode,')
+    assert "modelled: process CPU time x per-core power" in res.stdout
+    for name in ("bench_latency.png", "bench_energy.png"):
+        assert (tmp_path / "plots" / name).read_bytes()[:4] == b"\x89PNG"
+    md = runner.invoke(cli, [*base, "--markdown"])
+    assert md.exit_code == 0 and md.stdout.startswith("| backend | reward |")
+    doc = json.loads(runner.invoke(cli, [*base, "--json"]).stdout)
+    assert doc["rows"][0]["energy"][0]["role"] == "headline"
+    assert runner.invoke(cli, [*base, "--json", "--csv"]).exit_code == 2

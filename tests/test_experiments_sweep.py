@@ -126,3 +126,18 @@ def test_local_one_and_two_workers_and_a_real_local_ray_give_identical_records(t
     assert one == two == on_ray
     journals = [(tmp_path / d / "journal.jsonl").read_bytes() for d in ("one", "two", "ray")]
     assert journals[0] == journals[1] == journals[2]
+
+
+def test_cli_table_styles_and_plots(tmp_path):
+    base = ["sweep", CHECKPOINT, "--lambdas", "1,3", "--max", "per-layer,global", "--episodes", "2", "-o",
+            str(tmp_path / "o")]
+    runner = CliRunner()
+    res = runner.invoke(cli, [*base, "--csv", "--plot", str(tmp_path / "plots")])
+    assert res.exit_code == 0, res.output
+    lines = res.stdout.splitlines()
+    assert lines[0].startswith("lambda,max,rounding,tuned,reward mean,reward std,agreement,clipped fcs.0")
+    assert len(lines) == 5
+    for name in ("sweep_reward.png", "sweep_clipping.png"):
+        assert (tmp_path / "plots" / name).read_bytes()[:4] == b"\x89PNG"
+    md = runner.invoke(cli, [*base, "--markdown"])  # resumed: every point is in the journal already
+    assert md.exit_code == 0 and md.stdout.startswith("| lambda | max |")

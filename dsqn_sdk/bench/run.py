@@ -159,7 +159,7 @@ def bench_backend(*, model_sha256: str, backend: str, episodes: int, seed: int, 
             "energy_window_s": window_s, "core_power_w": core_power_w, "replayed_episode": 0,
             "replayed_inferences": len(rasters), "platform": platform.platform(),
             "utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
-            "command": f"qsnn bench MODEL --backends {backend} --episodes {episodes} --seed {seed} "
+            "command": f"qsnn bench {model_path} --backends {backend} --episodes {episodes} --seed {seed} "
                        f"--warmup {warmup} --energy-window {window_s:g} --core-power {core_power_w:g}"})
     return row.model_dump()
 
@@ -254,7 +254,7 @@ def run_bench(model: str | os.PathLike[str], backends: Sequence[str] = ("emulato
         if progress:
             from tqdm import tqdm
             _progress_bar = tqdm(total=len(backends) * episodes, desc="bench", unit="episode", file=sys.stderr,
-                                 leave=False)
+                                 leave=False, disable=None)  # None: no bar when stderr is not a terminal
         try:
             grid = run_grid(jobs, out / JOURNAL_NAME, executor)
         finally:
