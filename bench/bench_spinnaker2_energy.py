@@ -35,7 +35,7 @@ def main() -> None:
     from dsqn_sdk.format import write_qsnn
     from dsqn_sdk.models import shipped_model_path
 
-    print("| task | energy/inf (modelled) | paper | ratio | latency/inf (modelled) | paper | ops-model share | "
+    print("| task | energy/inf (modelled) | paper | ratio | latency/inf (modelled) | paper | spinnaker2-ops / calibrated | "
           "reward |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     with tempfile.TemporaryDirectory() as tmp:
