@@ -43,8 +43,8 @@ class EnergyEstimate(BaseModel):
 
 
 # ----------------------------------------------------------------------------- SpiNNaker2 energy model
-# Named, documented constants. Sources and grades are in spec/qsnn-format.md ("Energy model")
-# and ../shared/reference/energy-anchors.md; every one is uncertain and stated as such.
+# Named, documented constants. Sources and grades are in spec/qsnn-format.md ("Energy model");
+# every one is uncertain and stated as such.
 E_SYN_J = 0.45e-9
 """Energy per synaptic event on SpiNNaker2, 0.45 nJ: constant of a public SpiNNaker2 energy-model
 file (secondary source, origin unverified); a cycle estimate (~40 M4F cycles x ~10 pJ) agrees

@@ -186,7 +186,7 @@ def test_spinnaker2_model_terms_are_the_documented_formula():
 
 
 def test_paper_calibrated_figure_reproduces_the_papers_table():
-    """energy-anchors.md section 5.3.
+    """Arfa, Vogginger, Mayr 2025, latency/power/energy table.
 
     Chip time alone for CartPole T=10 at 1 ms ticks is 10 ms -> 0.334 W x 10 ms. The paper's
     latency is t_model = 10 ms host I/O + T x 1 ms (20 ms CartPole, 30 ms Acrobot); over that
@@ -201,7 +201,7 @@ def test_paper_calibrated_figure_reproduces_the_papers_table():
 
 
 def test_operation_term_is_a_tiny_share_of_the_paper_figure():
-    """Anchors 5.3: per-op energy ~6.9 uJ (CartPole) and ~143 uJ (Acrobot), 0.1 % and 1.4 % of the
+    """Per-op energy ~6.9 uJ (CartPole) and ~143 uJ (Acrobot), 0.1 % and 1.4 % of the
     paper-calibrated figure. chip_time_s=0 isolates the per-operation terms."""
     ops_cp, _ = spinnaker2_model_energy(8_960, 1_300, 0.0)
     ops_ac, _ = spinnaker2_model_energy(268_288, 10_300, 0.0)

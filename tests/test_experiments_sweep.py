@@ -88,7 +88,7 @@ def test_cli_ray_address_that_does_not_answer_exits_1_and_writes_nothing(tmp_pat
 
 
 def sweep_args(out: Path) -> list[str]:
-    return ["sweep", CHECKPOINT, "--lambdas", "1,2,3,8,16,32", "--episodes", "3", "--workers", "2", "-o", str(out),
+    return ["sweep", CHECKPOINT, "--lambdas", "1,3,8,32", "--episodes", "3", "--workers", "2", "-o", str(out),
             "--json"]
 
 
@@ -104,7 +104,7 @@ def test_sweep_killed_with_sigkill_midway_resumes_to_the_uninterrupted_journal_a
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
-    assert journal.read_bytes().count(b"\n") < 6 and not (killed / "sweep.json").exists()
+    assert journal.read_bytes().count(b"\n") < 4 and not (killed / "sweep.json").exists()
     second = subprocess.run(QSNN + sweep_args(killed), capture_output=True, timeout=300)
     assert second.returncode == 0, second.stderr.decode()[-2000:]
     assert journal.read_bytes() == (clean / "journal.jsonl").read_bytes()

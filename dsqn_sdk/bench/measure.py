@@ -129,9 +129,9 @@ def _cpu_figures(cpu_s: float, active_s: float, calls: int, core_power_w: float
     method = "process CPU time x per-core power"
     source = (f"{cpu_s:.3f} CPU s over {calls} calls in {active_s:.3f} s x {core_power_w:g} W per core "
               f"(a stated assumption, not a measurement; +-100%)")
-    if calls == 0 or active_s <= 0:
-        return (EnergyEstimate.unavailable(method, "no call completed in the window"),
-                _unavailable_power(method, "no call completed in the window"))
+    if calls == 0 or active_s <= 0 or cpu_s <= 0:
+        why = "no call completed in the window" if calls == 0 else "no process CPU time was recorded"
+        return EnergyEstimate.unavailable(method, why), _unavailable_power(method, why)
     return (EnergyEstimate(value=cpu_s * core_power_w / calls, kind="modelled", method=method, source=source,
                            uncertainty=1.0),
             PowerFigure(value=cpu_s * core_power_w / active_s, kind="modelled", method=method, source=source))
