@@ -70,6 +70,14 @@ def test_cli_bad_input_is_one_line_and_exit_2_before_the_first_job(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
+def test_cli_a_checkpoint_that_does_not_load_is_one_line_and_exit_1(tmp_path):
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a checkpoint")
+    res = CliRunner().invoke(cli, ["sweep", str(junk), "--lambdas", "1", "-o", str(tmp_path / "o")])
+    assert res.exit_code == 1 and res.output == f"error: {junk} is neither a torch checkpoint nor a .safetensors file\n"
+    assert not (tmp_path / "o").exists()
+
+
 def test_cli_refuses_an_output_folder_that_cannot_be_written(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")

@@ -53,7 +53,7 @@ def sweep_cmd(model: str, lambdas: str, max_modes: str, roundings: str, tune: bo
     resumes from OUT/journal.jsonl when the same command is run again.
     """
     from ..experiments import check_writable_folder, make_executor
-    from ..experiments.sweep import SweepInputError, SweepSpec, check_sweep_inputs, run_sweep
+    from ..experiments.sweep import SweepCheckpointError, SweepInputError, SweepSpec, check_sweep_inputs, run_sweep
 
     style = output_style(as_json, markdown, as_csv)
     spec = SweepSpec(checkpoint=resolve_checkpoint(model), lambdas=comma_list(lambdas, float, "--lambdas"),
@@ -62,6 +62,8 @@ def sweep_cmd(model: str, lambdas: str, max_modes: str, roundings: str, tune: bo
     with experiment_errors():
         try:
             check_sweep_inputs(spec)
+        except SweepCheckpointError as exc:
+            fail(str(exc), EXIT_INVALID)
         except SweepInputError as exc:
             fail(str(exc), EXIT_USAGE)
         check_writable_folder(out_dir)

@@ -42,7 +42,11 @@ TASK = "dsqn_sdk.experiments.sweep:evaluate_sweep_point"
 
 
 class SweepInputError(ValueError):
-    """A sweep request that cannot run (empty or non-positive lambda grid, unknown mode, bad checkpoint)."""
+    """A sweep request that cannot run (empty or non-positive lambda grid, unknown mode or backend)."""
+
+
+class SweepCheckpointError(SweepInputError):
+    """The checkpoint itself cannot be loaded (missing, not a checkpoint, no architecture)."""
 
 
 @dataclass(frozen=True)
@@ -220,7 +224,9 @@ def check_sweep_inputs(spec: SweepSpec) -> None:
     try:
         load_float_network(spec.checkpoint)
     except (ConversionError, OSError) as exc:
-        raise SweepInputError(f"{spec.checkpoint}: {exc}") from None
+        message = str(exc)
+        raise SweepCheckpointError(message if spec.checkpoint in message else f"{spec.checkpoint}: {message}") \
+            from None
     problem = backend_problem(spec.backend)
     if problem:
         raise SweepInputError(problem)
