@@ -75,7 +75,7 @@ def test_grid_runs_every_job_records_failures_with_their_point_and_keeps_the_res
     result = run_grid(squares(4, fail_at=2), tmp_path / "j.jsonl")
     assert [r.status for r in result.records] == ["ok", "ok", "failed", "ok"]
     assert [r.result["square"] for r in result.records if r.status == "ok"] == [0, 1, 9]
-    assert result.failure_lines() == [f"x=2: ValueError: point 2 is broken (at experiment_tasks.py:14)"]
+    assert result.failure_lines() == ["x=2: ValueError: point 2 is broken (at experiment_tasks.py:14)"]
     lines = (tmp_path / "j.jsonl").read_text().splitlines()
     assert [json.loads(line)["point"]["x"] for line in lines] == [0, 1, 2, 3]
 
