@@ -16,6 +16,7 @@ from click.testing import CliRunner
 from dsqn_sdk.cli.main import cli
 from dsqn_sdk.experiments import LocalExecutor, RayExecutor, check_ray_address
 from dsqn_sdk.experiments.sweep import SweepInputError, SweepSpec, run_sweep
+from dsqn_sdk.format import read_qsnn
 from dsqn_sdk.models import shipped_model_path
 
 CHECKPOINT = str(shipped_model_path("cartpole").with_suffix(".pt"))
@@ -149,3 +150,13 @@ def test_cli_table_styles_and_plots(tmp_path):
         assert (tmp_path / "plots" / name).read_bytes()[:4] == b"\x89PNG"
     md = runner.invoke(cli, [*base, "--markdown"])  # resumed: every point is in the journal already
     assert md.exit_code == 0 and md.stdout.startswith("| lambda | max |")
+
+
+def test_tune_at_a_point_tunes_every_hidden_layer_on_seeds_apart_from_the_evaluation(tmp_path):
+    result = run_sweep(small(lambdas=[3], tune=True, tune_episodes=1), tmp_path)
+    (point,) = result.points
+    assert point.status == "ok" and point.tuned and len(point.threshold_scales) == 2
+    tuning = read_qsnn(tmp_path / point.qsnn).metadata.provenance.tuning
+    assert [r.parameter for r in tuning] == ["threshold_scale.0", "threshold_scale.1"]
+    assert [r.chosen for r in tuning] == point.threshold_scales
+    assert all("env seeds 50000..50000" in r.note for r in tuning)
