@@ -58,6 +58,7 @@ nav:
       - Write a backend: howto/backend.md
       - Run on SpiNNaker2: spinnaker2.md
       - Performance: performance.md
+      - Bench, sweep and tune jobs: experiments.md
   - Reference:
       - Command line: reference/cli.md
       - Options shared by the commands: reference/options.md

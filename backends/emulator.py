@@ -83,14 +83,16 @@ class EmulatorEnergy(Sequence):
 
     __slots__ = ("_args", "_items")
 
-    def __init__(self, synaptic_events: int, neuron_updates: int, chip_time_s: float):
-        self._args = (synaptic_events, neuron_updates, chip_time_s)
+    def __init__(self, synaptic_events: int, neuron_updates: int, chip_time_s: float, sim_time_s: float,
+                 inferences: int):
+        self._args = (synaptic_events, neuron_updates, chip_time_s, sim_time_s, inferences)
         self._items: list[EnergyEstimate] | None = None
 
     def _built(self) -> list[EnergyEstimate]:
         if self._items is None:
-            events, updates, chip_time_s = self._args
-            self._items = spinnaker2_model_energy(events, updates, chip_time_s=chip_time_s) + [
+            events, updates, chip_time_s, sim_time_s, inferences = self._args
+            self._items = spinnaker2_model_energy(events, updates, chip_time_s=chip_time_s, sim_time_s=sim_time_s,
+                                                  inferences=inferences) + [
                 HOST_ENERGY_UNAVAILABLE]
         return self._items
 
@@ -103,14 +105,13 @@ class EmulatorEnergy(Sequence):
     @classmethod
     def sum_figures(cls, items: Sequence["EmulatorEnergy"], weights: Sequence[float]) -> list[EnergyEstimate]:
         """The figures of the weighted sum of many calls' work, built once: the model is linear in the
-        counts and the chip time, so this equals the sum of every call's figures (up to rounding)."""
-        events = updates = chip_time_s = 0.0
+        counts, the times and the inference count, so this equals the sum of every call's figures (up to
+        rounding)."""
+        totals = [0.0] * 5  # events, updates, chip time, simulated time, inferences
         for item, w in zip(items, weights):
-            e, u, t = item._args
-            events += w * e
-            updates += w * u
-            chip_time_s += w * t
-        return cls(events, updates, chip_time_s)._built()
+            for i, value in enumerate(item._args):
+                totals[i] += w * value
+        return cls(*totals)._built()
 
     def __eq__(self, other: object) -> bool:
         return list(self) == list(other) if isinstance(other, Sequence) else NotImplemented
@@ -379,6 +380,7 @@ class NumbaEngine:
         self._plain_cfg = self.run_cfg[False, False]
         self._counts = np.empty((1, plan.n_counts), np.uint64)   # read out at once by run_plain_single
         self._chip_time_s = plan.ticks * plan.tick_s
+        self._sim_time_s = plan.T_sim * plan.tick_s
 
     def run_plain_single(self, raster: np.ndarray) -> InferResult:
         """One raster (1, T_sim, n_in), nothing recorded, straight to its :class:`InferResult`."""
@@ -391,7 +393,7 @@ class NumbaEngine:
             raise SpikeInputError(INPUT_ERRORS[-action])
         c = self._counts[0].tolist()
         return InferResult(out[0], action, OpCounts(c[0], c[1], c[2:]), latency_s,
-                           EmulatorEnergy(c[0], c[1], self._chip_time_s))
+                           EmulatorEnergy(c[0], c[1], self._chip_time_s, self._sim_time_s, 1))
 
     def run(self, rasters: np.ndarray, record: frozenset[str]) -> RawRun:
         """``rasters``: C-contiguous float32 (B, T_sim, n_in), shape already checked."""
@@ -603,4 +605,6 @@ class EmulatorBackend(Backend):
     def _energy(self, events: int, updates: int, ticks: int) -> EmulatorEnergy:
         """Modelled SpiNNaker2 figures for the counted work (chip time = ticks x tick), plus the
         unavailable host measurement; built when first read."""
-        return EmulatorEnergy(events, updates, ticks * self.plan.tick_s)
+        inferences = ticks // self.plan.ticks
+        return EmulatorEnergy(events, updates, ticks * self.plan.tick_s,
+                              sim_time_s=inferences * self.plan.T_sim * self.plan.tick_s, inferences=inferences)

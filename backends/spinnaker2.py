@@ -467,7 +467,8 @@ class SpiNNaker2Backend(Backend):
         # figures equal its items run one by one (how the chip's power grows with copies is not modelled)
         energy = spinnaker2_model_energy(sum(c.synaptic_events for c in counts),
                                          sum(c.neuron_updates for c in counts),
-                                         chip_time_s=B * self._ticks * self._tick_s) + [
+                                         chip_time_s=B * self._ticks * self._tick_s,
+                                         sim_time_s=B * self._T * self._tick_s, inferences=B) + [
             EnergyEstimate.unavailable("spinnaker2-board-power",
                                        "no board power measurement: py-spinnaker2's power API is UNCONFIRMED "
                                        "and not used")]

@@ -13,6 +13,8 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, RootModel
 
+from .bench.report import BenchReport
+from .experiments.sweep import SweepResult
 from .format.model import TuningRecord
 from .runner.report import RunReport
 
@@ -213,5 +215,7 @@ REPORTS: dict[str, type[BaseModel]] = {
     "import-nir": ImportNirReport,
     "run": RunReport,
     "tune": TuneReport,
+    "bench": BenchReport,
+    "sweep": SweepResult,
 }
 """command -> the model of its ``--json`` document"""

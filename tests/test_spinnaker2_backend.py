@@ -188,15 +188,17 @@ def test_energy_is_modelled_per_inference_plus_an_unavailable_measurement(fake):
     assert res.spikes is None and res.output_trace is None
     assert res.counts.spikes_per_layer[0] == 5 and res.counts.neuron_updates == (16 + 16 + 2) * ticks
     expected = spinnaker2_model_energy(res.counts.synaptic_events, res.counts.neuron_updates, ticks * 1e-3)
-    assert [e.value for e in res.energy[:2]] == [e.value for e in expected]
+    assert res.energy[0].value == expected[0].value
+    assert res.energy[1].value == pytest.approx(0.334 * (0.010 + 10 * 1e-3))  # paper: host 10 ms + T_sim x tick
     assert res.energy[2].kind == "unavailable" and res.energy[2].value is None
     assert res.latency_s > 0
     batch = be.infer_batch(random_rasters(model, 10))     # 10 items, 4 copies per run: 3 runs
     events = sum(c.synaptic_events for c in batch.counts)
     updates = sum(c.neuron_updates for c in batch.counts)
     # chip time of 10 inferences one after another: the figures of the same items run one by one
-    assert [e.value for e in batch.energy[:2]] == [e.value for e in spinnaker2_model_energy(events, updates,
-                                                                                            10 * ticks * 1e-3)]
+    assert [e.value for e in batch.energy[:2]] == [e.value for e in spinnaker2_model_energy(
+        events, updates, 10 * ticks * 1e-3, sim_time_s=10 * 10 * 1e-3, inferences=10)]
+    assert batch.energy[1].value == pytest.approx(10 * 0.334 * (0.010 + 10 * 1e-3))
     summary = be.run_summary()
     assert summary["runs"] == 4 and summary["copies_per_run"] == 4
     assert summary["chip_s_per_run"] == pytest.approx(ticks * 1e-3) and summary["host_s_total"] > 0

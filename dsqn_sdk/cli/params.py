@@ -36,8 +36,10 @@ def parse_backend_options(pairs: tuple[str, ...] | list[str]) -> dict[str, objec
     for pair in pairs:
         key, sep, value = pair.partition("=")
         key = key.strip()
-        if not sep or not key.isidentifier():
-            raise click.BadParameter(f"expected KEY=VALUE with KEY a name, got {pair!r}", param_hint="--backend-opt")
+        backend, dot, name = key.rpartition(".")
+        if not sep or not name.isidentifier() or (dot and not backend):
+            raise click.BadParameter(f"expected KEY=VALUE (or BACKEND.KEY=VALUE) with KEY a name, got {pair!r}",
+                                     param_hint="--backend-opt")
         if key in options:
             raise click.BadParameter(f"option {key!r} given twice", param_hint="--backend-opt")
         options[key] = _option_value(value.strip())
@@ -58,6 +60,19 @@ def _option_value(text: str) -> object:
         except ValueError:
             pass
     return text
+
+
+def per_backend_options(options: dict[str, object], backends: list[str]) -> dict[str, dict[str, object]]:
+    """``{"spinnaker2.eth_ip": ip}`` -> ``{"spinnaker2": {"eth_ip": ip}}`` for a command that runs several
+    backends; a key without a backend name, or naming a backend not in ``backends``, is a usage error."""
+    grouped: dict[str, dict[str, object]] = {}
+    for key, value in options.items():
+        backend, dot, name = key.rpartition(".")
+        if not dot or backend not in backends:
+            raise click.BadParameter(f"{key!r}: give BACKEND.KEY=VALUE with BACKEND one of {', '.join(backends)}",
+                                     param_hint="--backend-opt")
+        grouped.setdefault(backend, {})[name] = value
+    return grouped
 
 
 def backend_options_option(func):

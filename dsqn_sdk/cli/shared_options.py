@@ -53,6 +53,12 @@ SHARED = {o.names[-1]: o for o in (
     SharedOption(("--plot",), "path", "folder for the command's figures", (FROM_INPUT,)),
     SharedOption(("--plot-format",), "text", "comma list of figure formats: png (200 dpi), svg, pdf", ("png,svg",)),
     SharedOption(("--dt",), "float", "time step of the NIR forward-Euler convention", (1e-4, FROM_INPUT)),
+    SharedOption(("--workers",), "int>=1", "jobs run at once", (1,)),
+    SharedOption(("--executor",), "choice:local|ray", "where the jobs run: processes on this machine, or Ray",
+                 ("local",)),
+    SharedOption(("--ray-address",), "text", "a running Ray cluster for --executor ray"),
+    SharedOption(("--markdown",), "flag", "print the table as Markdown", (False,)),
+    SharedOption(("--csv",), "flag", "print the table as CSV", (False,)),
 )}
 """by long name"""
 
