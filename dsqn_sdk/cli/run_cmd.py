@@ -85,6 +85,8 @@ def format_report(report) -> str:
         lines.append(backend_runs_line(report.backend, report.backend_runs))
     if report.record:
         lines.append(f"traces written to {report.record}")
+    if report.video:
+        lines.append(f"video of the first episode written to {report.video}")
     return "\n".join(lines)
 
 
@@ -129,7 +131,8 @@ def closed_loop_errors(backend: str):
 
 
 def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bool, num_envs: int,
-             record: Path | None, plot: Path | None, plot_formats: tuple[str, ...], env_id: str | None,
+             record: Path | None, plot: Path | None, plot_formats: tuple[str, ...], render: Path | None,
+             env_id: str | None,
              as_json: bool, backend_options: dict[str, object]):
     from ..figures import pyplot
     from ..runner import plot_run, read_traces, run_model
@@ -151,7 +154,7 @@ def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bo
         with closed_loop_errors(backend):
             report = run_model(model, backend, episodes=episodes, seed=seed, realtime=realtime, num_envs=num_envs,
                                record=trace_file, env_id=env_id, progress=progress,
-                               backend_options=backend_options)
+                               backend_options=backend_options, render=render)
             if plot is not None:
                 figures = plot_run(read_traces(trace_file, episodes={0}))
                 paths = save_figures(figures, plot, plot_formats)
@@ -171,6 +174,25 @@ def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bo
     return report
 
 
+def _check_render(render: Path, model: str, num_envs: int, env_id: str | None) -> None:
+    """Everything ``--render`` needs, checked before the run (one line and exit 2 or 1 otherwise)."""
+    from ..runner import resolve_model
+    from ..runner.video import VideoUnavailable, check_video_support
+
+    if not render.parent.resolve().is_dir():
+        fail(f"--render: folder {render.parent} does not exist", EXIT_USAGE)
+    if render.suffix.lower() != ".mp4":
+        fail(f"--render: {render} must end in .mp4", EXIT_USAGE)
+    if num_envs != 1:
+        fail("--render records one environment: drop --num-envs", EXIT_USAGE)
+    with closed_loop_errors("emulator"):
+        task = env_id or resolve_model(model)[0].metadata.task.env_id
+    try:
+        check_video_support(task)
+    except VideoUnavailable as exc:
+        fail(f"--render: {exc}", EXIT_INVALID)
+
+
 @click.command(name="run")
 @click.argument("model", required=False)
 @click.option("--backend", "backend", default="emulator", show_default=True, help="registered backend name")
@@ -187,10 +209,13 @@ def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bo
               help="write the readout-voltage and spike-activity figures of the first episode into this folder")
 @click.option("--plot-format", default="png,svg", show_default=True, callback=figure_formats,
               help="comma list of figure formats for --plot: png (200 dpi), svg, pdf")
+@click.option("--render", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="write a video of the first episode to this .mp4 (gymnasium RecordVideo; needs "
+                   "pip install 'dsqn-sdk[video]')")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON document instead of the table")
 @click.option("--env", "env_id", default=None, help="force another gymnasium env id than the file's (warns)")
 @backend_options_option
-def run_cmd(model, backend, episodes, seed, realtime, num_envs, record, plot, plot_format, as_json, env_id,
+def run_cmd(model, backend, episodes, seed, realtime, num_envs, record, plot, plot_format, render, as_json, env_id,
             backend_options):
     """Run MODEL (a .qsnn file or a shipped name: cartpole, acrobot, cartpole-s2, acrobot-s2) in closed loop.
 
@@ -200,8 +225,10 @@ def run_cmd(model, backend, episodes, seed, realtime, num_envs, record, plot, pl
 
     if record is not None and not record.parent.resolve().is_dir():
         fail(f"--record: folder {record.parent} does not exist", EXIT_USAGE)
-    if model is None and (record is not None or env_id is not None):
-        fail("--record and --env need an explicit MODEL", EXIT_USAGE)
+    if model is None and (record is not None or env_id is not None or render is not None):
+        fail("--record, --render and --env need an explicit MODEL", EXIT_USAGE)
+    if render is not None:
+        _check_render(render, model, num_envs, env_id)
     if model is not None:
         models = [model]
     else:
@@ -216,8 +243,8 @@ def run_cmd(model, backend, episodes, seed, realtime, num_envs, record, plot, pl
     for name in models:
         sub_plot = plot / name if plot is not None and model is None else plot
         report = _run_one(name, backend=backend, episodes=episodes, seed=seed, realtime=realtime,
-                          num_envs=num_envs, record=record, plot=sub_plot, plot_formats=plot_format, env_id=env_id,
-                          as_json=as_json, backend_options=backend_options)
+                          num_envs=num_envs, record=record, plot=sub_plot, plot_formats=plot_format, render=render,
+                          env_id=env_id, as_json=as_json, backend_options=backend_options)
         reports.append(report)
         if not as_json:
             click.echo(format_report(report))

@@ -125,6 +125,8 @@ class RunReport(_Report):
     realtime: bool
     latency_basis: str = Field(description="'per-inference' (infer) or 'batch-amortised' (infer_batch / B)")
     record: str | None = None
+    video: str | None = None
+    """the .mp4 of the first episode (``render=``), if one was made"""
     warnings: list[str] = Field(default_factory=list)
     episodes: list[EpisodeReport]
     summary: Summary

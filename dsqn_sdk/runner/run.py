@@ -25,6 +25,7 @@ import os
 import time
 import warnings
 from collections.abc import Callable, Sequence
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,6 +41,7 @@ from ..models import is_shipped, shipped_model_path
 from ..registry import get_backend
 from .environment import VECTOR_MODES, EnvMismatch, VectorTask, check_env_matches, make_env_factory, make_vector_task
 from .pacing import RealtimePacer
+from .video import check_video_support, first_episode_video
 from .report import (
     EpisodeReport,
     ModelInfo,
@@ -130,6 +132,7 @@ def run_model(
     progress: Callable[[EpisodeReport], None] | None = None,
     backend_options: dict[str, object] | None = None,
     vector_mode: str = "auto",
+    render: str | os.PathLike[str] | None = None,
 ) -> TracedRunReport:
     """Run ``model`` in closed loop for ``episodes`` episodes and report per episode and overall.
 
@@ -146,7 +149,8 @@ def run_model(
     when ``backend`` is a name. ``vector_mode`` picks the K environments of
     ``num_envs`` > 1: 'auto' (the task's own vectorised implementation when the runner can seed it,
     else 'sync'), 'native', 'sync' (gymnasium ``SyncVectorEnv``) or 'async' (``AsyncVectorEnv``); the
-    rewards are the same whichever runs.
+    rewards are the same whichever runs. ``render`` writes a video of the first episode to this .mp4
+    file through gymnasium's ``RecordVideo`` (one environment only; needs the ``video`` extra).
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
@@ -164,6 +168,10 @@ def run_model(
         run_warnings.append(f"forcing environment '{env_id}'; the model was made for '{file_env}'")
     env_id = env_id or file_env
     make_env = make_env_factory(env_id)
+    if render is not None:
+        if num_envs != 1:
+            raise ValueError("a video (render=) records one environment: use num_envs=1")
+        check_video_support(env_id)
 
     owns_backend = isinstance(backend, str)
     be = get_backend(backend, **(backend_options or {})) if isinstance(backend, str) else backend
@@ -202,7 +210,9 @@ def run_model(
             with warnings.catch_warnings():
                 warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"gymnasium\..*")
                 if num_envs == 1:
-                    logs = loop.run_single(make_env, episodes)
+                    video = first_episode_video(env_id, render) if render is not None else nullcontext(make_env)
+                    with video as single_env:
+                        logs = loop.run_single(single_env, episodes)
                 else:
                     k = min(num_envs, episodes)
                     logs = loop.run_vector(make_vector_task(env_id, make_env, k, vector_mode), episodes, k)
@@ -237,7 +247,8 @@ def run_model(
     report = TracedRunReport(
         model=info, env_id=env_id, backend=be.name, seed=seed, num_envs=min(num_envs, episodes), realtime=realtime,
         latency_basis="per-inference" if num_envs == 1 else "batch-amortised",
-        record=str(record) if record is not None else None, warnings=run_warnings, episodes=reports,
+        record=str(record) if record is not None else None, video=str(render) if render is not None else None,
+        warnings=run_warnings, episodes=reports,
         summary=summary, backend_runs=backend_runs)
     if keep_traces:
         report._traces = RunTraces(attrs=trace_attrs, episodes=[log.trace for log in logs])
