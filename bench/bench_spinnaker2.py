@@ -32,7 +32,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 from dsqn_sdk.format import read_qsnn  # noqa: E402
 from dsqn_sdk.models import shipped_model_path  # noqa: E402
 from dsqn_sdk.runner import run_model  # noqa: E402
-from dsqn_sdk.tuning import DEFAULT_SCALES, _best, plan_tuning, tune_thresholds, with_threshold_scale  # noqa: E402
+from dsqn_sdk.tuning import DEFAULT_SCALES, best_scale, plan_tuning, tune_thresholds, with_threshold_scale  # noqa: E402
 
 
 def per_candidate_tune(model, backend: str, episodes: int = 5, seed: int = 0) -> list[float]:
@@ -41,7 +41,7 @@ def per_candidate_tune(model, backend: str, episodes: int = 5, seed: int = 0) ->
     for k in (0, 1):
         means = [run_model(with_threshold_scale(current, k, s), backend, episodes=episodes, seed=seed)
                  .summary.mean_reward for s in DEFAULT_SCALES]
-        chosen.append(_best(list(DEFAULT_SCALES), means))
+        chosen.append(best_scale(list(DEFAULT_SCALES), means))
         current = with_threshold_scale(current, k, chosen[-1])
     return chosen
 

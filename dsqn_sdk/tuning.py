@@ -69,7 +69,8 @@ def with_threshold_scale(model: QSNNModel, layer: int, scale: float) -> QSNNMode
     return dataclasses.replace(model, layers=layers, metadata=model.metadata.model_copy(deep=True))
 
 
-def _check_request(model: QSNNModel, layers: Sequence[int], scales: Sequence[float], episodes: int) -> None:
+def check_tuning_request(model: QSNNModel, layers: Sequence[int], scales: Sequence[float], episodes: int) -> None:
+    """Raise :class:`TuningInputError` naming the problem unless ``layers``, ``scales`` and ``episodes`` can run."""
     spiking = hidden_layers(model)
     if not layers:
         raise TuningInputError("no layer to tune: the model has no hidden (spiking) layer" if not spiking
@@ -90,7 +91,8 @@ def _check_request(model: QSNNModel, layers: Sequence[int], scales: Sequence[flo
         raise TuningInputError(f"episodes must be >= 1, got {episodes}")
 
 
-def _best(scales: Sequence[float], means: Sequence[float]) -> float:
+def best_scale(scales: Sequence[float], means: Sequence[float]) -> float:
+    """The scale with the highest mean return; of equals, the one closest to 1 (the least change)."""
     top = max(means)
     return min((s for s, m in zip(scales, means) if m == top), key=lambda s: (abs(s - 1.0), s))
 
@@ -110,7 +112,7 @@ def tune_thresholds(model: QSNNModel | str, backend: str | Backend = "emulator",
     model, _ = resolve_model(model)
     layers = list(hidden_layers(model) if layers is None else layers)
     scales = sorted({float(s) for s in scales} | {1.0})
-    _check_request(model, layers, scales, episodes)
+    check_tuning_request(model, layers, scales, episodes)
     be = get_backend(backend, **(backend_options or {})) if isinstance(backend, str) else backend
     current = model
     records: list[TuningRecord] = []
@@ -121,7 +123,7 @@ def tune_thresholds(model: QSNNModel | str, backend: str | Backend = "emulator",
             if progress is not None:
                 for s, mean in zip(scales, means):
                     progress(k, s, mean)
-            chosen = _best(scales, means)
+            chosen = best_scale(scales, means)
             current = with_threshold_scale(current, k, chosen)
             records.append(TuningRecord(
                 parameter=f"threshold_scale.{k}", values=scales, backend=be.name, metric="mean_return",
@@ -227,7 +229,7 @@ def plan_tuning(model: QSNNModel, backend: str | Backend = "emulator", *, layers
     """Count the runs a sweep needs on ``backend`` (no backend dependency is needed: nothing runs)."""
     layers = list(hidden_layers(model) if layers is None else layers)
     scales = sorted({float(s) for s in scales} | {1.0})
-    _check_request(model, layers, scales, episodes)
+    check_tuning_request(model, layers, scales, episodes)
     if not (math.isfinite(seconds_per_run) and seconds_per_run >= 0):
         raise TuningInputError(f"seconds per run must be a finite number >= 0, got {seconds_per_run:g}")
     if isinstance(backend, str):

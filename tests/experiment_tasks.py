@@ -20,3 +20,18 @@ def where_imported(*, x: int) -> dict:
     import dsqn_sdk
 
     return {"x": x, "dsqn_sdk": dsqn_sdk.__file__, "safe_path": os.environ.get("PYTHONSAFEPATH")}
+
+
+def square_grouped(*, x: int, fail_at: int | None = None) -> dict:
+    """x squared, with a batched form that also says which xs shared its call."""
+    return square_group([{"x": x, "fail_at": fail_at}])[0]
+
+
+def square_group(calls: list[dict]) -> list[dict]:
+    xs = [c["x"] for c in calls]
+    if any(c.get("fail_at") in xs for c in calls):
+        raise ValueError(f"a point of group {xs} is broken")
+    return [{"x": x, "square": x * x, "group": xs} for x in xs]
+
+
+square_grouped.batched = square_group

@@ -26,6 +26,7 @@ from dsqn_sdk.experiments import (
     make_executor,
     run_grid,
 )
+from dsqn_sdk.experiments.jobs import group_jobs
 
 TESTS = Path(__file__).parent
 TASK = "experiment_tasks:square"
@@ -103,6 +104,39 @@ def test_local_with_one_and_two_workers_give_identical_records_and_journals(tmp_
         two = run_grid(squares(5, fail_at=3), tmp_path / "two.jsonl", two_workers)
     assert one.records == two.records
     assert (tmp_path / "one.jsonl").read_bytes() == (tmp_path / "two.jsonl").read_bytes()
+
+
+def grouped(n: int, **extra) -> list[Job]:
+    return [Job(task="experiment_tasks:square_grouped", params={"x": x, **extra}, point={"x": x}) for x in range(n)]
+
+
+def test_jobs_with_a_batched_form_go_in_one_contiguous_group_per_worker_and_others_alone():
+    plain, batch = squares(2), grouped(5)
+    groups = group_jobs([batch[0], plain[0], *batch[1:4], plain[1], batch[4]], 2)
+    assert [[j.params["x"] for j in g] for g in groups] == [[0], [1], [0, 1, 2], [3, 4]]
+    assert [g[0].task for g in groups] == [TASK, TASK, batch[0].task, batch[0].task]
+    assert [[j.params["x"] for j in g] for g in group_jobs(batch[:2], 4)] == [[0], [1]]
+
+
+def test_a_batched_task_runs_one_call_per_group_with_one_journal_record_per_job(tmp_path):
+    one = run_grid(grouped(5), tmp_path / "one.jsonl", LocalExecutor(1))
+    assert [r.result["group"] for r in one.records] == [[0, 1, 2, 3, 4]] * 5  # one worker: the whole grid
+    with LocalExecutor(2) as two_workers:
+        two = run_grid(grouped(5), tmp_path / "two.jsonl", two_workers)
+    assert [r.result["group"] for r in two.records] == [[0, 1, 2]] * 3 + [[3, 4]] * 2
+    assert [r.result["square"] for r in two.records] == [0, 1, 4, 9, 16]
+    assert [r.point for r in two.records] == [{"x": x} for x in range(5)]
+    assert len((tmp_path / "two.jsonl").read_bytes().splitlines()) == 5
+
+
+def test_a_failing_group_fails_each_of_its_jobs_with_the_message_and_is_retried_on_resume(tmp_path):
+    with LocalExecutor(2) as two_workers:
+        first = run_grid(grouped(5, fail_at=4), tmp_path / "j.jsonl", two_workers)
+    assert [r.status for r in first.records] == ["ok"] * 3 + ["failed"] * 2
+    assert all("ValueError: a point of group [3, 4] is broken" in r.error for r in first.failed)
+    again = run_grid(grouped(5, fail_at=4), tmp_path / "j.jsonl")
+    assert again.resumed == 3 and [r.point for r in again.failed] == [{"x": 3}, {"x": 4}]
+    assert all("group [3, 4]" in r.error for r in again.failed)  # only the failed ones ran again
 
 
 def test_workers_import_nothing_from_the_working_directory(tmp_path, monkeypatch):

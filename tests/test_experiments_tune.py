@@ -68,8 +68,10 @@ def test_tune_killed_with_sigkill_midway_resumes_to_the_uninterrupted_journal_an
     source = tmp_path / "detuned.qsnn"
     write_qsnn(detuned, source)
 
-    def args(out):
-        return ["tune", str(source), "-o", str(out), "--episodes", "3", "--workers", "2", "--json"]
+    def args(out):  # two workers, each a group of a stage's candidates; in the second stage the group of
+        # the high scales (episodes of about 10 steps) finishes long before that of the low ones (200 steps)
+        return ["tune", str(source), "-o", str(out), "--episodes", "5", "--workers", "2", "--json",
+                "--scales", "0.3,0.5,0.7,0.9,5,6,7,8"]
 
     clean, killed = tmp_path / "clean.qsnn", tmp_path / "killed.qsnn"
     first = subprocess.run(QSNN + args(clean), capture_output=True, timeout=300)
@@ -78,11 +80,11 @@ def test_tune_killed_with_sigkill_midway_resumes_to_the_uninterrupted_journal_an
                             start_new_session=True)
     journal = tmp_path / "killed.qsnn.journal.jsonl"
     deadline = time.monotonic() + 240
-    while time.monotonic() < deadline and (not journal.exists() or journal.read_bytes().count(b"\n") < 13):
-        time.sleep(0.02)  # killed in the second stage: the first is complete, the second partly done
+    while time.monotonic() < deadline and (not journal.exists() or journal.read_bytes().count(b"\n") < 10):
+        time.sleep(0.005)  # killed in the second stage: the first (9 candidates) complete, one group done
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
-    assert journal.read_bytes().count(b"\n") < 22 and not killed.exists()
+    assert 10 <= journal.read_bytes().count(b"\n") < 18 and not killed.exists()
     second = subprocess.run(QSNN + args(killed), capture_output=True, timeout=300)
     assert second.returncode == 0, second.stderr.decode()[-2000:]
     assert journal.read_bytes() == (tmp_path / "clean.qsnn.journal.jsonl").read_bytes()

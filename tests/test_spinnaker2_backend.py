@@ -285,6 +285,25 @@ def test_the_default_cartpole_tune_takes_at_most_1000_runs_and_equals_the_emulat
         [np.asarray(la.threshold).tolist() for la in tuned_em.layers]
 
 
+def test_qsnn_tune_on_the_engine_takes_the_library_tunes_chip_runs_and_makes_its_records(fake, tmp_path):
+    out = tmp_path / "tuned.qsnn"
+    res = CliRunner().invoke(cli, ["tune", "cartpole-s2", "--backend", "spinnaker2", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    cli_runs = fake_spinnaker2.runs()
+    model = read_qsnn(shipped_model_path("cartpole-s2"))
+    library, records = tune_thresholds(model, backend())
+    print(f"chip runs: qsnn tune {cli_runs}, tune_thresholds {fake_spinnaker2.runs() - cli_runs}")
+    assert cli_runs == fake_spinnaker2.runs() - cli_runs <= plan_tuning(model, backend()).runs <= 1000
+    tuned = read_qsnn(out)
+    written = tuned.metadata.provenance.tuning
+    assert written[:-len(records)] == model.metadata.provenance.tuning  # the input's history, then this tune
+    assert [r.model_dump(exclude={"created_utc"}) for r in written[-len(records):]] == \
+        [r.model_dump(exclude={"created_utc"}) for r in records]
+    assert [la.threshold.tolist() for la in tuned.layers] == [la.threshold.tolist() for la in library.layers]
+    _, on_emulator = tune_thresholds(model, "emulator")
+    assert _sweeps(written[-len(records):]) == _sweeps(on_emulator)
+
+
 def test_a_tune_batched_equals_the_unbatched_tune_and_the_per_candidate_runs(fake):
     model = read_qsnn(shipped_model_path("acrobot-s2"))
     kw = dict(layers=[1], scales=[0.7, 1.3], episodes=2, seed=3)

@@ -2,7 +2,9 @@
 
 An executor takes a list of :class:`~.jobs.Job` and yields a :class:`~.jobs.JobRecord` for each as it
 finishes, in any order; the engine journals and orders them. Every job is a pure function of its
-params, so the records do not depend on the executor or the number of workers.
+params, so the records do not depend on the executor or the number of workers. Jobs whose task has a
+batched form (:func:`~.jobs.group_jobs`) go to the workers in groups, as many groups as workers, each
+run in one call; the records of a group arrive together when it finishes.
 
 Worker processes of the local executor are fresh Pythons (the ``spawn`` start method) started in
 safe-path mode (``PYTHONSAFEPATH=1``, as ``python -P``) and with the working directory and ``''``
@@ -20,7 +22,7 @@ import sys
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-from .jobs import Job, JobRecord, execute_job
+from .jobs import Job, JobRecord, execute_group, group_jobs
 
 RAY_CONNECT_TIMEOUT_S = 5.0
 """how long the ray executor waits for a TCP answer from ``--ray-address`` before giving up"""
@@ -87,23 +89,25 @@ class LocalExecutor(Executor):
         self._pool: ProcessPoolExecutor | None = None
 
     def run(self, jobs: Sequence[Job]) -> Iterator[JobRecord]:
-        if self.workers == 1 or len(jobs) <= 1:
-            for job in jobs:
-                yield execute_job(job)
+        groups = group_jobs(jobs, self.workers)
+        if self.workers == 1 or len(groups) <= 1:
+            for group in groups:
+                yield from execute_group(group)
             return
         if self._pool is None:
             self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
                                              initializer=_worker_init)
         with _safe_child_start():  # every worker is started by one of these submits
-            pending = {self._pool.submit(execute_job, job) for job in jobs}
+            pending = {self._pool.submit(execute_group, group) for group in groups}
         try:
             while pending:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for future in done:
                     try:
-                        yield future.result()
+                        records = future.result()
                     except Exception as exc:  # BrokenProcessPool: a worker died (killed, out of memory)
                         raise ExecutorError(f"a local worker process died: {type(exc).__name__}: {exc}") from None
+                    yield from records
         finally:
             for future in pending:
                 future.cancel()
@@ -159,26 +163,31 @@ class RayExecutor(Executor):
         self._ray = ray
         self.address = address
         self._started_here = False
-        if ray.is_initialized():
-            return
+        if not ray.is_initialized():
+            self._init(address, workers, runtime_env)
+        # groups per batched task: one per worker (default: the cluster's CPUs)
+        self.workers = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+
+    def _init(self, address: str | None, workers: int | None, runtime_env: dict | None) -> None:
         if address is not None:
             check_ray_address(address)
-            ray.init(address=address, log_to_driver=False, runtime_env=runtime_env)
+            self._ray.init(address=address, log_to_driver=False, runtime_env=runtime_env)
         else:
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, runtime_env=runtime_env)
+            self._ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, runtime_env=runtime_env)
             self._started_here = True
 
     def run(self, jobs: Sequence[Job]) -> Iterator[JobRecord]:
         ray = self._ray
         remote = ray.remote(num_cpus=1, max_retries=0)(_ray_execute)
-        pending = [remote.remote(job) for job in jobs]
+        pending = [remote.remote(group) for group in group_jobs(jobs, self.workers)]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             for ref in done:
                 try:
-                    yield ray.get(ref)
+                    records = ray.get(ref)
                 except ray.exceptions.RayError as exc:
                     raise ExecutorError(f"a Ray worker failed: {type(exc).__name__}: {exc}") from None
+                yield from records
 
     def close(self) -> None:
         if self._started_here:
@@ -186,9 +195,9 @@ class RayExecutor(Executor):
             self._started_here = False
 
 
-def _ray_execute(job: Job) -> JobRecord:
+def _ray_execute(group: list[Job]) -> list[JobRecord]:
     _worker_init()
-    return execute_job(job)
+    return execute_group(group)
 
 
 EXECUTORS = ("local", "ray")

@@ -7,6 +7,11 @@ candidate, run for ``episodes`` greedy episodes on env seeds ``seed ..``). A sta
 before it, since its jobs depend on that stage's choice. Every finished candidate is journaled, so a
 killed tune resumes with the same command; workers and executors do not change the result.
 
+The task has a batched form, :func:`evaluate_candidates`: each worker gets a contiguous group of a
+stage's candidates (all of them with one worker) and runs them in lock-step through
+:func:`dsqn_sdk.tuning.lockstep_mean_returns` on one backend, so on SpiNNaker2 one chip run serves
+many candidates x episodes, as in the library tune.
+
 The tuning records' ``created_utc`` is the time each record is made; everything else in the records,
 the journal and the tuned model is the same for an interrupted and an uninterrupted tune.
 """
@@ -20,10 +25,11 @@ from pathlib import Path
 from typing import Any
 
 from ..format import QSNNModel, TuningRecord, read_qsnn, utc_now, write_qsnn
-from ..tuning import DEFAULT_SCALES, _best, _check_request, hidden_layers, with_threshold_scale
+from ..tuning import (DEFAULT_SCALES, best_scale, check_tuning_request, hidden_layers, lockstep_mean_returns,
+                      with_threshold_scale)
 from .engine import run_grid
 from .executors import Executor
-from .jobs import Job, JobRecord, file_sha256
+from .jobs import Job, JobRecord, canonical_json, file_sha256
 from .journal import Journal
 
 TASK = "dsqn_sdk.experiments.tuning_jobs:evaluate_candidate"
@@ -37,16 +43,42 @@ def evaluate_candidate(*, model_sha256: str, backend: str, applied: list[list[fl
                        episodes: int, seed: int, model_path: str,
                        backend_options: dict[str, Any] | None = None) -> dict[str, Any]:
     """Mean return of the input model with ``applied`` [(layer, scale), ...] and then ``layer`` x ``scale``."""
-    from ..runner import run_model
+    return evaluate_candidates([dict(model_sha256=model_sha256, backend=backend, applied=applied, layer=layer,
+                                     scale=scale, episodes=episodes, seed=seed, model_path=model_path,
+                                     backend_options=backend_options)])[0]
 
-    if file_sha256(model_path) != model_sha256:
-        raise TuningJobError(f"{model_path} changed since the tune started (its SHA-256 differs)")
-    model = read_qsnn(model_path)
-    for k, s in applied:
+
+def evaluate_candidates(calls: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """:func:`evaluate_candidate` for each of ``calls``; the calls of one stage (all but the scale alike)
+    run in lock-step on one backend."""
+    by_stage: dict[str, list[int]] = {}
+    for i, call in enumerate(calls):
+        by_stage.setdefault(canonical_json({k: v for k, v in call.items() if k != "scale"}), []).append(i)
+    means = [0.0] * len(calls)
+    for indices in by_stage.values():
+        for i, mean in zip(indices, _stage_means([calls[i] for i in indices])):
+            means[i] = mean
+    return [{"mean_return": mean} for mean in means]
+
+
+evaluate_candidate.batched = evaluate_candidates  # type: ignore[attr-defined]
+
+
+def _stage_means(calls: list[dict[str, Any]]) -> list[float]:
+    from ..registry import get_backend
+
+    first = calls[0]
+    if file_sha256(first["model_path"]) != first["model_sha256"]:
+        raise TuningJobError(f"{first['model_path']} changed since the tune started (its SHA-256 differs)")
+    model = read_qsnn(first["model_path"])
+    for k, s in first["applied"]:
         model = with_threshold_scale(model, int(k), s)
-    report = run_model(with_threshold_scale(model, layer, scale), backend, episodes=episodes, seed=seed,
-                       num_envs=episodes, backend_options=backend_options)
-    return {"mean_return": report.summary.mean_reward, "returns": [float(e.reward) for e in report.episodes]}
+    variants = [with_threshold_scale(model, first["layer"], call["scale"]) for call in calls]
+    be = get_backend(first["backend"], **(first.get("backend_options") or {}))
+    try:
+        return lockstep_mean_returns(variants, be, episodes=first["episodes"], seed=first["seed"])
+    finally:
+        be.close()
 
 
 def stage_jobs(sha: str, model_path: str, backend: str, applied: list[tuple[int, float]], layer: int,
@@ -85,7 +117,7 @@ def _tune(qmodel: QSNNModel, path: str, backend: str, journal: Path, layers, sca
           executor, progress: bool, on_stage, backend_options) -> tuple[QSNNModel, list[TuningRecord]]:
     layers = list(hidden_layers(qmodel) if layers is None else layers)
     scales = sorted({float(s) for s in scales} | {1.0})
-    _check_request(qmodel, layers, scales, episodes)
+    check_tuning_request(qmodel, layers, scales, episodes)
     sha = file_sha256(path)
     applied: list[tuple[int, float]] = []
     all_records: list[JobRecord] = []
@@ -100,7 +132,7 @@ def _tune(qmodel: QSNNModel, path: str, backend: str, journal: Path, layers, sca
             raise TuningJobError("; ".join(f"layer {r.point['layer']}, threshold x {r.point['scale']:g}: {r.error}"
                                            for r in grid.failed))
         means = [r.result["mean_return"] for r in grid.records]
-        chosen = _best(scales, means)
+        chosen = best_scale(scales, means)
         applied.append((k, chosen))
         tuned = with_threshold_scale(tuned, k, chosen)
         record = TuningRecord(
