@@ -129,8 +129,7 @@ def _tune(qmodel: QSNNModel, path: str, backend: str, journal: Path, layers, sca
         all_records += grid.records
         if grid.failed:
             _drop_if_nothing_finished(journal)
-            raise TuningJobError("; ".join(f"layer {r.point['layer']}, threshold x {r.point['scale']:g}: {r.error}"
-                                           for r in grid.failed))
+            raise TuningJobError(_failure_message(k, grid.failed))
         means = [r.result["mean_return"] for r in grid.records]
         chosen = best_scale(scales, means)
         applied.append((k, chosen))
@@ -146,6 +145,15 @@ def _tune(qmodel: QSNNModel, path: str, backend: str, journal: Path, layers, sca
     Journal(journal).compact(all_records)  # the stages in order, as an uninterrupted tune leaves it
     tuned.metadata.provenance.tuning = [*qmodel.metadata.provenance.tuning, *records]
     return tuned, records
+
+
+def _failure_message(layer: int, failed: list[JobRecord]) -> str:
+    """One clause per distinct error (a failed lock-step group fails all its candidates with one message)."""
+    scales_by_error: dict[str, list[str]] = {}
+    for r in failed:
+        scales_by_error.setdefault(r.error or "", []).append(f"{r.point['scale']:g}")
+    return "; ".join(f"layer {layer}, threshold x {', '.join(scales)}: {error}"
+                     for error, scales in scales_by_error.items())
 
 
 def _drop_if_nothing_finished(journal: Path) -> None:
