@@ -462,20 +462,10 @@ def read_nir(path: str):
 
 
 def write_nir_atomic(graph, path: str) -> None:
-    """``nir.write`` to a temporary file in the same folder, then rename (no half-written file)."""
-    import os
-    import tempfile
-    from pathlib import Path
-
+    """``nir.write`` into memory, then one atomic write (:mod:`dsqn_sdk.atomic_write`): no half-written file,
+    and a full disk is one clean error with the old file intact."""
     import nir
 
-    target = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent if str(target.parent)
-                               else ".")
-    os.close(fd)
-    try:
-        nir.write(tmp, graph)
-        os.replace(tmp, target)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    from dsqn_sdk.atomic_write import write_via_buffer
+
+    write_via_buffer(path, lambda buffer: nir.write(buffer, graph))

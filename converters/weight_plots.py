@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dsqn_sdk.atomic_write import write_via_buffer
 from dsqn_sdk.format.model import QSNNModel
 
 from .float_network import FloatNetwork
@@ -43,7 +44,7 @@ def plot_weight_histograms(net: FloatNetwork, model: QSNNModel, stats: list[Laye
         ax_q.set_xlabel("w_q")
         fig.tight_layout()
         path = out / f"weights_layer{k}_{_safe(layer.name)}.png"
-        fig.savefig(path, dpi=100)
+        write_via_buffer(path, lambda buffer: fig.savefig(buffer, format="png", dpi=100))
         plt.close(fig)
         paths.append(path)
     return paths

@@ -204,7 +204,7 @@ def test_cli_bad_input_exits_1_and_keeps_the_old_file(dsqn_pt, tmp_path, args, w
     assert words in result.output
     assert "Traceback" not in result.output
     assert out.read_bytes() == b"old contents"
-    assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
+    assert not [p for p in os.listdir(tmp_path) if p.endswith((".tmp", ".partial"))]
 
 
 def test_cli_nan_and_zero_layers_exit_1_naming_the_layer(tmp_path):

@@ -134,4 +134,5 @@ def test_isolated_check_reports_the_same_issues_as_in_process():
 def test_isolated_check_survives_a_file_that_makes_hdf5_hang():
     """Found by scripts/fuzz_format.py: corrupt variable-length strings make HDF5 2.0.0 loop forever."""
     result = run("check", "--timeout", "3", str(HANG))
-    assert result.exit_code == 1 and "QSNN-E002 at /" in result.output and "did not finish" in result.output
+    assert result.exit_code == 1 and "QSNN-E031 at /" in result.output
+    assert "CPU time" in result.output or "did not finish" in result.output

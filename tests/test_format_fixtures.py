@@ -22,7 +22,11 @@ FIXTURES = Path(__file__).parent / "fixtures" / "v1.0"
 MANIFEST = json.loads((FIXTURES / "MANIFEST.json").read_text())
 VALID = sorted(k for k, v in MANIFEST.items() if v["expect"] == "valid")
 INVALID = sorted(k for k, v in MANIFEST.items() if v["expect"] != "valid")
-PRODUCED_IN_TESTS = {"QSNN-E001": "a missing path or a directory cannot be stored as a fixture file"}
+PRODUCED_IN_TESTS = {
+    "QSNN-E001": "a missing path or a directory cannot be stored as a fixture file",
+    **{code: "resource bombs are built at test time by tests/attacks/ (no large files in the repository)"
+       for code in ("QSNN-E027", "QSNN-E028", "QSNN-E029", "QSNN-E030", "QSNN-E031")},
+}
 
 
 def test_manifest_lists_exactly_the_files_present_and_they_are_unchanged():

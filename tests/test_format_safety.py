@@ -270,7 +270,6 @@ def test_mismatched_shapes(valid_file, name, data, code):
     ("timing", "T_sim", 10.0), ("timing", "T_sim", "10"), ("timing", "T_sim", True),
     ("network/layers/0", "spiking", np.int64(1)), ("task", "n_actions", np.array([2, 2])),
     ("provenance", "tuning_json", "{not json"), ("provenance", "tuning_json", "[1, 2]"),
-    ("provenance", "tuning_json", "[" * 100_000),
 ])
 def test_wrongly_typed_attributes_are_E013_not_coerced(valid_file, group, attr, value):
     _edit(valid_file, lambda f: f[group].attrs.__setitem__(attr, value))

@@ -78,7 +78,7 @@ def test_record_then_plot_writes_traces_and_pngs(model_file, tmp_path):
         np.testing.assert_array_equal(g["action"][()], np.argmax(g["output"][()], axis=1))
         np.testing.assert_array_equal(g["output"][()], g["output_trace"][()][:, -1, :])
         assert g["spikes/hidden_1"][()].sum() > 0
-    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]   # atomic: no leftovers
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith((".tmp", ".partial"))]   # atomic: no leftovers
     for name in ("output_voltage.png", "spike_activity.png"):
         (w, h), nbytes = png_size(plots / name)
         assert w >= 400 and h >= 300 and nbytes > 10_000

@@ -161,7 +161,7 @@ def test_interrupt_leaves_the_last_checkpoint_intact(tmp_path):
     last = torch.load(tmp_path / "m.last.pt", weights_only=True)
     assert last["resume"]["counters"]["episode"] == 10
     load_checkpoint(str(out))
-    assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
+    assert not [p for p in os.listdir(tmp_path) if p.endswith((".tmp", ".partial"))]
 
 
 def test_failed_checkpoint_write_keeps_the_old_file(tmp_path):
@@ -172,7 +172,7 @@ def test_failed_checkpoint_write_keeps_the_old_file(tmp_path):
     with pytest.raises((TypeError, AttributeError, pickle.PicklingError)):
         write_checkpoint(out, net, {"not_storable": lambda: 0})
     assert out.read_bytes() == before
-    assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
+    assert not [p for p in os.listdir(tmp_path) if p.endswith((".tmp", ".partial"))]
 
 
 # ---- CLI ----

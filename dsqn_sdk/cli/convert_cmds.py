@@ -166,10 +166,10 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
 def export_nir_cmd(source: str, output: str, dt: float, weights: str, readout: str, as_json: bool) -> None:
     """Export a .qsnn file to a NIR graph; lists what NIR cannot express (kept in metadata['qsnn'])."""
     from dsqn_converters.nir_bridge import export_nir, write_nir_atomic
-    from dsqn_sdk.format import read_qsnn
+    from dsqn_sdk.format import read_qsnn_isolated
 
     with _one_line_errors(output):
-        model = read_qsnn(source)
+        model = read_qsnn_isolated(source)
         graph, report = export_nir(model, dt=dt, weights=weights, readout=readout)
         write_nir_atomic(graph, output)
     doc = {"source": source, "output": output, **report.to_dict()}

@@ -8,9 +8,11 @@ from typing import Any
 
 import click
 
-from dsqn_sdk.format import QSNNFormatError, read_qsnn
+from dsqn_sdk.format import QSNNFormatError, read_qsnn_isolated
 from dsqn_sdk.format.check import check_file
 from dsqn_sdk.format.summary import summarize
+
+from .errors import terminal_safe, terminal_safe_tree
 
 
 def _fmt_range(r: dict[str, Any] | None) -> str:
@@ -77,7 +79,8 @@ def _render(path: str, s: dict[str, Any]) -> str:
 
 def _print_issues(path: str, issues, stream) -> None:
     for issue in issues:
-        click.echo(f"{path}: {issue.code} at {issue.path}: {issue.message} (hint: {issue.hint})", file=stream)
+        click.echo(terminal_safe(f"{path}: {issue.code} at {issue.path}: {issue.message} (hint: {issue.hint})"),
+                   file=stream)
 
 
 @click.command(name="inspect")
@@ -90,7 +93,7 @@ def inspect_cmd(file: str, as_json: bool) -> None:
     Exit status: 0 shown, 1 the file is invalid (run `qsnn check FILE` for every problem), 2 usage error.
     """
     try:
-        model = read_qsnn(file)
+        model = read_qsnn_isolated(file)
     except QSNNFormatError as exc:
         if as_json:
             click.echo(json.dumps({"file": file, "valid": False,
@@ -104,7 +107,7 @@ def inspect_cmd(file: str, as_json: bool) -> None:
     if as_json:
         click.echo(json.dumps({"file": file, **summary}, indent=2))
     else:
-        click.echo(_render(file, summary))
+        click.echo(_render(terminal_safe(file), terminal_safe_tree(summary)))
 
 
 @click.command(name="check")

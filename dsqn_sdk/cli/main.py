@@ -69,3 +69,20 @@ class LazyGroup(click.Group):
 @click.version_option(package_name="dsqn-sdk", prog_name="qsnn")
 def cli() -> None:
     """qsnn: quantised spiking Q-networks on neuromorphic hardware and emulators."""
+    harden_process()
+
+
+def harden_process() -> None:
+    """Settings every ``qsnn`` command runs with.
+
+    * Child Pythons (the isolated reader, ``--seeds`` workers) import nothing from the working
+      directory: ``PYTHONSAFEPATH=1`` is inherited by every process this one starts.
+    * A file-size limit (``ulimit -f``) makes a write fail with ``EFBIG`` -- one error line, the old file
+      intact -- instead of killing the process with ``SIGXFSZ`` half-way through.
+    """
+    import os
+    import signal
+
+    os.environ["PYTHONSAFEPATH"] = "1"
+    if hasattr(signal, "SIGXFSZ"):
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)

@@ -4,6 +4,7 @@ from .check import check_file
 from .errors import ERROR_CODES, FormatIssue, QSNNFormatError
 from .content_hash import content_sha256
 from .io import read_qsnn, write_qsnn
+from .isolation import read_qsnn_isolated
 from .model import (
     FORMAT_VERSION,
     SUPPORTED_MAJOR,
@@ -25,5 +26,5 @@ from .model import (
 __all__ = [
     "ERROR_CODES", "FORMAT_VERSION", "SUPPORTED_MAJOR", "Decoding", "Encoding", "FormatIssue", "Layer",
     "LayerMeta", "Metadata", "Provenance", "QSNNFormatError", "QSNNModel", "Quantization", "RootMeta", "Task",
-    "Timing", "TuningRecord", "check_file", "content_sha256", "read_qsnn", "utc_now", "write_qsnn",
+    "Timing", "TuningRecord", "check_file", "content_sha256", "read_qsnn", "read_qsnn_isolated", "utc_now", "write_qsnn",
 ]

@@ -1,9 +1,10 @@
 """`check_file`: every problem of a .qsnn file, as a list (the library side of `qsnn check`).
 
-With ``timeout_s`` the check runs in a child process (``python -m
-dsqn_sdk.format.check``), so that a file which makes the HDF5 C library hang
-or crash -- fuzzing found corrupt variable-length strings that make HDF5
-2.0.0 loop forever -- yields a QSNN-E002 issue instead of a hung or dead
+With ``timeout_s`` the check runs in a child process with a time and memory
+budget (:mod:`dsqn_sdk.format.isolation`), so that a file which makes the HDF5
+C library hang, crash or allocate without bound -- fuzzing found corrupt
+variable-length strings that make HDF5 2.0.0 loop forever -- yields a
+QSNN-E031 (budget) or QSNN-E002 (crash) issue instead of a hung or dead
 caller. ``qsnn check`` uses this by default.
 """
 
@@ -11,11 +12,11 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
 import sys
 
 from .errors import FormatIssue, QSNNFormatError
 from .io import read_qsnn
+from .isolation import READ_CPU_SECONDS, run_isolated_read
 
 
 def _check_in_process(path: str | os.PathLike[str], verify_hash: bool) -> list[FormatIssue]:
@@ -27,23 +28,8 @@ def _check_in_process(path: str | os.PathLike[str], verify_hash: bool) -> list[F
 
 
 def _check_in_child(path: str | os.PathLike[str], verify_hash: bool, timeout_s: float) -> list[FormatIssue]:
-    cmd = [sys.executable, "-m", "dsqn_sdk.format.check", os.fspath(path)]
-    if not verify_hash:
-        cmd.append("--no-hash")
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        return [FormatIssue("QSNN-E002", "/", f"reading did not finish within {timeout_s:g} s (the HDF5 library "
-                            "can loop forever on some corrupt files)", "the file is corrupt; rewrite it from its source")]
-    if proc.returncode < 0:
-        return [FormatIssue("QSNN-E002", "/", f"the HDF5 library crashed reading the file (signal {-proc.returncode})",
-                            "the file is corrupt; rewrite it from its source")]
-    try:
-        return [FormatIssue(**d) for d in json.loads(proc.stdout)["issues"]]
-    except (ValueError, KeyError, TypeError):
-        return [FormatIssue("QSNN-E002", "/", "internal reader error: the checking process gave no result "
-                            f"(exit {proc.returncode}): {proc.stderr.strip()[-200:]}",
-                            "please report this message to dsqn-sdk")]
+    return run_isolated_read(path, verify_hash=verify_hash, check_only=True, wall_s=timeout_s,
+                             cpu_s=min(READ_CPU_SECONDS, max(timeout_s, 1)))[1]
 
 
 def check_file(path: str | os.PathLike[str], *, verify_hash: bool = True,
@@ -54,7 +40,8 @@ def check_file(path: str | os.PathLike[str], *, verify_hash: bool = True,
     metadata and arrays, consistency (then the content hash). Each stage
     reports all of its problems; a later stage runs only when the earlier
     ones passed, because it cannot safely read a file that failed them.
-    ``timeout_s`` (seconds) isolates the check in a child process.
+    ``timeout_s`` (wall seconds) isolates the check in a child process with a CPU-time limit of
+    :data:`~dsqn_sdk.format.isolation.READ_CPU_SECONDS` (at most ``timeout_s``) and a memory limit.
     """
     if timeout_s is None:
         return _check_in_process(path, verify_hash)

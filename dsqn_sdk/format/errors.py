@@ -38,6 +38,11 @@ ERROR_CODES: dict[str, str] = {
     "QSNN-E024": "array holds NaN or infinite values",
     "QSNN-E025": "readout layer must be the last layer, non-spiking, with reset 'none'",
     "QSNN-E026": "per-layer (or per-action) list has the wrong length",
+    "QSNN-E027": "decompressed data larger than the reader's byte budget (per dataset or in all)",
+    "QSNN-E028": "chunked layout over the reader's caps (too many chunks, or a chunk too large)",
+    "QSNN-E029": "more attributes in the file than the reader's cap",
+    "QSNN-E030": "attribute text or JSON over the size or nesting-depth cap",
+    "QSNN-E031": "reading ran out of its time or memory budget (isolated reader)",
 }
 
 

@@ -8,9 +8,9 @@ escapes :func:`read_qsnn`. Writing is atomic and stamps :data:`FORMAT_VERSION`.
 
 from __future__ import annotations
 
+import io
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +18,7 @@ import h5py
 import numpy as np
 from pydantic import BaseModel, ValidationError
 
+from ..atomic_write import write_bytes_atomic
 from .content_hash import content_sha256
 from .errors import FormatIssue, QSNNFormatError
 from .model import (
@@ -36,7 +37,7 @@ from .model import (
     Task,
     Timing,
 )
-from .safety import HDF5_SIGNATURE, MAX_FILE_BYTES, scan_container
+from .safety import HDF5_SIGNATURE, MAX_FILE_BYTES, check_json_text, check_string, scan_container
 from .validate import validate_model
 
 # group path -> pydantic model of its attributes
@@ -50,14 +51,48 @@ _GROUPS: dict[str, type[BaseModel]] = {
 }
 _REQUIRED_GROUPS = ("/network", "/network/layers", "/quantization", "/timing", "/encoding", "/task")
 _JSON_ATTRS = {"tuning": "tuning_json"}  # list-of-records fields stored as one JSON string
-#: exceptions that h5py/numpy raise on damaged or odd files; mapped to QSNN-E002
+#: exceptions that h5py/numpy raise on damaged or odd files; mapped to QSNN-E002 when raised inside h5py
+#: (see :func:`_raised_by_hdf5`) -- the same type raised by this reader's own code is a bug and says so
 _HDF5_ERRORS = (OSError, RuntimeError, KeyError, ValueError, TypeError, IndexError, AttributeError,
-                OverflowError, MemoryError, RecursionError, NotImplementedError)
+                OverflowError, RecursionError, NotImplementedError)
+#: exception types that only the HDF5 library raises for a damaged file, wherever they surface
+_ALWAYS_HDF5 = (OSError, RuntimeError)
 INTERNAL_ERROR_PREFIX = "internal reader error"
 """Message prefix of the last-resort QSNN-E002 issue: its presence means a reader bug (fuzzing counts it)."""
 
 
 # ----------------------------------------------------------------------------- attributes
+def _raised_by_hdf5(exc: BaseException) -> bool:
+    """True when ``exc`` is an h5py/HDF5 error (a damaged file), False when this reader's own code raised it."""
+    if isinstance(exc, _ALWAYS_HDF5):
+        return True
+    tb = exc.__traceback__
+    last = None
+    while tb is not None:
+        last = tb.tb_frame.f_code.co_filename
+        tb = tb.tb_next
+    return last is not None and f"{os.sep}h5py{os.sep}" in last
+
+
+def _memory_issue(where: str) -> FormatIssue:
+    return FormatIssue("QSNN-E031", where, "reading ran out of memory",
+                       "the file declares more data than it holds, or is too large; read it with "
+                       "read_qsnn_isolated or qsnn check")
+
+
+def _read_attr(obj: h5py.HLObject, key: str, where: str, issues: list[FormatIssue]) -> tuple[bool, Any]:
+    """One attribute's value; (False, None) with a QSNN-E030 issue when a string in it is over the cap."""
+    value = obj.attrs[key]
+    items = value.tolist() if isinstance(value, np.ndarray) and value.dtype.kind in "OSU" else [value]
+    for item in items:
+        if isinstance(item, (str, bytes)):
+            problem = check_string(item, where)
+            if problem is not None:
+                issues.append(problem)
+                return False, None
+    return True, value
+
+
 def _attr_to_py(value: Any) -> Any:
     if isinstance(value, bytes):
         try:
@@ -126,7 +161,9 @@ def _parse_group(obj: h5py.HLObject, model_cls: type[BaseModel], path: str,
     known = _known_attr_names(model_cls)
     raw: dict[str, Any] = {}
     for key in obj.attrs:
-        value = obj.attrs[key]
+        ok, value = _read_attr(obj, key, _attr_key(path, key), issues)
+        if not ok:
+            continue
         if key in known:
             raw[key] = _attr_to_py(value)
         else:
@@ -137,6 +174,10 @@ def _parse_group(obj: h5py.HLObject, model_cls: type[BaseModel], path: str,
             try:
                 if not isinstance(text, str):
                     raise TypeError("not a string")
+                problem = check_json_text(text, _attr_key(path, jkey))
+                if problem is not None:
+                    issues.append(problem)
+                    return None
                 raw[name] = json.loads(text)
             except (TypeError, ValueError, RecursionError):
                 issues.append(FormatIssue("QSNN-E013", f"{path.rstrip('/') or ''}@{jkey}",
@@ -208,19 +249,26 @@ def _read_array(group: h5py.Group, name: str, path: str, issues: list[FormatIssu
         return None
     try:
         return np.asarray(obj[()])
+    except MemoryError:
+        issues.append(_memory_issue(f"{path}/{name}"))
+        return None
     except _HDF5_ERRORS as exc:
+        if not _raised_by_hdf5(exc):
+            raise
         issues.append(FormatIssue("QSNN-E002", f"{path}/{name}", _short(f"dataset cannot be read: {exc}"),
                                   "the file is damaged; rewrite it from its source"))
         return None
 
 
-def _collect_attrs(obj: h5py.HLObject, path: str, extras: dict[str, Any], skip: set[str] = frozenset()) -> None:
+def _collect_attrs(obj: h5py.HLObject, path: str, extras: dict[str, Any], issues: list[FormatIssue]) -> None:
     for akey in obj.attrs:
-        if akey not in skip:
-            extras[_attr_key(path, akey)] = obj.attrs[akey]
+        ok, value = _read_attr(obj, akey, _attr_key(path, akey), issues)
+        if ok:
+            extras[_attr_key(path, akey)] = value
 
 
-def _collect_unknown(group: h5py.Group, path: str, known_children: set[str], extras: dict[str, Any]) -> None:
+def _collect_unknown(group: h5py.Group, path: str, known_children: set[str], extras: dict[str, Any],
+                     issues: list[FormatIssue]) -> None:
     """Store unknown child items (datasets, groups, with their attributes) for rewrite."""
     for key in group:
         if key in known_children:
@@ -231,8 +279,8 @@ def _collect_unknown(group: h5py.Group, path: str, known_children: set[str], ext
             extras[child_path] = np.asarray(obj[()])
         else:
             extras[child_path] = None  # a group; its content follows
-            _collect_unknown(obj, child_path, set(), extras)
-        _collect_attrs(obj, child_path, extras)
+            _collect_unknown(obj, child_path, set(), extras, issues)
+        _collect_attrs(obj, child_path, extras, issues)
 
 
 def _layer_order(names: list[str]) -> list[str] | None:
@@ -279,7 +327,7 @@ def _read_open(f: h5py.File, issues: list[FormatIssue]) -> QSNNModel:
                                          f"{sorted(layers_group.keys())}"),
                                   "name the layer groups 0, 1, 2, ... in order"))
         raise QSNNFormatError(issues)
-    _collect_attrs(layers_group, "/network/layers", extras)
+    _collect_attrs(layers_group, "/network/layers", extras, issues)
     layers: list[Layer] = []
     for name in names:
         lpath = f"/network/layers/{name}"
@@ -296,8 +344,8 @@ def _read_open(f: h5py.File, issues: list[FormatIssue]) -> QSNNModel:
                                           f"add the dataset {required}"))
         for dname in LAYER_DATASETS:
             if isinstance(lgroup.get(dname), h5py.Dataset):
-                _collect_attrs(lgroup[dname], f"{lpath}/{dname}", extras)
-        _collect_unknown(lgroup, lpath, set(LAYER_DATASETS), extras)
+                _collect_attrs(lgroup[dname], f"{lpath}/{dname}", extras, issues)
+        _collect_unknown(lgroup, lpath, set(LAYER_DATASETS), extras, issues)
         if meta is not None and all(arrays[r] is not None for r in ("weight", "threshold", "beta")):
             layers.append(Layer(meta=meta, weight=arrays["weight"], threshold=arrays["threshold"],
                                 beta=arrays["beta"], bias=arrays["bias"]))
@@ -306,14 +354,14 @@ def _read_open(f: h5py.File, issues: list[FormatIssue]) -> QSNNModel:
         issues.append(FormatIssue("QSNN-E012", "/encoding/feature_scale", "required dataset missing",
                                   "add the per-feature scale dataset (float32, observation_size)"))
     if isinstance(f["/encoding"].get("feature_scale"), h5py.Dataset):
-        _collect_attrs(f["/encoding/feature_scale"], "/encoding/feature_scale", extras)
+        _collect_attrs(f["/encoding/feature_scale"], "/encoding/feature_scale", extras, issues)
     # unknown children of the known groups (their attributes were collected by _parse_group)
-    _collect_unknown(f, "/", {"network", *(g.strip("/") for g in _GROUPS)}, extras)
-    _collect_attrs(f["/network"], "/network", extras)
-    _collect_unknown(f["/network"], "/network", {"layers"}, extras)
+    _collect_unknown(f, "/", {"network", *(g.strip("/") for g in _GROUPS)}, extras, issues)
+    _collect_attrs(f["/network"], "/network", extras, issues)
+    _collect_unknown(f["/network"], "/network", {"layers"}, extras, issues)
     for gpath in _GROUPS:
         if gpath in f:
-            _collect_unknown(f[gpath], gpath, {"feature_scale"} if gpath == "/encoding" else set(), extras)
+            _collect_unknown(f[gpath], gpath, {"feature_scale"} if gpath == "/encoding" else set(), extras, issues)
     if issues or root is None or any(v is None for v in groups.values()):
         raise QSNNFormatError(issues or [FormatIssue("QSNN-E013", "/", "metadata invalid",
                                                      "run `qsnn check` for details")])
@@ -368,7 +416,11 @@ def read_qsnn(path: str | os.PathLike[str], *, verify_hash: bool = True) -> QSNN
                 if issues:
                     raise QSNNFormatError(issues, fname)
                 model = _read_open(f, issues)
+        except MemoryError:
+            raise QSNNFormatError(_memory_issue("/"), fname) from None
         except _HDF5_ERRORS as exc:
+            if not _raised_by_hdf5(exc):
+                raise
             raise QSNNFormatError(FormatIssue(
                 "QSNN-E002", "/", _short(f"HDF5 error: {type(exc).__name__}: {exc}"),
                 "the file is truncated or corrupt; rewrite it from its source"), fname) from None
@@ -444,16 +496,6 @@ def _normalised(model: QSNNModel) -> QSNNModel:
                      extras=model.extras)
 
 
-def _target_mode(path: Path) -> int:
-    """Permission bits for the new file: those of the file it replaces, else 0o666 minus the umask."""
-    try:
-        return path.stat().st_mode & 0o7777
-    except OSError:
-        umask = os.umask(0)
-        os.umask(umask)
-        return 0o666 & ~umask
-
-
 def write_qsnn(model: QSNNModel, path: str | os.PathLike[str], *, with_hash: bool = True) -> Path:
     """Validate ``model`` and write it atomically to ``path``.
 
@@ -463,9 +505,11 @@ def write_qsnn(model: QSNNModel, path: str | os.PathLike[str], *, with_hash: boo
     Float arrays of another width are stored as float32; weights must already
     be int8. Unknown optional items in ``model.extras`` are written back verbatim.
 
-    The file is written to a temporary file in the same folder, flushed and
-    fsynced, then renamed over ``path``: a crash leaves either the old file or
-    the new one, never a half-written one.
+    The file is built in memory, written to a temporary file in the same
+    folder, fsynced, read back with :func:`read_qsnn` (a file this reader would
+    refuse is never written), then renamed over ``path``
+    (:mod:`dsqn_sdk.atomic_write`): a crash, a kill or a full disk leaves either
+    the old file or the new one, never a half-written one.
     """
     path = Path(path)
     model.metadata.root.qsnn_format_version = FORMAT_VERSION
@@ -474,27 +518,16 @@ def write_qsnn(model: QSNNModel, path: str | os.PathLike[str], *, with_hash: boo
     problems = validate_model(model, verify_hash=False)
     if problems:
         raise QSNNFormatError(problems, str(path))
-    folder = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    os.close(fd)
-    try:
-        os.chmod(tmp, _target_mode(path))
-        with h5py.File(tmp, "w", libver=("v110", "v110")) as f:
-            _write_open(f, model)
-        with open(tmp, "rb+") as fh:
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
+    buffer = io.BytesIO()
+    with h5py.File(buffer, "w", libver=("v110", "v110")) as f:
+        _write_open(f, model)
+
+    def reads_back(tmp: Path) -> None:
         try:
-            dir_fd = os.open(folder, os.O_RDONLY)
-            try:
-                os.fsync(dir_fd)
-            finally:
-                os.close(dir_fd)
-        except OSError:
-            pass
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+            read_qsnn(tmp, verify_hash=with_hash)
+        except QSNNFormatError as exc:
+            raise QSNNFormatError(exc.issues, f"{path} (the written file would not read back; nothing written)") \
+                from None
+
+    write_bytes_atomic(path, buffer.getbuffer(), verify=reads_back)
     return path

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic_write import write_via_buffer
 from .traces import EpisodeTrace, RunTraces
 
 RASTER_MAX_STEPS = 50
@@ -30,10 +31,7 @@ def _pyplot():
 
 
 def _save(fig, path: Path) -> Path:
-    tmp = path.with_name(f".{path.name}.tmp")
-    fig.savefig(tmp, format="png", dpi=110)
-    os.replace(tmp, path)
-    return path
+    return write_via_buffer(path, lambda buffer: fig.savefig(buffer, format="png", dpi=110))
 
 
 def plot_output_voltage(traces: RunTraces, episode: EpisodeTrace, path: Path) -> Path:

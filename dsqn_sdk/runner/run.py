@@ -30,7 +30,7 @@ from ..backend import Backend, BatchInferResult
 from ..decoding import decode_action
 from ..encoding import Encoder
 from ..energy import EnergyEstimate
-from ..format import QSNNModel, read_qsnn
+from ..format import QSNNModel, read_qsnn_isolated
 from ..models import SHIPPED, shipped_model_path
 from ..registry import get_backend
 from .environment import EnvMismatch, check_env_matches, make_env_factory
@@ -64,14 +64,15 @@ class TracedRunReport(RunReport):
 def resolve_model(model: QSNNModel | str | os.PathLike[str]) -> tuple[QSNNModel, str | None]:
     """A model and its path from a model, a .qsnn path, or a shipped short name ('cartpole', 'acrobot').
 
-    Raises :class:`~dsqn_sdk.format.QSNNFormatError` (with its code) for a missing or invalid file.
+    Raises :class:`~dsqn_sdk.format.QSNNFormatError` (with its code) for a missing or invalid file. A file
+    is read in a child process with a time and memory budget (``read_qsnn_isolated``).
     """
     if isinstance(model, QSNNModel):
         return model, None
     path = Path(model)
     if not path.exists() and str(model) in SHIPPED:
         path = shipped_model_path(str(model))
-    return read_qsnn(path), str(path)
+    return read_qsnn_isolated(path), str(path)
 
 
 @dataclass

@@ -23,13 +23,20 @@ renamed over the target, so a crash never leaves a half-written file.
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import h5py
 import numpy as np
+
+from ..atomic_write import check_output_path, remove_stale_temps, temp_path_for
+from ..format.safety import ReadLimits, scan_container
+
+TRACE_LIMITS = ReadLimits(max_depth=4, max_dataset_dims=4, max_objects=500_000, max_elements_per_dataset=64 << 20,
+                          max_total_elements=256 << 20, max_dataset_bytes=256 << 20, max_total_bytes=1 << 30,
+                          max_chunks_per_dataset=1 << 16, max_total_chunks=1 << 20, max_total_attributes=1 << 20)
+"""Caps for reading a trace file: traces are larger than models, but bounded all the same."""
 
 TRACE_FORMAT = "dsqn-trace"
 TRACE_FORMAT_VERSION = "1.0"
@@ -112,11 +119,9 @@ class TraceWriter:
     """
 
     def __init__(self, path: str | os.PathLike[str], attrs: dict):
-        self.path = Path(path)
-        folder = self.path.parent if str(self.path.parent) else Path(".")
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=folder)
-        os.close(fd)
-        self._tmp = Path(tmp)
+        self.path = check_output_path(path)
+        remove_stale_temps(self.path)
+        self._tmp = temp_path_for(self.path)
         self._names = list(attrs["layer_names"])
         self._count = 0
         try:
@@ -147,17 +152,23 @@ class TraceWriter:
 
     def commit(self) -> Path:
         """Close the file, make it durable and rename it over the target."""
-        self._file.attrs["n_episodes"] = self._count
-        self._file.close()
-        with open(self._tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(self._tmp, self.path)
+        try:
+            self._file.attrs["n_episodes"] = self._count
+            self._file.close()
+            with open(self._tmp, "rb+") as fh:
+                os.fsync(fh.fileno())
+            os.replace(self._tmp, self.path)
+        except BaseException:
+            self._tmp.unlink(missing_ok=True)
+            raise
         return self.path
 
     def abort(self) -> None:
         """Drop the temporary file."""
         try:
             self._file.close()
+        except (OSError, RuntimeError, ValueError):
+            pass  # a full disk can make the close fail too; the file is dropped either way
         finally:
             self._tmp.unlink(missing_ok=True)
 
@@ -180,8 +191,17 @@ def write_traces(traces: RunTraces, path: str | os.PathLike[str]) -> Path:
 
 
 def read_traces(path: str | os.PathLike[str], episodes: Collection[int] | None = None) -> RunTraces:
-    """Read a trace file (all episodes, or only those with the given indices); ValueError if it is not one."""
-    with h5py.File(path, "r") as f:
+    """Read a trace file (all episodes, or only those with the given indices); ValueError if it is not one.
+
+    The file is checked like a .qsnn file before any data is read (regular file, no links out of the file,
+    byte and chunk budgets of :data:`TRACE_LIMITS`).
+    """
+    if not Path(path).is_file():
+        raise ValueError(f"{path}: not a regular file")
+    with h5py.File(path, "r", locking=False) as f:
+        issues = scan_container(f, TRACE_LIMITS)
+        if issues:
+            raise ValueError(f"{path}: not a safe trace file: {issues[0]}")
         if f.attrs.get("trace_format") != TRACE_FORMAT:
             raise ValueError(f"{path}: not a {TRACE_FORMAT} file")
         attrs = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in f.attrs.items()}

@@ -3,9 +3,36 @@
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import sys
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
+
+
+@contextmanager
+def safe_worker_path() -> Iterator[None]:
+    """Workers started inside this block import nothing from the working directory.
+
+    A spawned worker is ``python -c ...``, which would put the working directory first on ``sys.path``
+    before it unpickles its task (so a ``pickle.py`` there would run). ``PYTHONSAFEPATH=1`` stops that,
+    and the parent's own path is handed over without an empty entry or the working directory.
+    """
+    saved_env = os.environ.get("PYTHONSAFEPATH")
+    saved_path = list(sys.path)
+    cwd = os.getcwd()
+    os.environ["PYTHONSAFEPATH"] = "1"
+    sys.path[:] = [p for p in sys.path if p not in ("", ".", cwd)]
+    try:
+        yield
+    finally:
+        sys.path[:] = saved_path
+        if saved_env is None:
+            os.environ.pop("PYTHONSAFEPATH", None)
+        else:
+            os.environ["PYTHONSAFEPATH"] = saved_env
 
 
 def seed_output(output: str | Path, seed: int) -> Path:
@@ -29,7 +56,7 @@ def train_seeds(cfg, seeds: list[int], output: str | Path, *, safetensors: bool 
     """Train ``cfg`` once per seed (``model-s<seed>.pt``) in ``jobs`` spawned processes; summaries in seed order."""
     jobs = jobs or min(len(seeds), mp.cpu_count() or 1)
     ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+    with safe_worker_path(), ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
         futures = [pool.submit(_run_one, cfg.model_copy(update={"seed": s}).model_dump(),
                                str(seed_output(output, s)), safetensors) for s in seeds]
         return [f.result() for f in futures]
