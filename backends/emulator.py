@@ -45,7 +45,7 @@ from dsqn_sdk.energy import (
     spinnaker2_model_energy,
 )
 from dsqn_sdk.format.model import QSNNModel
-from dsqn_sdk.spikes import InputLike, SpikeInputError, spike_lists_to_raster
+from dsqn_sdk.spikes import InputLike, SpikeInputError, check_raster_values, spike_lists_to_raster
 
 MAX_NEURONS_PER_LAYER = 4096
 """Per-layer limit: keeps every integer weight sum (|sum| <= 128 x 4096 < 2**24) exact in float32."""
@@ -455,9 +455,7 @@ class EmulatorBackend(Backend):
         if isinstance(spikes, np.ndarray):
             if spikes.shape != (T, n_in):
                 raise SpikeInputError(f"raster has shape {spikes.shape}, expected ({T}, {n_in})")
-            if spikes.dtype.kind not in "biuf":
-                raise SpikeInputError(f"raster has dtype {spikes.dtype}, expected numbers (float32)")
-            return np.ascontiguousarray(spikes, dtype=np.float32)
+            return check_raster_values(spikes, analog=plan.analog_input)
         if self._fill_raster is not None:
             raster = self._fast_spike_lists_to_raster(spikes, n_in, T)
             if raster is not None:
@@ -522,14 +520,11 @@ class EmulatorBackend(Backend):
         """
         rec = check_record(record) if record else frozenset()
         plan = self._plan()
-        arr = np.asarray(rasters)
         expected = (plan.T_sim, plan.sizes[0])
-        if arr.dtype.kind not in "biuf":
-            raise SpikeInputError(f"batched rasters have dtype {arr.dtype}, expected numbers (float32)")
-        if arr.ndim != 3 or arr.shape[1:] != expected:
-            raise SpikeInputError(f"batched rasters have shape {arr.shape}, expected (B, {expected[0]}, "
+        if not isinstance(rasters, np.ndarray) or rasters.ndim != 3 or rasters.shape[1:] != expected:
+            raise SpikeInputError(f"batched rasters have shape {np.shape(rasters)}, expected (B, {expected[0]}, "
                                   f"{expected[1]})")
-        arr = np.ascontiguousarray(arr, dtype=np.float32)
+        arr = check_raster_values(rasters, analog=plan.analog_input, what="batched rasters")
         raw = self._run(arr, rec)
         counts = BatchOpCounts(raw.counts)
         total = raw.counts[:, :2].sum(axis=0)

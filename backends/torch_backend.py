@@ -44,7 +44,7 @@ from dsqn_sdk.backend import (
 from dsqn_sdk.decoding import decode_action
 from dsqn_sdk.energy import EnergyCounter, EnergyWindow, NvmlCounter, RaplCounter
 from dsqn_sdk.format.model import QSNNModel
-from dsqn_sdk.spikes import InputLike, SpikeInputError, as_raster
+from dsqn_sdk.spikes import InputLike, SpikeInputError, as_raster, check_raster_values
 
 MAX_NEURONS_PER_LAYER = 4096
 """Keeps integer weight sums (<= 127 x 4096 < 2**24) exact in float32."""
@@ -120,12 +120,6 @@ class TorchBackend(Backend):
         self._analog = model.metadata.encoding.generator == "current"
 
     # ---------------------------------------------------------------- inputs
-    def _check_values(self, rasters: np.ndarray) -> None:
-        if not np.all(np.isfinite(rasters)):
-            raise SpikeInputError("raster holds NaN or infinite values")
-        if not self._analog and not np.all((rasters == 0) | (rasters == 1)):
-            raise SpikeInputError("raster holds values other than 0 and 1, but the model's encoding is a spike "
-                                  "generator (only 'current' models take analog input)")
 
     def _require_prepared(self) -> None:
         if not self._layers:
@@ -235,8 +229,7 @@ class TorchBackend(Backend):
     def infer(self, spikes: InputLike, *, record: Collection[str] = ()) -> InferResult:
         rec = check_record(record)
         self._require_prepared()
-        raster = as_raster(spikes, self._sizes[0], self._T)
-        self._check_values(raster)
+        raster = as_raster(spikes, self._sizes[0], self._T, analog=self._analog)
         out, counts, latency, energy, spk, trace = self._execute(raster[None], rec)
         return InferResult(output=out[0], action=decode_action(out[0]), counts=counts[0], latency_s=latency,
                            energy=[energy], spikes=[s[0] for s in spk] if spk is not None else None,
@@ -245,12 +238,10 @@ class TorchBackend(Backend):
     def infer_batch(self, rasters: np.ndarray, *, record: Collection[str] = ()) -> BatchInferResult:
         rec = check_record(record)
         self._require_prepared()
-        arr = np.asarray(rasters)
-        if arr.ndim != 3 or arr.shape[1:] != (self._T, self._sizes[0]):
-            raise SpikeInputError(f"batched rasters have shape {arr.shape}, expected (B, {self._T}, "
+        if not isinstance(rasters, np.ndarray) or rasters.ndim != 3 or rasters.shape[1:] != (self._T, self._sizes[0]):
+            raise SpikeInputError(f"batched rasters have shape {np.shape(rasters)}, expected (B, {self._T}, "
                                   f"{self._sizes[0]})")
-        arr = np.ascontiguousarray(arr, dtype=np.float32)
-        self._check_values(arr)
+        arr = check_raster_values(rasters, analog=self._analog, what="batched rasters")
         out, counts, latency, energy, spk, trace = self._execute(arr, rec)
         return BatchInferResult(output=out, actions=np.asarray(decode_action(out), dtype=np.int64), counts=counts,
                                 latency_s=latency, energy=[energy], spikes=spk, output_trace=trace)

@@ -379,6 +379,7 @@ def import_nir(graph, *, T_sim: int | None = None, tick_s: float | None = None, 
                        tick_s=float(tick_s), timing_mode=timing_mode, reset_delay=bool(reset_delay),
                        generator=generator, clip_max=float(enc.get("clip_max", 1.0)),
                        action_labels=task.get("action_labels"), source_file=source_file, source_sha256=source_sha256)
+    net.check()  # NaN/inf weights, bad thresholds: refused on every path, the exact-restore one included
     quant_meta = qmeta.get("quantization")
     if quant_meta and lam is None and max_mode is None and rounding is None:
         model = _restore_integer_model(net, rec, weights_domain, report)

@@ -21,19 +21,35 @@ import hashlib
 import json
 import pickle
 import re
+import struct
 import tomllib
 import zipfile
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from dsqn_sdk.format.errors import validation_summary
+from dsqn_sdk.format.safety import check_json_text
+from dsqn_sdk.format.validate import MAX_T_SIM
+from dsqn_sdk.input_files import (MAX_SOURCE_BYTES, MAX_TENSOR_ELEMENTS, UnsafeInputError, check_tensor,
+                                  check_zip_members)
+from dsqn_sdk.input_files import regular_file as _regular_file
 
 from .float_network import ConversionError, FloatLayer, FloatNetwork
 from .quantize import FINE_TUNED_FOR_KEY, QuantAwareSettings
 
 _RESET_BY_VAL = {0: "subtract", 1: "zero", 2: "none"}
 DEFAULT_BETA, DEFAULT_THRESHOLD = 0.8, 0.5
+MAX_DESCRIPTION_BYTES = 1024 * 1024
+"""Cap on a JSON/TOML architecture file or sidecar."""
+MAX_LAYER_SIZE = 4096
+"""Cap on one layer's neuron count (the largest layer a .qsnn file holds)."""
+_SAFETENSORS_DTYPES = {"F64": 8, "F32": 4, "F16": 2, "I64": 8, "I32": 4, "I16": 2, "I8": 1, "U8": 1, "BOOL": 1}
+_Finite = Annotated[float, Field(allow_inf_nan=False)]
+_Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+_Unit = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
 
 
 class Architecture(BaseModel):
@@ -45,28 +61,38 @@ class Architecture(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    env_id: str | None = None
-    layer_sizes: list[int] | None = None
-    layers: list[str] | None = None
-    T_sim: int | None = None
-    beta: float | None = None
-    threshold: float | None = None
+    env_id: Annotated[str, Field(max_length=256)] | None = None
+    layer_sizes: Annotated[list[Annotated[int, Field(ge=1, le=MAX_LAYER_SIZE)]], Field(min_length=2, max_length=64)] \
+        | None = None
+    layers: Annotated[list[Annotated[str, Field(max_length=256)]], Field(max_length=64)] | None = None
+    T_sim: Annotated[int, Field(ge=1, le=MAX_T_SIM)] | None = None
+    beta: _Unit | None = None
+    threshold: _Positive | None = None
     reset: Literal["subtract", "zero"] | None = None
     reset_delay: bool | None = None
-    beta_out: float | None = None
+    beta_out: _Unit | None = None
     bias: bool | None = None
     generator: Literal["poisson", "regular", "current"] | None = None
-    feature_scale: list[float] | None = None
-    clip_max: float | None = None
+    feature_scale: Annotated[list[_Positive], Field(max_length=MAX_LAYER_SIZE)] | None = None
+    clip_max: _Positive | None = None
     timing_mode: Literal["snntorch", "spinnaker2"] | None = None
-    tick_s: float | None = None
-    action_labels: list[str] | None = None
+    tick_s: _Positive | None = None
+    action_labels: Annotated[list[Annotated[str, Field(max_length=256)]], Field(max_length=MAX_LAYER_SIZE)] | None \
+        = None
 
     def merged(self, override: "Architecture") -> "Architecture":
         """This description with every field set in ``override`` replaced."""
         data = self.model_dump()
         data.update(override.model_dump(exclude_none=True))
         return Architecture.model_validate(data)
+
+
+def regular_file(path: str | Path, what: str, limit: int = MAX_SOURCE_BYTES) -> Path:
+    """:func:`dsqn_sdk.input_files.regular_file`, as a ConversionError."""
+    try:
+        return _regular_file(path, what, limit)
+    except UnsafeInputError as exc:
+        raise ConversionError(str(exc)) from None
 
 
 def file_sha256(path: str | Path) -> str:
@@ -83,14 +109,22 @@ def load_architecture(path: str | Path, *, lenient: bool = False) -> Architectur
 
 
 def _read_description(path: Path) -> Any:
-    """The parsed contents of a JSON or TOML description file (ConversionError when unreadable)."""
+    """The parsed contents of a JSON or TOML description file (ConversionError when unreadable).
+
+    The file must be regular and at most :data:`MAX_DESCRIPTION_BYTES`; its nesting is checked before parsing.
+    """
+    regular_file(path, "architecture file", MAX_DESCRIPTION_BYTES)
     try:
-        text = path.read_bytes()
+        raw = path.read_bytes()
     except OSError as exc:
         raise ConversionError(f"cannot read architecture file {path}: {exc.strerror}") from None
     try:
-        data = tomllib.loads(text.decode("utf-8")) if path.suffix.lower() == ".toml" else json.loads(text)
-    except (ValueError, UnicodeDecodeError) as exc:
+        text = raw.decode("utf-8")
+        problem = check_json_text(text, str(path), max_bytes=MAX_DESCRIPTION_BYTES)
+        if problem is not None:
+            raise ConversionError(f"architecture file {path}: {problem.message}")
+        data = tomllib.loads(text) if path.suffix.lower() == ".toml" else json.loads(text)
+    except (ValueError, UnicodeDecodeError, RecursionError) as exc:
         raise ConversionError(f"architecture file {path} is not valid {path.suffix.lstrip('.') or 'JSON'}: "
                               f"{exc}") from None
     return data
@@ -110,9 +144,7 @@ def _validate_arch(data: Any, where: str, *, lenient: bool = False) -> Architect
     try:
         return Architecture.model_validate(data)
     except ValidationError as exc:
-        first = exc.errors()[0]
-        loc = ".".join(str(p) for p in first["loc"]) or "(root)"
-        raise ConversionError(f"architecture in {where}: field '{loc}': {first['msg']}") from None
+        raise ConversionError(f"architecture in {where}: {validation_summary(exc)}") from None
 
 
 # ----------------------------------------------------------------------------- reading files
@@ -122,6 +154,10 @@ def _tensor_dict(obj: Any) -> dict[str, np.ndarray]:
     out = {}
     for k, v in obj.items():
         if isinstance(v, torch.Tensor):
+            try:
+                check_tensor(str(k), v)
+            except UnsafeInputError as exc:
+                raise ConversionError(str(exc)) from None
             out[str(k)] = v.detach().cpu().to(torch.float64).numpy() if v.is_floating_point() \
                 else v.detach().cpu().numpy()
     return out
@@ -130,7 +166,12 @@ def _tensor_dict(obj: Any) -> dict[str, np.ndarray]:
 def _torch_load(path: Path, trust_pickle: bool) -> Any:
     import torch
 
-    if not zipfile.is_zipfile(path):
+    if zipfile.is_zipfile(path):
+        try:
+            check_zip_members(path)
+        except UnsafeInputError as exc:
+            raise ConversionError(str(exc)) from None
+    else:
         with open(path, "rb") as fh:
             head = fh.read(2)
         if head[:1] != b"\x80":
@@ -147,8 +188,12 @@ def _torch_load(path: Path, trust_pickle: bool) -> Any:
             "Loading it would run code from the file, so it is refused. Save the weights instead: "
             "torch.save(model.state_dict(), 'model.pt') (plus an architecture file), or pass --trust-pickle "
             "only if you trust where the file came from.") from None
-    except (RuntimeError, EOFError, OSError, ValueError) as exc:
-        raise ConversionError(f"{path} cannot be read as a torch checkpoint: {exc}") from None
+    except (RuntimeError, EOFError, OSError, ValueError, MemoryError, RecursionError, KeyError, TypeError,
+            AttributeError, IndexError, struct.error, zipfile.BadZipFile) as exc:
+        # torch.load raises these for damaged files (its own code, not ours: the payload is checked after)
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        raise ConversionError(f"{path} cannot be read as a torch checkpoint: {type(exc).__name__}: {first}") \
+            from None
 
 
 def _fine_tuned_for(container: Any, where: str) -> dict | None:
@@ -158,21 +203,60 @@ def _fine_tuned_for(container: Any, where: str) -> dict | None:
     try:
         return QuantAwareSettings.model_validate(record).model_dump()
     except ValidationError as exc:
-        raise ConversionError(f"{where}: '{FINE_TUNED_FOR_KEY}' record is invalid: {exc.errors()[0]['msg']}") \
+        raise ConversionError(f"{where}: '{FINE_TUNED_FOR_KEY}' record is invalid: {validation_summary(exc)}") \
             from None
+
+
+def _check_safetensors_header(path: Path) -> None:
+    """The header of a .safetensors file: dtypes, shapes and offsets checked before any tensor is loaded."""
+    size = path.stat().st_size
+    with open(path, "rb") as fh:
+        head = fh.read(8)
+        if len(head) < 8:
+            raise ConversionError(f"{path} is not a valid .safetensors file: shorter than its header length")
+        n = struct.unpack("<Q", head)[0]
+        if n > min(MAX_DESCRIPTION_BYTES, size - 8):
+            raise ConversionError(f"{path} is not a valid .safetensors file: header of {n} bytes")
+        text = fh.read(n).decode("utf-8", "replace")
+    problem = check_json_text(text, str(path), max_bytes=MAX_DESCRIPTION_BYTES)
+    if problem is not None:
+        raise ConversionError(f"{path}: safetensors header: {problem.message}")
+    try:
+        header = json.loads(text)
+    except ValueError as exc:
+        raise ConversionError(f"{path} is not a valid .safetensors file: header is not JSON: {exc}") from None
+    if not isinstance(header, dict):
+        raise ConversionError(f"{path} is not a valid .safetensors file: header is not a JSON object")
+    for name, info in header.items():
+        if name == "__metadata__":
+            continue
+        if not isinstance(info, dict):
+            raise ConversionError(f"{path}: safetensors entry '{name}' is not an object")
+        dtype, shape, offsets = info.get("dtype"), info.get("shape"), info.get("data_offsets")
+        if dtype not in _SAFETENSORS_DTYPES:
+            raise ConversionError(f"tensor '{name}' in {path} has dtype {dtype}; supported: "
+                                  f"{', '.join(_SAFETENSORS_DTYPES)} (convert it with tensor.float() before saving)")
+        if (not isinstance(shape, list) or not all(isinstance(d, int) and d >= 0 for d in shape)
+                or not isinstance(offsets, list) or len(offsets) != 2):
+            raise ConversionError(f"{path}: safetensors entry '{name}' has a malformed shape or offsets")
+        numel = int(np.prod(shape, dtype=np.float64)) if shape else 1
+        if numel > MAX_TENSOR_ELEMENTS:
+            raise ConversionError(f"tensor '{name}' in {path} has {numel} elements, over the cap of "
+                                  f"{MAX_TENSOR_ELEMENTS}")
+        if offsets[1] - offsets[0] != numel * _SAFETENSORS_DTYPES[dtype] or offsets[1] > size - 8 - n:
+            raise ConversionError(f"tensor '{name}' in {path}: its data size does not match shape {shape}")
 
 
 def read_source(path: str | Path, *, arch: Architecture | None = None, trust_pickle: bool = False
                 ) -> tuple[dict[str, np.ndarray], Architecture, str, dict | None]:
     """(tensors, architecture from the file merged with ``arch``, kind, fine-tuned-for record) for any input."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConversionError(f"{path}: no such file")
+    path = regular_file(path, "checkpoint")
     arch = arch or Architecture()
     if path.suffix == ".safetensors":
         from safetensors import SafetensorError
         from safetensors.numpy import load_file
 
+        _check_safetensors_header(path)
         try:
             tensors = {k: np.asarray(v) for k, v in load_file(str(path)).items()}
         except (SafetensorError, OSError, ValueError) as exc:
@@ -180,7 +264,7 @@ def read_source(path: str | Path, *, arch: Architecture | None = None, trust_pic
         tensors = {k: v.astype(np.float64) if np.issubdtype(v.dtype, np.floating) else v for k, v in tensors.items()}
         sidecar = path.with_suffix(".json")
         base, tuned = Architecture(), None
-        if sidecar.is_file():
+        if sidecar.exists():
             description = _read_description(sidecar)
             base = _architecture_in(description, str(sidecar), lenient=True)
             tuned = _fine_tuned_for(description, str(sidecar))

@@ -54,8 +54,35 @@ def spike_lists_to_raster(spikes: SpikeLists, n_inputs: int, T_sim: int) -> np.n
     return raster
 
 
+def check_raster_values(raster: object, *, analog: bool, what: str = "raster") -> np.ndarray:
+    """``raster`` checked and as contiguous float32; :class:`SpikeInputError` names the first problem.
+
+    Refused: masked arrays (the mask would be silently dropped), non-numeric dtypes (object, string,
+    complex), NaN or infinite values, and -- unless ``analog`` (a model whose generator is ``current``)
+    -- any value other than exactly 0 or 1, checked before the cast to float32 so that 1 + 1e-9 is not
+    rounded into a spike.
+    """
+    if isinstance(raster, np.ma.MaskedArray):
+        raise SpikeInputError(f"{what} is a masked array; fill the masked entries first (e.g. raster.filled(0))")
+    if not isinstance(raster, np.ndarray):
+        raise SpikeInputError(f"{what} must be a numpy array, got {type(raster).__name__}")
+    if raster.dtype.kind not in "biuf":
+        raise SpikeInputError(f"{what} has dtype {raster.dtype}, expected numbers (float32)")
+    if raster.dtype.kind == "f" and not np.all(np.isfinite(raster)):
+        raise SpikeInputError(f"{what} holds NaN or infinite values")
+    if not analog and not np.all((raster == 0) | (raster == 1)):
+        raise SpikeInputError(f"{what} holds values other than 0 and 1, but the model's encoding is a spike "
+                              "generator (only 'current' models take analog input)")
+    out = np.ascontiguousarray(raster, dtype=np.float32)
+    if analog and not np.all(np.isfinite(out)):
+        raise SpikeInputError(f"{what} holds values too large for float32")
+    return out
+
+
 def raster_to_spike_lists(raster: np.ndarray) -> dict[int, list[int]]:
     """Spike lists of a 0/1 raster (T_sim, n_inputs); every input index is a key."""
+    if isinstance(raster, np.ma.MaskedArray) or (isinstance(raster, np.ndarray) and raster.dtype.kind not in "biuf"):
+        check_raster_values(raster, analog=False)  # raises with the precise reason
     r = np.asarray(raster)
     if r.ndim != 2:
         raise SpikeInputError(f"raster must be 2-D (T_sim, n_inputs), got shape {r.shape}")
@@ -64,12 +91,14 @@ def raster_to_spike_lists(raster: np.ndarray) -> dict[int, list[int]]:
     return {i: np.flatnonzero(r[:, i]).tolist() for i in range(r.shape[1])}
 
 
-def as_raster(inputs: InputLike, n_inputs: int, T_sim: int) -> np.ndarray:
-    """Spike lists or a raster, checked, as a float32 raster (T_sim, n_inputs)."""
+def as_raster(inputs: InputLike, n_inputs: int, T_sim: int, *, analog: bool = True) -> np.ndarray:
+    """Spike lists or a raster, checked, as a float32 raster (T_sim, n_inputs).
+
+    A raster is checked with :func:`check_raster_values`; pass ``analog=False`` for a model whose
+    generator is a spike generator (the values must then be exactly 0 or 1).
+    """
     if isinstance(inputs, np.ndarray):
         if inputs.shape != (T_sim, n_inputs):
             raise SpikeInputError(f"raster has shape {inputs.shape}, expected ({T_sim}, {n_inputs})")
-        if not np.all(np.isfinite(inputs)):
-            raise SpikeInputError("raster holds NaN or infinite values")
-        return np.ascontiguousarray(inputs, dtype=np.float32)
+        return check_raster_values(inputs, analog=analog)
     return spike_lists_to_raster(inputs, n_inputs, T_sim)

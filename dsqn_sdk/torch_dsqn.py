@@ -117,10 +117,21 @@ def save_checkpoint(path: str, model: DSQN, extra: dict[str, Any] | None = None)
 
 def load_checkpoint(path: str) -> tuple[DSQN, dict[str, Any]]:
     """Load a ``qsnn train`` checkpoint safely (weights_only) and rebuild the network."""
-    payload = torch.load(path, map_location="cpu", weights_only=True)
+    from pydantic import ValidationError
+
+    from .format.errors import validation_summary
+    from .input_files import safe_torch_load
+
+    payload = safe_torch_load(path, "checkpoint")
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path} is not a {CHECKPOINT_FORMAT} file")
-    cfg = DSQNConfig.model_validate(payload["config"])
-    net = DSQN(cfg)
-    net.load_state_dict(payload["state_dict"])
+    try:
+        cfg = DSQNConfig.model_validate(payload.get("config"))
+        net = DSQN(cfg)
+        net.load_state_dict(payload["state_dict"])
+    except ValidationError as exc:
+        raise ValueError(f"{path}: config: {validation_summary(exc)}") from None
+    except (KeyError, TypeError, RuntimeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"{path}: the state_dict does not fit its config: {first[:200]}") from None
     return net, payload

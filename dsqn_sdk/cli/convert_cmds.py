@@ -9,23 +9,32 @@ from typing import Any
 
 import click
 
+from dsqn_sdk.atomic_write import OutputPathError, refuse_overwriting_inputs
 from dsqn_sdk.format.errors import QSNNFormatError
 
-from .errors import EXIT_INVALID, fail
+from .errors import EXIT_INVALID, EXIT_USAGE, fail
 from .params import comma_list
 
 
 @contextmanager
 def _one_line_errors(output: str | Path, invalid_model: str = ""):
     """Turn conversion, format and write errors into one line and exit 1 (nothing half-written)."""
+    from pydantic import ValidationError
+
     from dsqn_converters import ConversionError
+    from dsqn_sdk.format.errors import validation_summary
 
     try:
         yield
     except ConversionError as exc:
         fail(str(exc), EXIT_INVALID)
+    except ValidationError as exc:
+        fail(f"invalid option: {validation_summary(exc, {'T_sim': '--T', 'layer_sizes': '--layer-sizes'})}",
+             EXIT_USAGE)
     except QSNNFormatError as exc:
         fail(f"{invalid_model}{exc}", EXIT_INVALID)
+    except OutputPathError as exc:
+        fail(str(exc), EXIT_USAGE)
     except OSError as exc:
         fail(f"cannot write {output}: {exc.strerror or exc}", EXIT_INVALID)
 
@@ -123,10 +132,12 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
     from dsqn_converters import Architecture, convert_checkpoint, load_architecture
     from dsqn_sdk.format import write_qsnn
 
-    if check_observations < 0 or check_episodes < 0:
-        raise click.UsageError("--check-observations and --check-episodes must be >= 0")
+    if not 0 <= check_observations <= 1_000_000 or not 0 <= check_episodes <= 10_000:
+        raise click.UsageError("--check-observations must be in [0, 1000000] and --check-episodes in [0, 10000]")
     out = Path(output) if output else Path(source).with_suffix(".qsnn")
     with _one_line_errors(out, "the converted model is invalid, nothing written: "):
+        refuse_overwriting_inputs([("-o/--output", out)], [("checkpoint", source), ("--arch file", arch),
+                                                          ("sidecar", Path(source).with_suffix(".json"))])
         base = load_architecture(arch) if arch else Architecture()
         opts = Architecture(env_id=env_id, layer_sizes=comma_list(layer_sizes, int, "--layer-sizes"),
                             T_sim=T_sim,
@@ -146,7 +157,8 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
     if plot_dir:
         from dsqn_converters.weight_plots import plot_weight_histograms
 
-        doc["plots"] = [str(p) for p in plot_weight_histograms(net, model, report.layers, plot_dir)]
+        with _one_line_errors(plot_dir):
+            doc["plots"] = [str(p) for p in plot_weight_histograms(net, model, report.layers, plot_dir)]
     if as_json:
         click.echo(json.dumps(doc, indent=2))
     else:
@@ -169,6 +181,9 @@ def export_nir_cmd(source: str, output: str, dt: float, weights: str, readout: s
     from dsqn_sdk.format import read_qsnn_isolated
 
     with _one_line_errors(output):
+        refuse_overwriting_inputs([("OUTPUT", output)], [("SOURCE", source)])
+        if not (dt > 0 and dt < float("inf")):
+            raise click.BadParameter(f"--dt must be a positive finite number (got {dt})")
         model = read_qsnn_isolated(source)
         graph, report = export_nir(model, dt=dt, weights=weights, readout=readout)
         write_nir_atomic(graph, output)
@@ -211,6 +226,7 @@ def import_nir_cmd(source: str, output: str, T_sim: int | None, tick_s: float | 
     from dsqn_sdk.format import write_qsnn
 
     with _one_line_errors(output, "the imported model is invalid, nothing written: "):
+        refuse_overwriting_inputs([("OUTPUT", output)], [("SOURCE", source)])
         graph = read_nir(source)
         model, report = import_nir(
             graph, T_sim=T_sim, tick_s=tick_s, generator=generator, lam=lam, max_mode=max_mode, rounding=rounding,

@@ -155,7 +155,7 @@ def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bo
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="episode i uses env seed S+i and encoding keys (S, i, step)")
 @click.option("--realtime", is_flag=True, help="pace each step to T_ctrl = T_sim x tick (from the file)")
-@click.option("--num-envs", type=click.IntRange(min=1), default=1, show_default=True,
+@click.option("--num-envs", type=click.IntRange(min=1, max=1024), default=1, show_default=True,
               help="environments stepped at once (gymnasium SyncVectorEnv + infer_batch)")
 @click.option("--record", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="write per-step traces (membranes, actions, spikes) to this HDF5 file")

@@ -8,7 +8,7 @@ import sys
 import click
 
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
-from .params import comma_list
+from .params import comma_list, option_names
 
 
 def _terminate_like_ctrl_c() -> dict:
@@ -93,8 +93,10 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
     from concurrent.futures.process import BrokenProcessPool
 
     import torch
+    from pydantic import ValidationError
 
-    from ..training.checkpoints import check_writable
+    from ..format.errors import validation_summary
+    from ..training.checkpoints import check_run_outputs, check_writable
     from ..training.loop import TrainConfig, load_init_from, resolve_config, train
     from ..training.parallel import seed_output, train_seeds
     from ..training.presets import TrainingInputError, make_env
@@ -105,8 +107,11 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
                   feature_scale=comma_list(feature_scale, float, "--feature-scale"))
     try:
         cfg = TrainConfig(**fields)
-    except Exception as exc:
-        fail(f"invalid option: {exc}", EXIT_USAGE)
+    except ValidationError as exc:
+        names = {**option_names(ctx), "layer_sizes": "--arch", "feature_scale": "--feature-scale"}
+        fail(f"invalid option: {validation_summary(exc, names)}", EXIT_USAGE)
+    if jobs is not None and not 1 <= jobs <= 256:
+        fail(f"invalid option: --jobs: must be between 1 and 256 (got {jobs})", EXIT_USAGE)
     if opts.get("init_from"):
         flags = {"T_sim": "--T", "beta": "--beta", "threshold": "--threshold", "reset": "--reset",
                  "beta_out": "--beta-out", "bias": "--bias/--no-bias", "generator": "--encoding",
@@ -117,6 +122,8 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
             fail(f"--init-from takes the network and encoding from the checkpoint; drop {', '.join(fixed)}",
                  EXIT_USAGE)
     seed_list = comma_list(seeds, int, "--seeds")
+    if seed_list and (len(set(seed_list)) != len(seed_list) or not all(0 <= s < 2**32 for s in seed_list)):
+        fail(f"invalid option: --seeds: distinct integers in [0, 2^32) (got {seeds})", EXIT_USAGE)
     if seed_list and resume is not None:
         fail("--resume continues one run; it cannot be combined with --seeds", EXIT_USAGE)
     outputs = [seed_output(output, s) for s in seed_list] if seed_list else [output]
@@ -127,6 +134,8 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
             env.close()
         for path in outputs:
             check_writable(path)
+            check_run_outputs(path, safetensors=safetensors,
+                              inputs={"--init-from": opts.get("init_from"), "--resume": resume})
     except TrainingInputError as exc:
         fail(str(exc), EXIT_USAGE)
     except OSError as exc:

@@ -86,3 +86,18 @@ class QSNNFormatError(Exception):
     @property
     def path(self) -> str:
         return self.issues[0].path
+
+
+def validation_summary(exc, names: dict[str, str] | None = None, limit: int = 3) -> str:
+    """One line naming each field a pydantic ``ValidationError`` refused (``names`` maps a field to an option)."""
+    parts = []
+    for err in exc.errors()[:limit]:
+        loc = [str(p) for p in err.get("loc", ())]
+        field = ".".join(loc) or "(root)"
+        if names and loc and loc[0] in names:
+            field = ".".join([names[loc[0]], *loc[1:]])
+        got = repr(err.get("input"))
+        got = got if len(got) <= 60 else got[:57] + "..."
+        parts.append(f"{field}: {err['msg']} (got {got})")
+    more = len(exc.errors()) - limit
+    return "; ".join(parts) + (f"; +{more} more" if more > 0 else "")

@@ -26,6 +26,7 @@ import gymnasium as gym
 import numpy as np
 from pydantic import PrivateAttr
 
+from ..atomic_write import refuse_overwriting_inputs
 from ..backend import Backend, BatchInferResult
 from ..decoding import decode_action
 from ..encoding import Encoder
@@ -45,9 +46,11 @@ from .report import (
     spike_stats,
     summarise,
 )
-from .traces import EpisodeTrace, RunTraces, TraceWriter, layer_names
+from .traces import EpisodeTrace, RunTraces, TraceWriter, check_record_budget, layer_names
 
 RECORD_ITEMS = ("spikes", "output_trace")
+MAX_NUM_ENVS = 1024
+"""Cap on environments stepped at once (each gymnasium env holds its own state)."""
 
 
 class TracedRunReport(RunReport):
@@ -136,9 +139,11 @@ def run_model(
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if start_episode < 0:
         raise ValueError(f"start_episode must be >= 0, got {start_episode}")
-    if num_envs < 1:
-        raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+    if not 1 <= num_envs <= MAX_NUM_ENVS:
+        raise ValueError(f"num_envs must be in [1, {MAX_NUM_ENVS}], got {num_envs}")
     qmodel, model_path = resolve_model(model)
+    if record is not None and model_path is not None:
+        refuse_overwriting_inputs([("record file", record)], [("model", model_path)])
     meta = qmodel.metadata
     run_warnings: list[str] = []
     file_env = meta.task.env_id
@@ -155,6 +160,10 @@ def run_model(
             probe = make_env()
         try:
             check_env_matches(probe, qmodel, env_id)
+            if record is not None or keep_traces:
+                steps = (probe.spec.max_episode_steps if probe.spec is not None else None) or 1000
+                check_record_budget(qmodel.T_sim, qmodel.layer_sizes, steps,
+                                    episodes if keep_traces else min(num_envs, episodes))
         finally:
             probe.close()
         be.prepare(qmodel)

@@ -37,6 +37,25 @@ TRACE_LIMITS = ReadLimits(max_depth=4, max_dataset_dims=4, max_objects=500_000, 
                           max_total_elements=256 << 20, max_dataset_bytes=256 << 20, max_total_bytes=1 << 30,
                           max_chunks_per_dataset=1 << 16, max_total_chunks=1 << 20, max_total_attributes=1 << 20)
 """Caps for reading a trace file: traces are larger than models, but bounded all the same."""
+MAX_RECORD_MEMORY_BYTES = 384 * 1024 * 1024
+"""Cap on the estimated memory of the traces held while a recording run lasts."""
+
+
+def record_memory_estimate(T_sim: int, layer_sizes: list[int], steps_per_episode: int, episodes_held: int) -> int:
+    """Bytes the traces of ``episodes_held`` episodes of ``steps_per_episode`` steps take while held in memory:
+    per step, every layer's spikes (input included) and the readout trace over T_sim ticks (float32 worst case)."""
+    per_step = T_sim * sum(layer_sizes) * 4 + 64 * len(layer_sizes) + 256
+    return per_step * steps_per_episode * episodes_held
+
+
+def check_record_budget(T_sim: int, layer_sizes: list[int], steps_per_episode: int, episodes_held: int) -> None:
+    """ValueError, before the run starts, when the traces would not fit :data:`MAX_RECORD_MEMORY_BYTES`."""
+    need = record_memory_estimate(T_sim, layer_sizes, steps_per_episode, episodes_held)
+    if need > MAX_RECORD_MEMORY_BYTES:
+        raise ValueError(f"recording would hold about {need // 2**20} MiB of traces ({episodes_held} episode(s) x "
+                         f"{steps_per_episode} steps x T_sim {T_sim} x {sum(layer_sizes)} neurons), over the "
+                         f"{MAX_RECORD_MEMORY_BYTES // 2**20} MiB cap: record fewer environments at once "
+                         "(--num-envs) or a smaller model")
 
 TRACE_FORMAT = "dsqn-trace"
 TRACE_FORMAT_VERSION = "1.0"

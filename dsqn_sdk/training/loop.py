@@ -30,11 +30,11 @@ import random
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Literal
+from typing import Annotated, Any, Callable, Literal
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ..torch_dsqn import DSQNConfig
 from .agent import DQNAgent, encode_one
@@ -52,43 +52,61 @@ RESUME_OVERRIDABLE = ("max_episodes", "max_steps", "time_limit_s", "cpu_limit_s"
                       "eval_episodes", "stop_reward", "lr")
 
 
+MAX_LAYER_SIZE = 4096
+"""Cap on one layer's neurons (the largest layer a .qsnn file holds)."""
+MAX_TRAIN_T_SIM = 10_000
+"""Cap on ticks per step in training (the format allows 100,000; backprop through time would not fit)."""
+MAX_REPLAY = 10_000_000
+"""Cap on the replay memory's transitions."""
+MAX_BATCH = 65_536
+"""Cap on the batch size."""
+MAX_TRAIN_ACTIVATION_BYTES = 2 * 1024**3
+"""Cap on the estimated activation memory of one batch (batch x T_sim x neurons)."""
+MAX_REPLAY_BYTES = 2 * 1024**3
+"""Cap on the replay memory's estimated size."""
+_Finite = Annotated[float, Field(allow_inf_nan=False)]
+_Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+_Unit = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
+
+
 class TrainConfig(BaseModel):
     """Every option of ``qsnn train``; None means 'the task's preset'."""
 
     model_config = ConfigDict(extra="forbid")
 
     env_id: str
-    seed: int = 0
+    seed: Annotated[int, Field(ge=0, lt=2**32)] = 0
     # network (paper: Leaky beta 0.8, threshold 0.5, subtract reset; readout non-spiking)
-    layer_sizes: list[int] | None = None
-    T_sim: int | None = None
-    beta: float = 0.8
-    threshold: float = 0.5
+    layer_sizes: Annotated[list[Annotated[int, Field(ge=1, le=MAX_LAYER_SIZE)]], Field(min_length=2, max_length=16)] \
+        | None = None
+    T_sim: Annotated[int, Field(ge=1, le=MAX_TRAIN_T_SIM)] | None = None
+    beta: _Unit = 0.8
+    threshold: _Positive = 0.5
     reset: Literal["subtract", "zero"] = "subtract"
-    beta_out: float = 1.0
+    beta_out: _Unit = 1.0
     bias: bool = False
     init: Literal["gain", "default"] = "gain"
-    init_gain: float = 2.0
+    init_gain: _Positive = 2.0
     # encoding
     generator: Literal["poisson", "regular", "current"] = "regular"
-    feature_scale: list[float] | None = None
-    clip_max: float = 1.0
+    feature_scale: Annotated[list[_Positive], Field(max_length=MAX_LAYER_SIZE)] | None = None
+    clip_max: _Positive = 1.0
     # DQN (paper: replay 10 000, gamma 0.999, Adam 1e-3, target every 10, eps 0.5 -> 0.05, batch 128, MSE)
-    replay_size: int = 10_000
-    gamma: float | None = None
-    lr: float = 1e-3
-    batch_size: int = 128
+    replay_size: Annotated[int, Field(ge=1, le=MAX_REPLAY)] = 10_000
+    gamma: _Unit | None = None
+    lr: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] = 1e-3
+    batch_size: Annotated[int, Field(ge=1, le=MAX_BATCH)] = 128
     loss: Literal["mse", "huber"] = "mse"
     double_dqn: bool = False
-    grad_clip: float | None = None
-    target_update: int | None = None
+    grad_clip: _Positive | None = None
+    target_update: Annotated[int, Field(ge=1)] | None = None
     target_update_unit: Literal["episode", "step"] | None = None
-    eps_start: float = 0.5
-    eps_end: float = 0.05
-    eps_decay: float | None = None
+    eps_start: _Unit = 0.5
+    eps_end: _Unit = 0.05
+    eps_decay: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] | None = None
     eps_decay_unit: Literal["step", "episode"] | None = None
-    learning_starts: int | None = None
-    train_every: int | None = None
+    learning_starts: Annotated[int, Field(ge=0)] | None = None
+    train_every: Annotated[int, Field(ge=1)] | None = None
     fast_path: bool = True
     # fine-tuning
     init_from: str | None = None
@@ -96,13 +114,28 @@ class TrainConfig(BaseModel):
     quant_max: Literal["per-layer", "global"] = "per-layer"
     quant_rounding: Literal["floor", "nearest"] = "nearest"
     # budget and evaluation
-    max_episodes: int | None = None
-    max_steps: int | None = None
-    time_limit_s: float | None = None
-    cpu_limit_s: float | None = None
-    eval_every: int = 10
-    eval_episodes: int = 20
-    stop_reward: float | None = None
+    max_episodes: Annotated[int, Field(ge=1)] | None = None
+    max_steps: Annotated[int, Field(ge=1)] | None = None
+    time_limit_s: _Positive | None = None
+    cpu_limit_s: _Positive | None = None
+    eval_every: Annotated[int, Field(ge=1)] = 10
+    eval_episodes: Annotated[int, Field(ge=1, le=100_000)] = 20
+    stop_reward: _Finite | None = None
+
+    @model_validator(mode="after")
+    def _fits_in_memory(self) -> "TrainConfig":
+        sizes = self.layer_sizes or [2 * MAX_LAYER_SIZE // 8]
+        per_sample = (self.T_sim or 20) * sum(sizes) * 4 * 6  # float32 activations kept for backward, ~6 per neuron
+        need = self.batch_size * per_sample
+        if need > MAX_TRAIN_ACTIVATION_BYTES:
+            raise ValueError(f"batch {self.batch_size} x T_sim {self.T_sim} x {sum(sizes)} neurons needs about "
+                             f"{need // 2**20} MiB of activations, over the {MAX_TRAIN_ACTIVATION_BYTES // 2**20} MiB "
+                             "cap: lower --batch, --T or the layer sizes")
+        replay = self.replay_size * (sizes[0] + 3) * 8  # obs and next obs (sizes[0] = 2 x obs) as float64
+        if replay > MAX_REPLAY_BYTES:
+            raise ValueError(f"replay {self.replay_size} x {sizes[0] // 2} features needs about {replay // 2**20} MiB, "
+                             f"over the {MAX_REPLAY_BYTES // 2**20} MiB cap: lower --replay")
+        return self
 
 
 @dataclass
@@ -182,7 +215,8 @@ def load_init_from(cfg: TrainConfig) -> tuple[TrainConfig, DSQNConfig, dict[str,
     try:
         net, _ = load_checkpoint(cfg.init_from)
     except (OSError, ValueError, RuntimeError, KeyError) as exc:
-        raise TrainingInputError(f"--init-from {cfg.init_from}: cannot load a qsnn train checkpoint: {exc}") \
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise TrainingInputError(f"--init-from {cfg.init_from}: cannot load a qsnn train checkpoint: {first}") \
             from None
     if net.cfg.env_id != cfg.env_id:
         raise TrainingInputError(f"--init-from {cfg.init_from} was trained on {net.cfg.env_id}, not {cfg.env_id}")
@@ -190,6 +224,26 @@ def load_init_from(cfg: TrainConfig) -> tuple[TrainConfig, DSQNConfig, dict[str,
         raise TrainingInputError(f"--init-from {cfg.init_from}: reset_delay=False networks cannot be trained here")
     upd = {name: getattr(net.cfg, name) for name in INIT_FROM_FIELDS}
     return cfg.model_copy(update=upd), net.cfg, {k: v.clone() for k, v in net.state_dict().items()}
+
+
+def _load_resume(resume: str | Path) -> tuple[dict, "TrainConfig"]:
+    """The payload of a ``.last.pt`` file and its stored config (TrainingInputError, one line, when unusable)."""
+    from pydantic import ValidationError
+
+    from ..format.errors import validation_summary
+    from ..input_files import safe_torch_load
+
+    try:
+        payload = safe_torch_load(resume, "--resume")
+    except ValueError as exc:
+        raise TrainingInputError(str(exc)) from None
+    state = payload.get("resume") if isinstance(payload, dict) else None
+    if not isinstance(state, dict) or not isinstance(state.get("train_config"), dict):
+        raise TrainingInputError(f"{resume} holds no training state (use the run's .last.pt file)")
+    try:
+        return payload, TrainConfig.model_validate(state["train_config"])
+    except ValidationError as exc:
+        raise TrainingInputError(f"--resume {resume}: stored config: {validation_summary(exc)}") from None
 
 
 def quantizer_for(cfg: TrainConfig):
@@ -237,10 +291,7 @@ def train(cfg: TrainConfig, output: str | Path, *, resume: str | Path | None = N
     last_path = last_checkpoint_path(output)
     resume_payload = None
     if resume is not None:
-        resume_payload = torch.load(str(resume), map_location="cpu", weights_only=True)
-        if not isinstance(resume_payload, dict) or "resume" not in resume_payload:
-            raise TrainingInputError(f"{resume} holds no training state (use the run's .last.pt file)")
-        stored = TrainConfig.model_validate(resume_payload["resume"]["train_config"])
+        resume_payload, stored = _load_resume(resume)
         if stored.env_id != cfg.env_id:
             raise TrainingInputError(f"{resume} was trained on {stored.env_id}, not {cfg.env_id}")
         overrides = {k: getattr(cfg, k) for k in RESUME_OVERRIDABLE if k in cfg.model_fields_set}
