@@ -153,6 +153,8 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
             summaries = [train(cfg, output, resume=resume, safetensors=safetensors, progress=not quiet).summary]
     except TrainingInputError as exc:
         fail(str(exc), EXIT_USAGE)
+    except OSError as exc:  # a full disk or a quota while writing a checkpoint: the earlier files are intact
+        fail(f"cannot write a checkpoint: {exc.strerror or exc}", EXIT_INVALID)
     except BrokenProcessPool as exc:
         fail(f"a seed's training process died ({exc}); its <stem>-s<seed>.last.pt holds its last state",
              EXIT_INVALID)

@@ -74,6 +74,12 @@ def _raised_by_hdf5(exc: BaseException) -> bool:
     return last is not None and f"{os.sep}h5py{os.sep}" in last
 
 
+def _out_of_memory(exc: BaseException) -> bool:
+    """HDF5 reports a failed allocation (e.g. under the isolated reader's memory limit) as an OSError."""
+    text = str(exc).lower()
+    return "memory allocation failed" in text or "out of memory" in text or "can't allocate" in text
+
+
 def _memory_issue(where: str) -> FormatIssue:
     return FormatIssue("QSNN-E031", where, "reading ran out of memory",
                        "the file declares more data than it holds, or is too large; read it with "
@@ -255,6 +261,9 @@ def _read_array(group: h5py.Group, name: str, path: str, issues: list[FormatIssu
     except _HDF5_ERRORS as exc:
         if not _raised_by_hdf5(exc):
             raise
+        if _out_of_memory(exc):
+            issues.append(_memory_issue(f"{path}/{name}"))
+            return None
         issues.append(FormatIssue("QSNN-E002", f"{path}/{name}", _short(f"dataset cannot be read: {exc}"),
                                   "the file is damaged; rewrite it from its source"))
         return None
@@ -421,6 +430,8 @@ def read_qsnn(path: str | os.PathLike[str], *, verify_hash: bool = True) -> QSNN
         except _HDF5_ERRORS as exc:
             if not _raised_by_hdf5(exc):
                 raise
+            if _out_of_memory(exc):
+                raise QSNNFormatError(_memory_issue("/"), fname) from None
             raise QSNNFormatError(FormatIssue(
                 "QSNN-E002", "/", _short(f"HDF5 error: {type(exc).__name__}: {exc}"),
                 "the file is truncated or corrupt; rewrite it from its source"), fname) from None

@@ -163,7 +163,7 @@ def run_model(
             if record is not None or keep_traces:
                 steps = (probe.spec.max_episode_steps if probe.spec is not None else None) or 1000
                 check_record_budget(qmodel.T_sim, qmodel.layer_sizes, steps,
-                                    episodes if keep_traces else min(num_envs, episodes))
+                                    episodes if keep_traces else min(num_envs, episodes), episodes)
         finally:
             probe.close()
         be.prepare(qmodel)

@@ -22,6 +22,7 @@ renamed over the target, so a crash never leaves a half-written file.
 
 from __future__ import annotations
 
+import io
 import os
 from collections.abc import Collection
 from dataclasses import dataclass, field
@@ -30,7 +31,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from ..atomic_write import check_output_path, remove_stale_temps, temp_path_for
+from ..atomic_write import check_output_path, write_bytes_atomic
 from ..format.safety import ReadLimits, scan_container
 
 TRACE_LIMITS = ReadLimits(max_depth=4, max_dataset_dims=4, max_objects=500_000, max_elements_per_dataset=64 << 20,
@@ -41,21 +42,26 @@ MAX_RECORD_MEMORY_BYTES = 384 * 1024 * 1024
 """Cap on the estimated memory of the traces held while a recording run lasts."""
 
 
-def record_memory_estimate(T_sim: int, layer_sizes: list[int], steps_per_episode: int, episodes_held: int) -> int:
-    """Bytes the traces of ``episodes_held`` episodes of ``steps_per_episode`` steps take while held in memory:
-    per step, every layer's spikes (input included) and the readout trace over T_sim ticks (float32 worst case)."""
-    per_step = T_sim * sum(layer_sizes) * 4 + 64 * len(layer_sizes) + 256
-    return per_step * steps_per_episode * episodes_held
+def record_memory_estimate(T_sim: int, layer_sizes: list[int], steps_per_episode: int, episodes_in_flight: int,
+                           episodes: int) -> int:
+    """Bytes a recording run holds: the traces of the episodes in flight (every layer's spikes, input
+    included, and the readout trace over T_sim ticks, as float32) plus the trace file being built (spikes
+    as one byte per neuron and tick before compression) for all ``episodes``."""
+    neurons = sum(layer_sizes)
+    in_flight = (T_sim * neurons * 4 + 64 * len(layer_sizes) + 256) * steps_per_episode * episodes_in_flight
+    file = (T_sim * neurons + T_sim * layer_sizes[-1] * 4 + 64) * steps_per_episode * episodes
+    return in_flight + file
 
 
-def check_record_budget(T_sim: int, layer_sizes: list[int], steps_per_episode: int, episodes_held: int) -> None:
+def check_record_budget(T_sim: int, layer_sizes: list[int], steps_per_episode: int, episodes_in_flight: int,
+                        episodes: int) -> None:
     """ValueError, before the run starts, when the traces would not fit :data:`MAX_RECORD_MEMORY_BYTES`."""
-    need = record_memory_estimate(T_sim, layer_sizes, steps_per_episode, episodes_held)
+    need = record_memory_estimate(T_sim, layer_sizes, steps_per_episode, episodes_in_flight, episodes)
     if need > MAX_RECORD_MEMORY_BYTES:
-        raise ValueError(f"recording would hold about {need // 2**20} MiB of traces ({episodes_held} episode(s) x "
-                         f"{steps_per_episode} steps x T_sim {T_sim} x {sum(layer_sizes)} neurons), over the "
-                         f"{MAX_RECORD_MEMORY_BYTES // 2**20} MiB cap: record fewer environments at once "
-                         "(--num-envs) or a smaller model")
+        raise ValueError(f"recording {episodes} episode(s) of up to {steps_per_episode} steps of a model with T_sim "
+                         f"{T_sim} and {sum(layer_sizes)} neurons would hold about {need // 2**20} MiB of traces, "
+                         f"over the {MAX_RECORD_MEMORY_BYTES // 2**20} MiB cap: record fewer episodes or "
+                         "environments at once (--episodes, --num-envs), or a smaller model")
 
 TRACE_FORMAT = "dsqn-trace"
 TRACE_FORMAT_VERSION = "1.0"
@@ -131,28 +137,25 @@ def _spike_dtype(a: np.ndarray) -> np.dtype:
 
 
 class TraceWriter:
-    """Streams episodes into a trace file: a temporary file while the run lasts, renamed on :meth:`commit`.
+    """Collects episodes into an in-memory trace file, written atomically on :meth:`commit`.
 
-    Memory stays bounded by the episodes in flight. :meth:`abort` (or an exception inside a
-    ``with`` block) deletes the temporary file and leaves any existing target untouched.
+    Nothing touches the disk before :meth:`commit`, which writes the whole file at once through
+    :mod:`dsqn_sdk.atomic_write`: a kill leaves no temporary file, and a full disk is one clean
+    ``OSError`` with any existing target untouched. The file's size is bounded before the run by
+    :func:`check_record_budget`. :meth:`abort` (or an exception inside a ``with`` block) drops it.
     """
 
     def __init__(self, path: str | os.PathLike[str], attrs: dict):
         self.path = check_output_path(path)
-        remove_stale_temps(self.path)
-        self._tmp = temp_path_for(self.path)
+        self._buffer = io.BytesIO()
         self._names = list(attrs["layer_names"])
         self._count = 0
-        try:
-            self._file = h5py.File(self._tmp, "w")
-            self._file.attrs["trace_format"] = TRACE_FORMAT
-            self._file.attrs["trace_format_version"] = TRACE_FORMAT_VERSION
-            for key, value in attrs.items():
-                self._file.attrs[key] = "" if value is None else value
-            self._episodes = self._file.create_group("episodes")
-        except BaseException:
-            self._tmp.unlink(missing_ok=True)
-            raise
+        self._file = h5py.File(self._buffer, "w")
+        self._file.attrs["trace_format"] = TRACE_FORMAT
+        self._file.attrs["trace_format_version"] = TRACE_FORMAT_VERSION
+        for key, value in attrs.items():
+            self._file.attrs[key] = "" if value is None else value
+        self._episodes = self._file.create_group("episodes")
 
     def write_episode(self, ep: EpisodeTrace) -> None:
         """Add one finished episode as /episodes/<index:06d>."""
@@ -170,26 +173,19 @@ class TraceWriter:
         self._count += 1
 
     def commit(self) -> Path:
-        """Close the file, make it durable and rename it over the target."""
-        try:
-            self._file.attrs["n_episodes"] = self._count
-            self._file.close()
-            with open(self._tmp, "rb+") as fh:
-                os.fsync(fh.fileno())
-            os.replace(self._tmp, self.path)
-        except BaseException:
-            self._tmp.unlink(missing_ok=True)
-            raise
+        """Close the in-memory file and write it atomically over the target."""
+        self._file.attrs["n_episodes"] = self._count
+        self._file.close()
+        write_bytes_atomic(self.path, self._buffer.getbuffer())
+        self._buffer = io.BytesIO()
         return self.path
 
     def abort(self) -> None:
-        """Drop the temporary file."""
+        """Drop the collected traces; the target is not touched."""
         try:
             self._file.close()
-        except (OSError, RuntimeError, ValueError):
-            pass  # a full disk can make the close fail too; the file is dropped either way
         finally:
-            self._tmp.unlink(missing_ok=True)
+            self._buffer = io.BytesIO()
 
     def __enter__(self) -> "TraceWriter":
         return self
