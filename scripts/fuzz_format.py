@@ -1,12 +1,17 @@
 #!/usr/bin/env python3
 """Long fuzz run of the .qsnn reader: mutate the valid v1.0 fixtures, read each result.
 
-Every case must end in a model or a QSNNFormatError. Anything else is counted:
+Every case must end in a model or a QSNNFormatError. The mutations include resource bombs
+(``dsqn_sdk.format.mutations.BOMBS``: fill-only gzip datasets, 10^6 tiny chunks, huge chunks,
+hundreds of datasets, thousands of attributes, JSON records and nesting, long strings). Anything
+else is counted:
 ``crash`` (another exception, or the reader's last-resort 'internal reader
 error' issue), ``hang`` (no answer within --case-timeout seconds; the case
 file is kept under --keep) and ``died`` (the process was killed by a signal,
 e.g. a segfault in the HDF5 C library). Cases run in a worker process so a
-hang or a death is recorded and the run goes on. Run outside the test suite:
+hang or a death is recorded and the run goes on; each hang is then re-read with the isolated reader
+(``check_file(timeout_s=...)``, what every command uses), which must answer it. The worker's peak
+RSS and the slowest case are reported. Run outside the test suite:
 
     nice -n 10 .venv/bin/python scripts/fuzz_format.py --cases 10000 --seed 2026
 
@@ -19,6 +24,7 @@ from __future__ import annotations
 import argparse
 import multiprocessing as mp
 import random
+import resource
 import shutil
 import sys
 import tempfile
@@ -27,7 +33,7 @@ import traceback
 from collections import Counter
 from pathlib import Path
 
-from dsqn_sdk.format import QSNNFormatError, read_qsnn, write_qsnn
+from dsqn_sdk.format import QSNNFormatError, check_file, read_qsnn, write_qsnn
 from dsqn_sdk.format.io import INTERNAL_ERROR_PREFIX
 from dsqn_sdk.format.mutations import KINDS, mutate
 
@@ -59,11 +65,13 @@ def _worker(conn, seed: int, bases: list[Path], work: Path) -> None:
         if i is None:
             return
         rng = random.Random(f"{seed}:{i}")
+        t0 = time.perf_counter()
         try:
             outcome, done = run_case(bases[i % len(bases)], work, rng)
         except Exception as exc:  # noqa: BLE001 - this is what the fuzzer looks for
             outcome, done = f"crash {type(exc).__name__}: {exc}", [traceback.format_exc()]
-        conn.send((outcome, done))
+        rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        conn.send((outcome, done, time.perf_counter() - t0, rss_mb))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -77,6 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     bases = sorted(FIXTURES.glob("*.qsnn"))
     counts: Counter[str] = Counter()
     findings: list[str] = []
+    peak_rss_mb, slowest = 0.0, (0.0, -1)
+    isolated: Counter[str] = Counter()
     ctx = mp.get_context("fork")
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
@@ -94,11 +104,15 @@ def main(argv: list[str] | None = None) -> int:
             outcome, done = None, []
             if conn.poll(args.case_timeout):
                 try:
-                    outcome, done = conn.recv()
+                    outcome, done, seconds, rss_mb = conn.recv()
+                    peak_rss_mb = max(peak_rss_mb, rss_mb)
+                    slowest = max(slowest, (seconds, i))
                 except EOFError:
                     outcome = "died"
             else:
                 outcome = "hang"
+                issues = check_file(work, timeout_s=args.case_timeout)
+                isolated[issues[0].code if issues else "valid"] += 1
             if outcome in ("hang", "died") or not conn or not proc.is_alive():
                 if outcome not in ("hang", "died"):
                     outcome = "died"
@@ -123,6 +137,10 @@ def main(argv: list[str] | None = None) -> int:
     for outcome, n in sorted(counts.items(), key=lambda kv: -kv[1]):
         print(f"  {outcome:<18} {n}")
     print(f"crashes: {counts['crash']}, hangs: {counts['hang']}, deaths: {counts['died']}")
+    print(f"worker peak RSS {peak_rss_mb:.0f} MB; slowest answered case {slowest[1]} in {slowest[0]:.2f} s")
+    if isolated:
+        print("in-process hangs re-read with the isolated reader: "
+              + ", ".join(f"{code} {n}" for code, n in sorted(isolated.items())))
     for line in findings[:20]:
         print(line, file=sys.stderr)
     return 1 if counts["crash"] or counts["hang"] or counts["died"] else 0

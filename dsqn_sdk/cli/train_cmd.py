@@ -128,14 +128,14 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
         fail("--resume continues one run; it cannot be combined with --seeds", EXIT_USAGE)
     outputs = [seed_output(output, s) for s in seed_list] if seed_list else [output]
     try:
-        if resume is None:
-            env = make_env(env_id)
-            resolve_config(load_init_from(cfg)[0] if cfg.init_from else cfg, env)
-            env.close()
         for path in outputs:
             check_writable(path)
             check_run_outputs(path, safetensors=safetensors,
                               inputs={"--init-from": opts.get("init_from"), "--resume": resume})
+        if resume is None:
+            env = make_env(env_id)
+            resolve_config(load_init_from(cfg)[0] if cfg.init_from else cfg, env)
+            env.close()
     except TrainingInputError as exc:
         fail(str(exc), EXIT_USAGE)
     except OSError as exc:

@@ -16,7 +16,10 @@ from typing import Any, Callable
 import h5py
 import numpy as np
 
-STRUCTURED = ("set_attr", "del_attr", "del_item", "replace_dataset", "add_hostile", "rename_item")
+STRUCTURED = ("set_attr", "del_attr", "del_item", "replace_dataset", "add_hostile", "rename_item", "add_bomb")
+BOMBS = ("gzip_fill", "confetti", "huge_chunk", "many_datasets", "many_attrs_total", "json_records", "deep_json",
+         "long_string", "wide_string_attr")
+"""Resource bombs: small on disk, huge (or slow) when read without the byte/chunk/attribute/JSON budgets."""
 BYTES = ("flip_bytes", "truncate")
 KINDS = STRUCTURED + BYTES
 
@@ -123,8 +126,45 @@ def _hostile(f: h5py.File, groups: list[str], datasets: list[str], rng: random.R
     return f"add_hostile {kind} at {g.name}/{name}"
 
 
+def _bomb(f: h5py.File, groups: list[str], rng: random.Random) -> str:
+    g = f[rng.choice(groups)]
+    name = f"bz{rng.randint(0, 999)}"
+    kind = rng.choice(BOMBS)
+    if kind == "gzip_fill":  # declared, never written: HDF5 builds every byte from the fill value on read
+        side = rng.choice([2048, 4096])
+        g.create_dataset(name, shape=(side, side), dtype=rng.choice(["f8", "i4", "i1"]), chunks=(side // 4, side // 4),
+                         compression="gzip", fillvalue=1)
+    elif kind == "confetti":
+        g.create_dataset(name, shape=(rng.choice([100_000, 1_000_000]),), dtype="i1", chunks=(1,), fillvalue=1)
+    elif kind == "huge_chunk":
+        g.create_dataset(name, shape=(1,), maxshape=(None,), dtype="f8", chunks=(rng.choice([1 << 22, 1 << 24]),))
+    elif kind == "many_datasets":
+        sub = g.create_group(name)
+        for i in range(rng.choice([100, 300])):
+            sub.create_dataset(f"d{i}", shape=(256, 256), dtype="f8", chunks=(256, 256), fillvalue=1.0,
+                               compression="gzip")
+    elif kind == "many_attrs_total":
+        for k in range(rng.choice([17, 20])):
+            sub = f.require_group(f"{name}_{k}")
+            for i in range(250):
+                sub.attrs[f"a{i}"] = i
+    elif kind == "json_records":
+        text = "[" + ",".join(['{"parameter":"x","values":[1],"results":[1]}'] * rng.choice([10_000, 100_000])) + "]"
+        f.require_group("provenance").attrs["tuning_json"] = text
+    elif kind == "deep_json":
+        depth = rng.choice([64, 10_000, 100_000])
+        f.require_group("provenance").attrs["tuning_json"] = "[" * depth + "]" * depth
+    elif kind == "long_string":
+        g.attrs[name] = "x" * rng.choice([100_000, 2_000_000])
+    else:
+        g.attrs[name] = np.array([b"y" * 2_000_000], dtype="S2000000")
+    return f"add_bomb {kind} at {g.name}/{name}"
+
+
 def _structured(f: h5py.File, kind: str, rng: random.Random) -> str:
     groups, datasets = _objects(f)
+    if kind == "add_bomb":
+        return _bomb(f, groups, rng)
     if kind == "set_attr":
         obj = f[rng.choice(groups + datasets)]
         keys = list(obj.attrs)

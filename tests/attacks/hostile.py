@@ -35,7 +35,11 @@ class Outcome:
 
     @property
     def error_lines(self) -> list[str]:
-        return [line for line in self.stderr.splitlines() if line.strip()]
+        """The error lines on stderr (progress lines aside); a traceback counts as many."""
+        lines = [line for line in self.stderr.splitlines() if line.strip()]
+        if any(line.startswith("Traceback") for line in lines):
+            return lines
+        return [line for line in lines if line.lower().startswith("error")]
 
 
 _MEASURE = ("import resource, subprocess, sys, json\n"
