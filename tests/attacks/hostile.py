@@ -67,6 +67,25 @@ def qsnn(*args: str, cwd: Path, **kw) -> Outcome:
     return run_measured([QSNN, *args], cwd=cwd, **kw)
 
 
+def qsnn_inprocess(*args: str, cwd: Path) -> Outcome:
+    """``qsnn ARGS`` through click's CliRunner in ``cwd`` (fast: for checks that end before any real work)."""
+    from click.testing import CliRunner
+
+    from dsqn_sdk.cli.main import cli
+
+    old = os.getcwd()
+    os.chdir(cwd)
+    try:
+        t0 = time.perf_counter()
+        result = CliRunner().invoke(cli, list(args))
+        wall = time.perf_counter() - t0
+    finally:
+        os.chdir(old)
+    if result.exception is not None and not isinstance(result.exception, SystemExit):
+        raise result.exception
+    return Outcome(result.exit_code, result.stdout, result.stderr, wall, float("nan"))
+
+
 # ----------------------------------------------------------------------------- .qsnn bombs
 def copy_valid(folder: Path, name: str = "m.qsnn") -> Path:
     target = folder / name

@@ -15,7 +15,7 @@ import pytest
 from dsqn_sdk.atomic_write import remove_stale_temps, write_bytes_atomic
 from dsqn_sdk.format import QSNNFormatError, read_qsnn, write_qsnn
 
-from hostile import CHECKPOINT, QSNN, REPO, VALID, partial_files, qsnn, sha
+from hostile import CHECKPOINT, QSNN, REPO, VALID, partial_files, qsnn, qsnn_inprocess, sha
 
 UNKNOWN = REPO / "tests" / "fixtures" / "v1.0" / "valid" / "cartpole_minor_1_7_unknown_items.qsnn"
 OLD = b"the previous output, which must survive\n"
@@ -78,7 +78,7 @@ def test_full_disk_is_one_line_and_the_old_output_survives(work, name):
 def test_an_output_that_is_an_input_is_refused(work, args, victim):
     (work / "sub").mkdir()
     before = {p.name: sha(p) for p in work.iterdir() if p.is_file()}
-    out = qsnn(*args, cwd=work, timeout=300)
+    out = qsnn_inprocess(*args, cwd=work)
     assert out.rc in (1, 2) and len(out.error_lines) == 1, out.stderr
     assert "same file" in out.error_lines[0]
     assert {p.name: sha(p) for p in work.iterdir() if p.is_file()} == before
