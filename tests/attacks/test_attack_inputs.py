@@ -197,3 +197,19 @@ def test_nan_weight_in_a_nir_file_is_refused(tmp_path):
     out = qsnn("import-nir", str(tmp_path / "m.nir"), str(tmp_path / "back.qsnn"), cwd=tmp_path)
     assert out.rc == 1 and len(out.error_lines) == 1 and "NaN" in out.error_lines[0], out.stderr
     assert not (tmp_path / "back.qsnn").exists()
+
+
+def test_record_memory_is_estimated_before_the_run(tmp_path):
+    from conftest import random_model
+    from dsqn_sdk.format import write_qsnn
+    from dsqn_sdk.runner import run_model
+
+    path = write_qsnn(random_model(T_sim=100_000, env_id="CartPole-v1"), tmp_path / "long.qsnn")
+    with pytest.raises(ValueError, match="MiB of traces"):
+        run_model(path, "emulator", episodes=1, record=tmp_path / "t.h5")
+    assert not (tmp_path / "t.h5").exists()
+
+
+def test_run_refuses_an_absurd_number_of_environments(tmp_path):
+    out = qsnn_inprocess("run", str(VALID), "--num-envs", "100000", cwd=tmp_path)
+    assert out.rc == 2 and "--num-envs" in out.stderr
