@@ -57,7 +57,8 @@ def safe_child_env(**extra: str) -> dict[str, str]:
 
 class _ModelUnpickler(pickle.Unpickler):
     def find_class(self, module: str, name: str) -> Any:
-        if module.split(".")[0] in _ALLOWED_MODULES or module.startswith("dsqn_sdk.format"):
+        if (module.split(".")[0] in _ALLOWED_MODULES or module.startswith("dsqn_sdk.format")
+                or (module, name) == ("h5py._hl.base", "Empty")):  # an attribute with a null dataspace
             return super().find_class(module, name)
         raise pickle.UnpicklingError(f"unexpected class {module}.{name} from the reading process")
 
@@ -72,7 +73,7 @@ def run_isolated_read(path: str | os.PathLike[str], *, verify_hash: bool = True,
                       cpu_s: float = READ_CPU_SECONDS, wall_s: float = READ_WALL_SECONDS,
                       memory_bytes: int = READ_MEMORY_BYTES) -> tuple[Any, list[FormatIssue]]:
     """(model or None, issues) of reading ``path`` in a limited child process."""
-    cmd = [*safe_python(), "-m", "dsqn_sdk.format.isolation", "check" if check_only else "read", os.fspath(path),
+    cmd = [*safe_python(), "-m", "dsqn_sdk.format._child", "check" if check_only else "read", os.fspath(path),
            str(int(max(1, cpu_s))), str(int(memory_bytes))]
     if not verify_hash:
         cmd.append("--no-hash")
@@ -140,7 +141,8 @@ def _limit_self(cpu_s: int, memory_bytes: int) -> None:
         resource.setrlimit(resource.RLIMIT_AS, (base + memory_bytes, base + memory_bytes))
 
 
-def _child(argv: list[str]) -> int:
+def child_main(argv: list[str]) -> int:
+    """The child's side: limit this process, read, print the pickled (kind, payload) on stdout."""
     flags = [a for a in argv if a.startswith("--")]
     mode, path, cpu_s, memory_bytes = [a for a in argv if not a.startswith("--")]
     from .io import read_qsnn  # imported before the limits: trusted code, counted in the base footprint
@@ -158,6 +160,3 @@ def _child(argv: list[str]) -> int:
     sys.stdout.flush()
     return 0
 
-
-if __name__ == "__main__":
-    raise SystemExit(_child(sys.argv[1:]))

@@ -78,8 +78,14 @@ def test_isolated_reader_returns_the_same_model_as_in_process(tmp_path):
     from dsqn_sdk.format import read_qsnn_isolated
 
     path = copy_valid(tmp_path)
+    with h5py.File(path, "a") as f:  # unknown items of every kind the reader keeps
+        f.attrs["empty"] = h5py.Empty("f4")
+        f["timing"].attrs["raw"] = b"bytes"
+        f["timing"].attrs["names"] = np.array(["a", "b"], dtype=h5py.string_dtype())
+        f.create_dataset("vendor/flag", data=np.array([True, False]))
     a, b = read_qsnn(path), read_qsnn_isolated(path)
     assert a.layer_sizes == b.layer_sizes and a.metadata == b.metadata
+    assert sorted(a.extras) == sorted(b.extras) and isinstance(b.extras["/@empty"], h5py.Empty)
     assert all(np.array_equal(x.weight, y.weight) for x, y in zip(a.layers, b.layers))
 
 
