@@ -20,6 +20,7 @@ from pathlib import Path
 
 from pydantic import BaseModel
 
+from ..atomic_write import write_bytes_atomic
 from .model import FORMAT_VERSION, Metadata
 
 SCHEMA_ID = "https://dsqn-sdk.invalid/spec/schema/qsnn-metadata.schema.json"
@@ -72,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.write:
         SCHEMA_PATH.parent.mkdir(parents=True, exist_ok=True)
-        SCHEMA_PATH.write_text(schema_text())
+        write_bytes_atomic(SCHEMA_PATH, schema_text().encode("utf-8"))
         print(f"wrote {SCHEMA_PATH}")
         return 0
     if args.check:

@@ -35,11 +35,11 @@ class Outcome:
 
     @property
     def error_lines(self) -> list[str]:
-        """The error lines on stderr (progress lines aside); a traceback counts as many."""
+        """The lines on stderr, indented progress lines aside; a traceback counts as many."""
         lines = [line for line in self.stderr.splitlines() if line.strip()]
         if any(line.startswith("Traceback") for line in lines):
             return lines
-        return [line for line in lines if line.lower().startswith("error")]
+        return [line for line in lines if not line[0].isspace()]
 
 
 _MEASURE = ("import resource, subprocess, sys, json\n"
