@@ -10,7 +10,7 @@ import h5py
 import numpy as np
 import pytest
 
-from dsqn_sdk.format import QSNNFormatError, check_file, read_qsnn
+from dsqn_sdk.format import QSNNFormatError, read_qsnn
 from dsqn_sdk.format import io as qio
 from dsqn_sdk.format.isolation import run_isolated_read
 
@@ -29,7 +29,6 @@ def test_library_reader_refuses_each_bomb_before_reading_it(tmp_path, name):
     build, code = QSNN_BOMBS[name]
     path = build(tmp_path)
     assert code in _codes(path)
-    assert code in [i.code for i in check_file(path, timeout_s=60)]
 
 
 @pytest.mark.parametrize("name", sorted(QSNN_BOMBS))

@@ -114,8 +114,11 @@ def test_hostile_arch_files_are_refused_before_reading(tmp_path, kind):
     else:
         arch = "/dev/zero"  # endless
     out = _convert(tmp_path, CHECKPOINT, "--arch", str(arch))
-    assert out.rc in (1, 2) and len(out.error_lines) == 1, out.stderr
     assert out.wall_s < 60
+    if kind == "directory":  # click's own path check: a usage error naming the option
+        assert out.rc == 2 and "'--arch'" in out.stderr and "is a directory" in out.stderr
+    else:
+        assert out.rc in (1, 2) and len(out.error_lines) == 1, out.stderr
 
 
 def test_fifo_checkpoint_is_refused(tmp_path):
