@@ -96,7 +96,19 @@ def _read_attr(obj: h5py.HLObject, key: str, where: str, issues: list[FormatIssu
             if problem is not None:
                 issues.append(problem)
                 return False, None
+        if isinstance(item, str) and not _is_utf8(item):  # h5py keeps undecodable bytes as surrogates
+            issues.append(FormatIssue("QSNN-E013", where, "string attribute is not valid UTF-8",
+                                      "store text attributes as UTF-8 strings"))
+            return False, None
     return True, value
+
+
+def _is_utf8(text: str) -> bool:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
 
 
 def _attr_to_py(value: Any) -> Any:

@@ -127,3 +127,13 @@ def test_a_bug_in_the_reader_is_reported_as_a_bug_not_as_a_corrupt_file(tmp_path
     with pytest.raises(QSNNFormatError) as info:
         read_qsnn(path)
     assert info.value.issues[0].message.startswith(qio.INTERNAL_ERROR_PREFIX)
+
+
+def test_a_string_that_is_not_utf8_is_refused_not_accepted_unwritable():
+    """Found by scripts/fuzz_format.py (seed 2027, case 9097): the model used to load, then fail to write."""
+    from hostile import REPO
+
+    path = REPO / "tests" / "fixtures" / "fuzz_found" / "non_utf8_string.qsnn"
+    with pytest.raises(QSNNFormatError) as info:
+        read_qsnn(path)
+    assert info.value.issues[0].code == "QSNN-E013" and "UTF-8" in info.value.issues[0].message
