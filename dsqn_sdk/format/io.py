@@ -71,7 +71,8 @@ def _raised_by_hdf5(exc: BaseException) -> bool:
     while tb is not None:
         last = tb.tb_frame.f_code.co_filename
         tb = tb.tb_next
-    return last is not None and f"{os.sep}h5py{os.sep}" in last
+    marker = f"h5py{os.sep}"  # h5py's Python files and its Cython frames ("h5py/h5a.pyx")
+    return last is not None and (f"{os.sep}{marker}" in last or last.startswith(marker))
 
 
 def _out_of_memory(exc: BaseException) -> bool:
@@ -87,7 +88,8 @@ def _memory_issue(where: str) -> FormatIssue:
 
 
 def _read_attr(obj: h5py.HLObject, key: str, where: str, issues: list[FormatIssue]) -> tuple[bool, Any]:
-    """One attribute's value; (False, None) with a QSNN-E030 issue when a string in it is over the cap."""
+    """One attribute's value; (False, None) with an issue when a string in it is over the cap (QSNN-E030)
+    or not valid UTF-8 (QSNN-E013)."""
     value = obj.attrs[key]
     items = value.tolist() if isinstance(value, np.ndarray) and value.dtype.kind in "OSU" else [value]
     for item in items:
