@@ -379,6 +379,7 @@ def import_nir(graph, *, T_sim: int | None = None, tick_s: float | None = None, 
                        tick_s=float(tick_s), timing_mode=timing_mode, reset_delay=bool(reset_delay),
                        generator=generator, clip_max=float(enc.get("clip_max", 1.0)),
                        action_labels=task.get("action_labels"), source_file=source_file, source_sha256=source_sha256)
+    net.check()  # NaN/inf weights, bad thresholds: refused on every path, the exact-restore one included
     quant_meta = qmeta.get("quantization")
     if quant_meta and lam is None and max_mode is None and rounding is None:
         model = _restore_integer_model(net, rec, weights_domain, report)
@@ -462,20 +463,10 @@ def read_nir(path: str):
 
 
 def write_nir_atomic(graph, path: str) -> None:
-    """``nir.write`` to a temporary file in the same folder, then rename (no half-written file)."""
-    import os
-    import tempfile
-    from pathlib import Path
-
+    """``nir.write`` into memory, then one atomic write (:mod:`dsqn_sdk.atomic_write`): no half-written file,
+    and a full disk is one clean error with the old file intact."""
     import nir
 
-    target = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent if str(target.parent)
-                               else ".")
-    os.close(fd)
-    try:
-        nir.write(tmp, graph)
-        os.replace(tmp, target)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    from dsqn_sdk.atomic_write import write_via_buffer
+
+    write_via_buffer(path, lambda buffer: nir.write(buffer, graph))

@@ -9,7 +9,7 @@ import click
 
 from ..dynamics import HIDDEN_RESET_KINDS
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
-from .params import QsnnCommand, comma_list, renamed_option
+from .params import QsnnCommand, comma_list, option_names, renamed_option
 
 
 def _terminate_like_ctrl_c() -> dict:
@@ -107,8 +107,10 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, layer_sizes
     from concurrent.futures.process import BrokenProcessPool
 
     import torch
+    from pydantic import ValidationError
 
-    from ..training.checkpoints import check_writable
+    from ..format.errors import validation_summary
+    from ..training.checkpoints import check_run_outputs, check_writable
     from ..training.loop import TrainConfig, load_init_from, resolve_config, train
     from ..training.parallel import seed_output, train_seeds
     from ..training.presets import TrainingInputError, make_env
@@ -119,8 +121,11 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, layer_sizes
                   feature_scale=comma_list(feature_scale, float, "--feature-scale"))
     try:
         cfg = TrainConfig(**fields)
-    except Exception as exc:
-        fail(f"invalid option: {exc}", EXIT_USAGE)
+    except ValidationError as exc:
+        names = option_names(ctx)
+        fail(f"invalid option: {validation_summary(exc, names)}", EXIT_USAGE)
+    if jobs is not None and not 1 <= jobs <= 256:
+        fail(f"invalid option: --jobs: must be between 1 and 256 (got {jobs})", EXIT_USAGE)
     if opts.get("init_from"):
         flags = {"T_sim": "--T", "beta": "--beta", "threshold": "--threshold", "reset": "--reset",
                  "beta_out": "--beta-out", "bias": "--bias/--no-bias", "generator": "--encoding",
@@ -131,16 +136,20 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, layer_sizes
             fail(f"--init-from takes the network and encoding from the checkpoint; drop {', '.join(fixed)}",
                  EXIT_USAGE)
     seed_list = comma_list(seeds, int, "--seeds")
+    if seed_list and (len(set(seed_list)) != len(seed_list) or not all(0 <= s < 2**32 for s in seed_list)):
+        fail(f"invalid option: --seeds: distinct integers in [0, 2^32) (got {seeds})", EXIT_USAGE)
     if seed_list and resume is not None:
         fail("--resume continues one run; it cannot be combined with --seeds", EXIT_USAGE)
     outputs = [seed_output(output, s) for s in seed_list] if seed_list else [output]
     try:
+        for path in outputs:
+            check_writable(path)
+            check_run_outputs(path, safetensors=safetensors,
+                              inputs={"--init-from": opts.get("init_from"), "--resume": resume})
         if resume is None:
             env = make_env(env_id)
             resolve_config(load_init_from(cfg)[0] if cfg.init_from else cfg, env)
             env.close()
-        for path in outputs:
-            check_writable(path)
     except TrainingInputError as exc:
         fail(str(exc), EXIT_USAGE)
     except OSError as exc:
@@ -158,6 +167,8 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, layer_sizes
             summaries = [train(cfg, output, resume=resume, safetensors=safetensors, progress=not quiet).summary]
     except TrainingInputError as exc:
         fail(str(exc), EXIT_USAGE)
+    except OSError as exc:  # a full disk or a quota while writing a checkpoint: the earlier files are intact
+        fail(f"cannot write a checkpoint: {exc.strerror or exc}", EXIT_INVALID)
     except BrokenProcessPool as exc:
         fail(f"a seed's training process died ({exc}); its <stem>-s<seed>.last.pt holds its last state",
              EXIT_INVALID)

@@ -6,6 +6,7 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
+from ..atomic_write import write_via_buffer
 from .atomic import check_writable_folder
 
 
@@ -17,9 +18,7 @@ def _pyplot():
 
 
 def _save(fig, path: Path) -> Path:
-    tmp = path.with_name(f".{path.name}.tmp")
-    fig.savefig(tmp, format="png", dpi=110)
-    os.replace(tmp, path)
+    write_via_buffer(path, lambda buffer: fig.savefig(buffer, format="png", dpi=110))
     _pyplot().close(fig)
     return path
 

@@ -32,10 +32,11 @@ import gymnasium as gym
 import numpy as np
 from pydantic import PrivateAttr
 
+from ..atomic_write import refuse_overwriting_inputs
 from ..backend import Backend, BatchInferResult
 from ..decoding import decode_action
 from ..encoding import Encoder
-from ..format import QSNNModel, read_qsnn
+from ..format import QSNNModel, read_qsnn_isolated
 from ..models import is_shipped, shipped_model_path
 from ..registry import get_backend
 from .environment import VECTOR_MODES, EnvMismatch, VectorTask, check_env_matches, make_env_factory, make_vector_task
@@ -50,9 +51,11 @@ from .report import (
     spike_stats_from_total,
     summarise,
 )
-from .traces import EpisodeTrace, RunTraces, TraceWriter, layer_names
+from .traces import EpisodeTrace, RunTraces, TraceWriter, check_record_budget, layer_names
 
 RECORD_ITEMS = ("spikes", "output_trace")
+MAX_NUM_ENVS = 1024
+"""Cap on environments stepped at once (each gymnasium env holds its own state)."""
 
 
 class TracedRunReport(RunReport):
@@ -69,14 +72,15 @@ class TracedRunReport(RunReport):
 def resolve_model(model: QSNNModel | str | os.PathLike[str]) -> tuple[QSNNModel, str | None]:
     """A model and its path from a model, a .qsnn path, or a shipped short name ('cartpole', 'acrobot').
 
-    Raises :class:`~dsqn_sdk.format.QSNNFormatError` (with its code) for a missing or invalid file.
+    Raises :class:`~dsqn_sdk.format.QSNNFormatError` (with its code) for a missing or invalid file. A file
+    is read in a child process with a time and memory budget (``read_qsnn_isolated``).
     """
     if isinstance(model, QSNNModel):
         return model, None
     path = Path(model)
     if not path.exists() and is_shipped(str(model)):
         path = shipped_model_path(str(model))
-    return read_qsnn(path), str(path)
+    return read_qsnn_isolated(path), str(path)
 
 
 @dataclass
@@ -152,11 +156,13 @@ def run_model(
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if start_episode < 0:
         raise ValueError(f"start_episode must be >= 0, got {start_episode}")
-    if num_envs < 1:
-        raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+    if not 1 <= num_envs <= MAX_NUM_ENVS:
+        raise ValueError(f"num_envs must be in [1, {MAX_NUM_ENVS}], got {num_envs}")
     if vector_mode not in VECTOR_MODES:
         raise ValueError(f"unknown vector_mode {vector_mode!r}; choose one of {', '.join(VECTOR_MODES)}")
     qmodel, model_path = resolve_model(model)
+    if record is not None and model_path is not None:
+        refuse_overwriting_inputs([("record file", record)], [("model", model_path)])
     meta = qmodel.metadata
     run_warnings: list[str] = []
     file_env = meta.task.env_id
@@ -173,6 +179,10 @@ def run_model(
             probe = make_env()
         try:
             check_env_matches(probe, qmodel, env_id)
+            if record is not None or keep_traces:
+                steps = (probe.spec.max_episode_steps if probe.spec is not None else None) or 1000
+                check_record_budget(qmodel.T_sim, qmodel.layer_sizes, steps,
+                                    episodes if keep_traces else min(num_envs, episodes), episodes)
         finally:
             probe.close()
         be.prepare(qmodel)
