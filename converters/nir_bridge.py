@@ -24,14 +24,16 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from dsqn_sdk.format.build import build_model
 from dsqn_sdk.format.model import Metadata, QSNNModel, Quantization
 
 from .float_network import ConversionError, FloatLayer, FloatNetwork
+from .nir_reading import DEFAULT_TIMEOUT_S, NIRReadError, nir_error, read_nir_file
 from .quantize import CONVERTER_NAME, quantize_network
 
 SNNTORCH_DT = 1e-4
@@ -50,9 +52,11 @@ class NIRExportReport:
 
     convention: dict[str, Any]
     lost: list[str] = field(default_factory=list)
+    corrections: list[str] = field(default_factory=list)
+    """reader-specific changes applied to the graph (export_nir's ``reader``)"""
 
     def to_dict(self) -> dict[str, Any]:
-        return {"convention": self.convention, "lost": list(self.lost)}
+        return {"convention": self.convention, "lost": list(self.lost), "corrections": list(self.corrections)}
 
 
 @dataclass
@@ -81,12 +85,45 @@ def _per_neuron(value: np.ndarray, n: int) -> np.ndarray:
     return np.broadcast_to(np.asarray(value, dtype=np.float32), (n,)).astype(np.float32).copy()
 
 
-def export_nir(model: QSNNModel, *, dt: float = SNNTORCH_DT, weights: str = "float", readout: str = "li"):
+READERS = ("snntorch", "spikingjelly", "norse")
+"""libraries with a reader-specific correction (export_nir's ``reader``); see docs/nir.md"""
+
+
+def portability_problems(model: QSNNModel) -> list[str]:
+    """What in ``model`` the NIR readers do not share (empty: the model exports portably).
+
+    Every tested reader runs NIR's LIF as reset-to-zero at once, one tick per step,
+    with one threshold and one decay per layer.
+    """
+    problems = []
+    subtract = [str(k) for k, layer in enumerate(model.layers) if layer.meta.reset == "subtract"]
+    if subtract:
+        problems.append(f"reset 'subtract' (layers {', '.join(subtract)}): NIR's LIF resets to v_reset")
+    if model.metadata.timing.reset_delay:
+        problems.append("reset_delay=True (the reset lands one tick after the spike): NIR resets at once")
+    if model.metadata.timing.mode == "spinnaker2":
+        problems.append("timing mode 'spinnaker2' (one tick of delay per projection) has no NIR reading")
+    for k, layer in enumerate(model.layers):
+        for name, value in (("beta", layer.beta), ("threshold", layer.threshold if layer.meta.spiking else None)):
+            if value is not None and np.unique(np.asarray(value)).size > 1:
+                problems.append(f"layer {k}: per-neuron {name} (snnTorch's and spikingjelly's readers take one "
+                                "value per layer)")
+    return problems
+
+
+def export_nir(model: QSNNModel, *, dt: float = SNNTORCH_DT, weights: str = "float", readout: str = "li",
+               portable: bool = False, reader: str | None = None):
     """(nir.NIRGraph, NIRExportReport) for ``model``.
 
     ``weights``: 'float' (W_int / scale, the trained domain) or 'integer' (int8 as stored).
     ``readout``: 'li' (NIR ``LI``, or ``I`` for beta = 1: exact) or 'lif' (a ``LIF`` that never
     fires, for importers such as snnTorch's that read no LI/I node).
+    ``portable``: write only what every tested NIR reader runs the same (float weights, LIF
+    readout, beta = 1 as a LIF with a huge tau); refuse a model that needs more
+    (:func:`portability_problems`) with a ConversionError naming each problem.
+    ``reader``: one of :data:`READERS` (implies ``portable``): also apply that library's
+    documented correction (norse: the input gain r folded into the weights, since it ignores
+    ``r``; spikingjelly: thresholds one float32 step up, since it fires on ``>=``).
     """
     import nir
 
@@ -96,6 +133,17 @@ def export_nir(model: QSNNModel, *, dt: float = SNNTORCH_DT, weights: str = "flo
         raise ConversionError(f"weights must be 'float' or 'integer', got {weights!r}")
     if readout not in ("li", "lif"):
         raise ConversionError(f"readout must be 'li' or 'lif', got {readout!r}")
+    if reader is not None and reader not in READERS:
+        raise ConversionError(f"reader must be one of {', '.join(READERS)}, got {reader!r}")
+    portable = portable or reader is not None
+    if portable:
+        problems = portability_problems(model)
+        if problems:
+            raise ConversionError("not portable to NIR readers: " + "; ".join(problems) + ". Convert the "
+                                  "checkpoint with qsnn convert --reset zero --no-reset-delay --timing snntorch, "
+                                  "or export without --portable (the loss is then reported)")
+        if weights != "float" or readout != "lif":
+            weights, readout = "float", "lif"
     meta = model.metadata
     scales = [float(s) for s in meta.quantization.scale]
     nodes: dict[str, Any] = {"input": nir.Input(input_type={"input": np.array([model.input_size])})}
@@ -118,13 +166,13 @@ def export_nir(model: QSNNModel, *, dt: float = SNNTORCH_DT, weights: str = "flo
         neuron = f"lif{k}" if layer.meta.spiking else "readout"
         if layer.meta.spiking:
             thr = (_per_neuron(layer.threshold, n) / div).astype(np.float32)
-            if np.all(beta == 1.0):
+            if np.all(beta == 1.0) and not portable:
                 nodes[neuron] = nir.IF(r=np.full(n, 1.0 / dt, np.float32), v_threshold=thr,
                                        v_reset=np.zeros(n, np.float32))
             elif np.any(beta == 1.0):
                 raise ConversionError("a layer mixing beta = 1 and beta < 1 neurons has no NIR node", layer=str(k))
             else:
-                tau = dt / (1.0 - beta)
+                tau = np.where(beta >= 1.0, dt * INTEGRATOR_TAU_FACTOR, dt / np.where(beta >= 1.0, 1.0, 1.0 - beta))
                 nodes[neuron] = nir.LIF(tau=tau.astype(np.float32), r=(tau / dt).astype(np.float32),
                                         v_leak=np.zeros(n, np.float32), v_threshold=thr,
                                         v_reset=np.zeros(n, np.float32))
@@ -153,7 +201,7 @@ def export_nir(model: QSNNModel, *, dt: float = SNNTORCH_DT, weights: str = "flo
     resets = [layer.meta.reset for layer in model.layers]
     record = {
         "format": BRIDGE_FORMAT, "version": BRIDGE_VERSION, "convention": convention(dt), "weights_domain": weights,
-        "readout_node": readout, "qsnn_metadata": json.loads(meta.model_dump_json(by_alias=True)),
+        "readout_node": readout, "portable": portable, "qsnn_metadata": json.loads(meta.model_dump_json(by_alias=True)),
         "feature_scale": [float(v) for v in model.feature_scale],
         "layers": [{"name": layer.meta.name, "reset": layer.meta.reset, "spiking": layer.meta.spiking,
                     "op": layer.meta.op, "op_version": layer.meta.op_version,
@@ -171,13 +219,16 @@ def export_nir(model: QSNNModel, *, dt: float = SNNTORCH_DT, weights: str = "flo
         "scale": np.asarray(scales, dtype=np.float64),
     }}
     graph = nir.NIRGraph(nodes=nodes, edges=edges, metadata=graph_meta)
+    if reader is not None:
+        report.corrections = _apply_reader_correction(graph, reader)
 
     subtract = [str(k) for k, r in enumerate(resets) if r == "subtract"]
     if subtract:
         report.lost.append(f"reset 'subtract' (layers {', '.join(subtract)}) has no NIR field: NIR's LIF resets to "
                            "v_reset, exported as 0, so a reader that ignores metadata['qsnn'] runs reset-to-zero")
-    report.lost.append(f"reset timing: reset_delay={meta.timing.reset_delay} (snnTorch subtracts one tick after the "
-                       "spike when true) has no NIR field")
+    if meta.timing.reset_delay:
+        report.lost.append("reset timing: reset_delay=True (snnTorch resets one tick after the spike) has no NIR "
+                           "field; NIR's LIF resets at once")
     if meta.timing.mode == "spinnaker2":
         report.lost.append("timing mode 'spinnaker2' (one tick of delay per projection, T_sim + n_layers ticks) is "
                            "not expressed as NIR Delay nodes")
@@ -194,6 +245,31 @@ def export_nir(model: QSNNModel, *, dt: float = SNNTORCH_DT, weights: str = "flo
     return graph, report
 
 
+def _apply_reader_correction(graph, reader: str) -> list[str]:
+    """Change ``graph`` in place for one reader's documented deviation from NIR; what was changed."""
+    import nir
+
+    pairs = [(a, b) for a, b in graph.edges if isinstance(graph.nodes[b], nir.LIF)]
+    if reader == "norse":  # norse ignores r: an NIR-equivalent graph with r = 1 and r folded into the weights
+        for lin_key, lif_key in pairs:
+            lin, lif = graph.nodes[lin_key], graph.nodes[lif_key]
+            r = np.asarray(lif.r, dtype=np.float64)
+            lin.weight = (np.asarray(lin.weight, np.float64) * r[:, None]).astype(np.float32)
+            if isinstance(lin, nir.Affine):
+                lin.bias = (np.asarray(lin.bias, np.float64) * r).astype(np.float32)
+            lif.r = np.ones_like(np.asarray(lif.r))
+        return ["norse ignores r: r folded into the weights (W' = r W, r = 1; the same NIR equations); "
+                "run with norse.torch.from_nir(graph, dt=<the export's dt>)"]
+    if reader == "spikingjelly":  # fires on v >= threshold where NIR says v > threshold
+        for _, lif_key in pairs:
+            lif = graph.nodes[lif_key]
+            if np.all(np.asarray(lif.v_threshold) < READOUT_NEVER_FIRES):
+                lif.v_threshold = np.nextafter(np.asarray(lif.v_threshold, np.float32), np.float32(np.inf))
+        return ["spikingjelly fires on v >= threshold: thresholds raised by one float32 step so that it fires "
+                "exactly when v > threshold"]
+    return []
+
+
 # ----------------------------------------------------------------------------- import
 _LINEAR = ("Linear", "Affine")
 _NEURON = ("LIF", "IF", "LI", "I")
@@ -206,7 +282,7 @@ def _chain(graph) -> list[tuple[str, str]]:
     nodes, edges = graph.nodes, list(graph.edges)
     inputs = [k for k, v in nodes.items() if isinstance(v, nir.Input)]
     if len(inputs) != 1:
-        raise ConversionError(f"the NIR graph must have exactly one Input node, found {len(inputs)}")
+        raise nir_error("NIR-E104", f"the NIR graph must have exactly one Input node, found {len(inputs)}")
     succ: dict[str, list[str]] = {}
     for a, b in edges:
         succ.setdefault(a, []).append(b)
@@ -215,35 +291,35 @@ def _chain(graph) -> list[tuple[str, str]]:
         nxt = succ.get(cur, [])
         if len(nxt) != 1:
             if not nxt:
-                raise ConversionError(f"NIR node '{cur}' has no outgoing edge; the chain never reaches an Output")
-            raise ConversionError(f"NIR node '{cur}' branches to {nxt}; only a feed-forward chain converts")
+                raise nir_error("NIR-E104", "no outgoing edge; the chain never reaches an Output", layer=cur)
+            raise nir_error("NIR-E104", f"branches to {nxt}; only a feed-forward chain converts", layer=cur)
         cur = nxt[0]
         if cur in seen:
-            raise ConversionError(f"NIR node '{cur}' is part of a cycle (a recurrent layer); only feed-forward "
-                                  "dense networks convert")
+            raise nir_error("NIR-E104", "a recurrent edge closes a cycle here; only feed-forward dense networks "
+                                "convert", layer=cur)
         seen.add(cur)
         node = nodes.get(cur)
         if node is None:
-            raise ConversionError(f"edge to unknown NIR node '{cur}'")
+            raise nir_error("NIR-E104", "an edge leads to this node, which the graph does not define", layer=cur)
         if isinstance(node, nir.Output):
             break
         order.append(cur)
     if len(seen) - 1 != sum(1 for v in nodes.values() if not isinstance(v, nir.Input)):
         extra = sorted(set(nodes) - seen)
-        raise ConversionError(f"NIR nodes {extra} are not on the Input -> Output chain")
+        raise nir_error("NIR-E104", f"NIR nodes {extra} are not on the Input -> Output chain")
     pairs = []
     i = 0
     while i < len(order):
         a = nodes[order[i]]
         if type(a).__name__ not in _LINEAR:
-            raise ConversionError(f"NIR node '{order[i]}' is {type(a).__name__}; expected Linear or Affine here "
-                                  "(supported chain: (Linear|Affine) -> (LIF|IF|LI|I), repeated)")
+            raise nir_error("NIR-E103", f"unsupported node type {type(a).__name__} here; expected Linear or Affine "
+                                "(supported chain: (Linear|Affine) -> (LIF|IF|LI|I), repeated)", layer=order[i])
         if i + 1 >= len(order):
-            raise ConversionError(f"NIR node '{order[i]}' ({type(a).__name__}) is not followed by a neuron node")
+            raise nir_error("NIR-E103", f"{type(a).__name__} is not followed by a neuron node", layer=order[i])
         b = nodes[order[i + 1]]
         if type(b).__name__ not in _NEURON:
-            raise ConversionError(f"NIR node '{order[i + 1]}' is {type(b).__name__}; supported neuron nodes: "
-                                  f"{', '.join(_NEURON)}")
+            raise nir_error("NIR-E103", f"unsupported node type {type(b).__name__}; supported neuron nodes: "
+                                f"{', '.join(_NEURON)}", layer=order[i + 1])
         pairs.append((order[i], order[i + 1]))
         i += 2
     return pairs
@@ -254,9 +330,135 @@ def _vec(x: Any, n: int) -> np.ndarray:
                            else np.asarray(x, dtype=np.float64).reshape(()), (n,)).copy()
 
 
+
+def _numeric(value: Any, node: str, name: str) -> np.ndarray:
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise nir_error("NIR-E106", f"{name} is not numeric", layer=node) from None
+
+
+def _finite_array(value: Any, node: str, name: str) -> np.ndarray:
+    arr = _numeric(value, node, name)
+    if not np.all(np.isfinite(arr)):
+        raise nir_error("NIR-E106", f"{name} holds NaN or infinite values", layer=node)
+    return arr
+
+
+def _finite_vec(value: Any, n: int, node: str, name: str) -> np.ndarray:
+    return _vec(_finite_array(value, node, name), n)
+
+
+def _param_size(node: Any, name: str) -> int | None:
+    value = getattr(node, name, None)
+    return None if value is None else int(np.size(value))
+
+
+def _check_shapes(graph, pairs: list[tuple[str, str]]) -> None:
+    """Shapes chain from Input to Output; nir's own type check is off (files of other libraries fail it)."""
+    import nir
+
+    nodes = graph.nodes
+    inp = next(v for v in nodes.values() if isinstance(v, nir.Input))
+    out = next((v for v in nodes.values() if isinstance(v, nir.Output)), None)
+    width = int(np.prod(np.asarray(inp.input_type.get("input", []), dtype=np.int64).reshape(-1))) or None
+    for lin_key, neu_key in pairs:
+        w = np.asarray(nodes[lin_key].weight)
+        if w.ndim != 2 or 0 in w.shape:
+            raise nir_error("NIR-E105", f"weight has shape {w.shape}; only dense 2-D weights convert", layer=lin_key)
+        n_out, n_in = w.shape
+        if width is not None and n_in != width:
+            raise nir_error("NIR-E105", f"weight has {n_in} inputs but the layer before gives {width}", layer=lin_key)
+        bias_n = _param_size(nodes[lin_key], "bias")
+        if bias_n is not None and bias_n != n_out:
+            raise nir_error("NIR-E105", f"bias has {bias_n} entries for {n_out} outputs", layer=lin_key)
+        for name in ("tau", "r", "v_leak", "v_threshold", "v_reset"):
+            size = _param_size(nodes[neu_key], name)
+            if size is not None and size not in (1, n_out):
+                raise nir_error("NIR-E105", f"{name} has {size} entries; {lin_key} gives {n_out} neurons",
+                                layer=neu_key)
+        width = n_out
+    if out is not None:
+        shape = np.asarray(out.output_type.get("output", []), dtype=np.int64).reshape(-1)
+        if shape.size and int(np.prod(shape)) != width:
+            raise nir_error("NIR-E105", f"Output shape {shape.tolist()} does not match the last layer's {width} "
+                            "neurons")
+
+
+def _decay_and_gain(neu: Any, key: str, n: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(beta, input gain) per neuron of a LIF/LI/IF/I node in the forward-Euler convention at step dt."""
+    kind = type(neu).__name__
+    r = _vec(_numeric(neu.r, key, "r"), n)
+    if kind in ("LIF", "LI"):
+        tau = _vec(_numeric(neu.tau, key, "tau"), n)
+        if np.any(np.isnan(tau)) or np.any(np.isnan(r)):
+            raise nir_error("NIR-E106", "tau or r is NaN", layer=key)
+        if not np.allclose(_finite_vec(neu.v_leak, n, key, "v_leak"), 0.0):
+            raise nir_error("NIR-E106", "v_leak != 0 has no .qsnn equivalent (the membrane decays to 0)", layer=key)
+        if not np.all(tau > 0):
+            raise nir_error("NIR-E106", "tau must be > 0", layer=key)
+        if np.any(np.isinf(tau)) or np.any(np.isinf(r)):
+            raise nir_error("NIR-E106", "infinite tau or r (a beta = 1 neuron exported as tau = r = inf, as snnTorch "
+                            "does): the input gain r*dt/tau is undefined; write it as an I/IF node, or as a finite "
+                            f"tau = dt x {INTEGRATOR_TAU_FACTOR:g} with r = tau / dt", layer=key)
+        beta = np.where(tau >= dt * INTEGRATOR_TAU_FACTOR, 1.0, 1.0 - dt / tau)
+        gain = r * dt / tau
+    else:  # IF, I: dv/dt = R I
+        if not np.all(np.isfinite(r)):
+            raise nir_error("NIR-E106", "r is NaN or infinite: the input gain r*dt is undefined", layer=key)
+        beta = np.ones(n)
+        gain = r * dt
+    if np.any(beta < 0):
+        raise nir_error("NIR-E106", f"tau < dt ({dt:g}) gives beta < 0 in the declared forward-Euler convention",
+                        layer=key)
+    if not np.all(np.isfinite(gain)) or np.any(gain == 0):
+        raise nir_error("NIR-E106", f"input gain r*dt/tau is {float(np.min(gain)):g} (r or tau out of range)",
+                        layer=key)
+    return beta, gain
+
+
 def _squeeze(v: np.ndarray) -> np.ndarray:
     v = np.asarray(v, dtype=np.float64)
     return np.asarray(v.reshape(-1)[0]) if v.size and np.all(v == v.reshape(-1)[0]) else v
+
+
+class _BridgeLayer(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    name: str | None = None
+    reset: Literal["subtract", "zero", "none"]
+    spiking: bool
+    op: str
+    op_version: int
+    beta: float | list[float]
+    threshold: float | list[float] | None = None
+    bias: list[float] | None = None
+
+
+class _BridgeRecord(BaseModel):
+    """The JSON record export_nir writes under metadata['qsnn']['json'], validated before any use."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    format: Literal["qsnn-nir-bridge"]
+    version: int = Field(ge=1, le=BRIDGE_VERSION)
+    convention: dict[str, Any]
+    weights_domain: Literal["float", "integer"]
+    readout_node: Literal["li", "lif"]
+    portable: bool = False
+    qsnn_metadata: Metadata
+    feature_scale: list[float]
+    layers: list[_BridgeLayer]
+
+
+def _record_issues(exc: ValidationError) -> NIRReadError:
+    """The first validation error of metadata['qsnn'] as a one-line QSNN-E012/E013 error, as .qsnn files get."""
+    err = exc.errors()[0]
+    where = ".".join(str(p) for p in err["loc"])
+    code = "QSNN-E012" if err["type"] == "missing" else "QSNN-E013"
+    found = "" if err["type"] == "missing" else f" (found {str(err.get('input'))[:60]!r})"
+    more = f" (+{exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
+    return NIRReadError(code, f"metadata['qsnn'] record at {where}: {err['msg']}{found}{more}")
 
 
 def _bridge_record(graph) -> dict[str, Any] | None:
@@ -266,30 +468,34 @@ def _bridge_record(graph) -> dict[str, Any] | None:
         return None
     try:
         rec = json.loads(str(q["json"]))
-    except ValueError:
-        raise ConversionError("metadata['qsnn']['json'] is not valid JSON") from None
-    if rec.get("format") != BRIDGE_FORMAT or int(rec.get("version", 0)) > BRIDGE_VERSION:
-        raise ConversionError(f"metadata['qsnn'] is {rec.get('format')!r} v{rec.get('version')}; this reader "
-                              f"knows {BRIDGE_FORMAT} v{BRIDGE_VERSION}")
+    except (ValueError, RecursionError):
+        raise nir_error("NIR-E107", "metadata['qsnn']['json'] is not valid JSON") from None
+    if not isinstance(rec, dict):
+        raise nir_error("NIR-E107", "metadata['qsnn']['json'] is not a JSON object")
+    if rec.get("format") != BRIDGE_FORMAT or not isinstance(rec.get("version"), int) \
+            or rec["version"] > BRIDGE_VERSION:
+        raise nir_error("NIR-E107", f"metadata['qsnn'] is {str(rec.get('format'))[:40]!r} "
+                        f"v{str(rec.get('version'))[:10]}; this reader knows {BRIDGE_FORMAT} v{BRIDGE_VERSION}")
+    try:
+        checked = _BridgeRecord.model_validate(rec)
+    except ValidationError as exc:
+        raise _record_issues(exc) from None
+    dt = checked.convention.get("dt")
+    if not isinstance(dt, (int, float)) or not np.isfinite(dt) or dt <= 0:
+        raise NIRReadError("QSNN-E013", f"metadata['qsnn'] record at convention.dt: must be a number > 0 "
+                           f"(found {str(dt)[:40]!r})")
     return rec
 
 
-def import_nir(graph, *, T_sim: int | None = None, tick_s: float | None = None, generator: str | None = None,
+def _import_graph(graph, *, T_sim: int | None = None, tick_s: float | None = None, generator: str | None = None,
                lam: str | float | None = None, max_mode: str | None = None, rounding: str | None = None,
                env_id: str | None = None, feature_scale: list[float] | None = None, dt: float | None = None,
                reset: str | None = None, reset_delay: bool | None = None, timing_mode: str | None = None,
-               source_file: str | None = None, source_sha256: str | None = None
+               source_file: str | None = None, source_sha256: str | None = None, fires_on: str = ">"
                ) -> tuple[QSNNModel, NIRImportReport]:
-    """A NIR graph -> (QSNNModel, NIRImportReport).
-
-    With ``metadata['qsnn']`` (written by :func:`export_nir`) everything NIR lacks is
-    restored and the integer weights are recovered exactly; options given here
-    override it (and are reported). Without it, ``T_sim`` and ``env_id`` are
-    required; the rest takes the documented defaults, each listed as 'assumed'
-    in the report: dt 1e-4 (snnTorch), reset 'zero' with no delay (NIR's LIF
-    resets to v_reset at once, as snnTorch's import_from_nir does), generator
-    'regular', feature scale 1, timing 'snntorch', tick 1 ms, lambda 1 per layer.
-    """
+    """import_nir without the final validation."""
+    if fires_on not in (">", ">="):
+        raise ConversionError(f"fires_on must be '>' (NIR) or '>=', got {fires_on!r}")
     rec = _bridge_record(graph)
     report = NIRImportReport(restored_from_metadata=rec is not None)
     qmeta: dict[str, Any] = rec["qsnn_metadata"] if rec else {}
@@ -321,32 +527,20 @@ def import_nir(graph, *, T_sim: int | None = None, tick_s: float | None = None, 
 
     pairs = _chain(graph)
     nodes = graph.nodes
+    _check_shapes(graph, pairs)
+    if layer_meta is not None and len(layer_meta) != len(pairs):
+        raise NIRReadError("QSNN-E026", f"metadata['qsnn'] record lists {len(layer_meta)} layers, the graph has "
+                           f"{len(pairs)}")
     weights_domain = rec["weights_domain"] if rec else "float"
     layers: list[FloatLayer] = []
     for k, (lin_key, neu_key) in enumerate(pairs):
         lin, neu = nodes[lin_key], nodes[neu_key]
         readout = k == len(pairs) - 1
         kind = type(neu).__name__
-        w = np.asarray(lin.weight, dtype=np.float64)
-        if w.ndim != 2:
-            raise ConversionError(f"weight has shape {w.shape}; only dense 2-D weights convert", layer=lin_key)
+        w = _finite_array(lin.weight, lin_key, "weight")
         n = w.shape[0]
-        bias = np.asarray(lin.bias, dtype=np.float64).reshape(-1) if type(lin).__name__ == "Affine" else None
-        r = _vec(neu.r, n)
-        if kind in ("LIF", "LI"):
-            tau = _vec(neu.tau, n)
-            if not np.allclose(_vec(neu.v_leak, n), 0.0):
-                raise ConversionError("v_leak != 0 has no .qsnn equivalent (the membrane decays to 0)", layer=neu_key)
-            if not np.all(tau > 0):
-                raise ConversionError("tau must be > 0", layer=neu_key)
-            beta = np.where(tau >= dt * INTEGRATOR_TAU_FACTOR, 1.0, 1.0 - dt / tau)
-            gain = r * dt / tau
-        else:  # IF, I: dv/dt = R I
-            beta = np.ones(n)
-            gain = r * dt
-        if np.any(beta < 0):
-            raise ConversionError(f"tau < dt ({dt:g}) gives beta < 0 in the declared forward-Euler convention",
-                                  layer=neu_key)
+        bias = _finite_array(lin.bias, lin_key, "bias").reshape(-1) if type(lin).__name__ == "Affine" else None
+        beta, gain = _decay_and_gain(neu, neu_key, n, dt)
         if not np.allclose(gain, 1.0, rtol=1e-5):
             report.notes.append(f"{neu_key}: input gain r*dt/tau = {float(np.mean(gain)):.6g} folded into the "
                                 f"weights of {lin_key}")
@@ -362,11 +556,14 @@ def import_nir(graph, *, T_sim: int | None = None, tick_s: float | None = None, 
                                    f"(Q = final membrane, no reset); its v_threshold and v_reset are dropped")
         else:
             if kind in ("LI", "I"):
-                raise ConversionError(f"{kind} node is non-spiking but is not the last layer", layer=neu_key)
-            threshold = _squeeze(_vec(neu.v_threshold, n))
-            if not np.allclose(_vec(neu.v_reset, n), 0.0):
-                raise ConversionError("v_reset != 0 has no .qsnn equivalent (reset 'zero' sets the membrane to 0)",
-                                      layer=neu_key)
+                raise nir_error("NIR-E103", f"{kind} node is non-spiking but is not the last layer", layer=neu_key)
+            threshold = _finite_vec(neu.v_threshold, n, neu_key, "v_threshold")
+            if fires_on == ">=":  # the writer fires on v >= threshold: the same spikes as v > (threshold - 1 step)
+                threshold = np.nextafter(threshold.astype(np.float32), np.float32(-np.inf)).astype(np.float64)
+            threshold = _squeeze(threshold)
+            if not np.allclose(_finite_vec(neu.v_reset, n, neu_key, "v_reset"), 0.0):
+                raise nir_error("NIR-E106", "v_reset != 0 has no .qsnn equivalent (reset 'zero' sets the membrane "
+                                "to 0)", layer=neu_key)
             meta_reset = layer_meta[k]["reset"] if layer_meta else None
             layer_reset = pick(f"reset[{k}]", reset, meta_reset, "zero")
         name = (layer_meta[k].get("name") if layer_meta else None) or lin_key
@@ -398,6 +595,46 @@ def import_nir(graph, *, T_sim: int | None = None, tick_s: float | None = None, 
         net, lam=lam_v, max_mode=pick("max_mode", max_mode, q.max_mode if q else None, "per-layer"),
         rounding=pick("rounding", rounding, q.rounding if q else None, "nearest"), converter=f"{CONVERTER_NAME}.nir")
     report.notes.extend(warnings)
+    return model, report
+
+
+def import_nir(graph, *, T_sim: int | None = None, tick_s: float | None = None, generator: str | None = None,
+               lam: str | float | None = None, max_mode: str | None = None, rounding: str | None = None,
+               env_id: str | None = None, feature_scale: list[float] | None = None, dt: float | None = None,
+               reset: str | None = None, reset_delay: bool | None = None, timing_mode: str | None = None,
+               source_file: str | None = None, source_sha256: str | None = None, fires_on: str = ">"
+               ) -> tuple[QSNNModel, NIRImportReport]:
+    """A NIR graph -> (QSNNModel, NIRImportReport).
+
+    With ``metadata['qsnn']`` (written by :func:`export_nir`) everything NIR lacks is
+    restored and the integer weights are recovered exactly; options given here
+    override it (and are reported). Without it, ``T_sim`` and ``env_id`` are
+    required; the rest takes the documented defaults, each listed as 'assumed'
+    in the report: dt 1e-4 (snnTorch), reset 'zero' with no delay (NIR's LIF
+    resets to v_reset at once, as snnTorch's import_from_nir does), generator
+    'regular', feature scale 1, timing 'snntorch', tick 1 ms, lambda 1 per layer.
+
+    ``fires_on='>='`` reads a graph from a library that fires on ``v >= threshold``
+    (spikingjelly) where NIR says ``>``: thresholds go one float32 step down.
+    Every failure is one line with a code (NIRReadError, or QSNNFormatError when the
+    result breaks a .qsnn rule).
+    """
+    from dsqn_sdk.format.errors import QSNNFormatError
+    from dsqn_sdk.format.validate import validate_model
+
+    try:
+        model, report = _import_graph(
+            graph, T_sim=T_sim, tick_s=tick_s, generator=generator, lam=lam, max_mode=max_mode, rounding=rounding,
+            env_id=env_id, feature_scale=feature_scale, dt=dt, reset=reset, reset_delay=reset_delay,
+            timing_mode=timing_mode, source_file=source_file, source_sha256=source_sha256, fires_on=fires_on)
+    except (ConversionError, QSNNFormatError):
+        raise
+    except (TypeError, ValueError, KeyError, IndexError, AttributeError, ValidationError) as exc:
+        raise nir_error("NIR-E106", f"a value the graph or metadata['qsnn'] holds cannot be converted: "
+                        f"{type(exc).__name__}: {' '.join(str(exc).split())[:160]}") from None
+    problems = validate_model(model, verify_hash=False)
+    if problems:
+        raise QSNNFormatError(problems, "the imported model")
     return model, report
 
 
@@ -449,31 +686,35 @@ def _restore_integer_model(net: FloatNetwork, rec: dict[str, Any], weights_domai
 
 
 # ----------------------------------------------------------------------------- files
-def read_nir(path: str):
-    """``nir.read`` with its raw errors turned into ConversionError naming the file."""
-    import nir
+def read_nir(path: str, *, timeout_s: float | None = DEFAULT_TIMEOUT_S):
+    """The NIR graph in ``path``, read safely (container scan, then a time-limited child process).
 
-    try:
-        return nir.read(path)
-    except FileNotFoundError:
-        raise ConversionError(f"{path}: no such file") from None
-    except Exception as exc:  # nir raises bare AssertionError/TypeError/KeyError for bad files
-        raise ConversionError(f"{path} is not a readable NIR file: {type(exc).__name__}: {exc}") from None
+    See :mod:`dsqn_converters.nir_reading`; every failure is a NIRReadError with a code.
+    """
+    return read_nir_file(path, timeout_s=timeout_s)
 
 
 def write_nir_atomic(graph, path: str) -> None:
-    """``nir.write`` to a temporary file in the same folder, then rename (no half-written file)."""
+    """``nir.write`` to a temporary file in the same folder, then rename (no half-written file).
+
+    The new file gets the permissions a .qsnn file gets: those of the file it replaces, else
+    0o666 minus the umask.
+    """
     import os
     import tempfile
     from pathlib import Path
 
     import nir
 
+    from dsqn_sdk.format.io import _target_mode as target_mode  # the .qsnn writer's rule, shared
+
     target = Path(path)
+    mode = target_mode(target)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent if str(target.parent)
                                else ".")
     os.close(fd)
     try:
+        os.chmod(tmp, mode)
         nir.write(tmp, graph)
         os.replace(tmp, target)
     finally:

@@ -205,4 +205,4 @@ def test_bad_nir_file_is_a_clear_error(tmp_path):
     (tmp_path / "bad.nir").write_bytes(b"not hdf5")
     r = CliRunner().invoke(cli, ["import-nir", str(tmp_path / "bad.nir"), str(tmp_path / "o.qsnn"),
                                  "--T", "5", "--env", "CartPole-v0"])
-    assert r.exit_code == 1 and "not a readable NIR file" in r.output and "Traceback" not in r.output
+    assert r.exit_code == 1 and "QSNN-E002" in r.output and "Traceback" not in r.output

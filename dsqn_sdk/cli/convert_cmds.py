@@ -91,6 +91,9 @@ def _print_report(report: dict[str, Any]) -> None:
 @click.option("--threshold", type=float, help="hidden-layer threshold, float domain (overrides the checkpoint)")
 @click.option("--beta-out", type=float, help="readout decay (1 = integrator)")
 @click.option("--reset", type=click.Choice(["subtract", "zero"]), help="hidden-layer reset")
+@click.option("--reset-delay/--no-reset-delay", default=None,
+              help="snnTorch's reset one tick after the spike (default: the checkpoint's, else on); "
+                   "--reset zero --no-reset-delay makes a model every NIR reader runs the same")
 @click.option("--feature-scale", help="per observation feature, e.g. 2.4,3,0.21,3")
 @click.option("--lambda", "lam", help="spread factor: one value or one per layer (default: 1)")
 @click.option("--max", "max_mode", type=click.Choice(["per-layer", "global"]),
@@ -112,7 +115,7 @@ def _print_report(report: dict[str, Any]) -> None:
 @click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
 def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str | None, layer_sizes: str | None,
                 T_sim: int | None, beta: float | None, threshold: float | None, beta_out: float | None,
-                reset: str | None, feature_scale: str | None, lam: str | None, max_mode: str | None,
+                reset: str | None, reset_delay: bool | None, feature_scale: str | None, lam: str | None, max_mode: str | None,
                 rounding: str | None, timing_mode: str | None, generator: str | None, model_name: str | None, check_observations: int,
                 check_episodes: int, seed: int, plot_dir: str | None, trust_pickle: bool, as_json: bool) -> None:
     """Quantise an snnTorch checkpoint (qsnn train model.pt, a state_dict, or .safetensors) into a .qsnn file.
@@ -130,7 +133,7 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
         base = load_architecture(arch) if arch else Architecture()
         opts = Architecture(env_id=env_id, layer_sizes=comma_list(layer_sizes, int, "--layer-sizes"),
                             T_sim=T_sim,
-                            beta=beta, threshold=threshold, beta_out=beta_out, reset=reset,
+                            beta=beta, threshold=threshold, beta_out=beta_out, reset=reset, reset_delay=reset_delay,
                             feature_scale=comma_list(feature_scale, float, "--feature-scale"))
         model, report, net = convert_checkpoint(
             source, arch=base.merged(opts), lam=lam, max_mode=max_mode, rounding=rounding, timing_mode=timing_mode,
@@ -160,25 +163,42 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
               help="time step of the declared forward-Euler convention (snnTorch's importer assumes 1e-4)")
 @click.option("--weights", type=click.Choice(["float", "integer"]), default="float", show_default=True,
               help="float: W_int/scale (trained domain); integer: the int8 values")
-@click.option("--readout", type=click.Choice(["li", "lif"]), default="li", show_default=True,
-              help="li: NIR LI/I node (exact); lif: a never-firing LIF, for snnTorch's import_from_nir")
+@click.option("--readout", type=click.Choice(["li", "lif"]), default=None,
+              help="li: NIR LI/I node (exact; the default); lif: a never-firing LIF, for snnTorch's import_from_nir "
+                   "(the only readout --portable writes)")
+@click.option("--portable", is_flag=True,
+              help="write only what every tested NIR reader runs the same; refuse a model that needs more "
+                   "(subtract reset, reset delay, spinnaker2 timing, per-neuron parameters)")
+@click.option("--reader", type=click.Choice(["snntorch", "spikingjelly", "norse"]),
+              help="--portable plus this library's documented correction (norse: r folded into the weights; "
+                   "spikingjelly: thresholds for its >= comparison)")
 @click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
-def export_nir_cmd(source: str, output: str, dt: float, weights: str, readout: str, as_json: bool) -> None:
+def export_nir_cmd(source: str, output: str, dt: float, weights: str, readout: str | None, portable: bool,
+                   reader: str | None, as_json: bool) -> None:
     """Export a .qsnn file to a NIR graph; lists what NIR cannot express (kept in metadata['qsnn'])."""
     from dsqn_converters.nir_bridge import export_nir, write_nir_atomic
     from dsqn_sdk.format import read_qsnn
 
+    portable = portable or reader is not None
+    if portable and (readout == "li" or weights == "integer"):
+        raise click.UsageError("--portable writes float weights and a LIF readout; drop --readout li / "
+                               "--weights integer")
+    readout = readout or ("lif" if portable else "li")
     with _one_line_errors(output):
         model = read_qsnn(source)
-        graph, report = export_nir(model, dt=dt, weights=weights, readout=readout)
+        graph, report = export_nir(model, dt=dt, weights=weights, readout=readout, portable=portable,
+                                   reader=reader)
         write_nir_atomic(graph, output)
-    doc = {"source": source, "output": output, **report.to_dict()}
+    doc = {"source": source, "output": output, "portable": portable, **report.to_dict()}
     if as_json:
         click.echo(json.dumps(doc, indent=2))
         return
-    click.echo(f"exported {source} -> {output} (NIR, dt={dt:g}, {weights} weights, readout {readout})")
+    click.echo(f"exported {source} -> {output} (NIR, dt={dt:g}, {weights} weights, readout {readout}"
+               f"{', portable' if portable else ''})")
     click.echo(f"convention: {report.convention['name']}: tau = {report.convention['tau']}, "
                f"r = {report.convention['r']}, v_leak = 0")
+    for item in report.corrections:
+        click.echo(f"correction for {reader}: {item}")
     for item in report.lost:
         click.echo(f"not expressible in NIR: {item}")
 
@@ -200,23 +220,33 @@ def export_nir_cmd(source: str, output: str, dt: float, weights: str, readout: s
 @click.option("--lambda", "lam", help="re-quantise with this spread factor (default: restore / 1)")
 @click.option("--max", "max_mode", type=click.Choice(["per-layer", "global"]), help="max|w| mode when quantising")
 @click.option("--rounding", type=click.Choice(["floor", "nearest"]), help="rounding when quantising")
+@click.option("--fires-on", type=click.Choice([">", ">="]), default=">", show_default=True,
+              help="spike test of the library that wrote the file: > (NIR, snnTorch, norse) or >= (spikingjelly)")
+@click.option("--timeout", "timeout_s", type=float, default=30.0, show_default=True,
+              help="seconds the reading child process may take (0: read in this process)")
 @click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
 def import_nir_cmd(source: str, output: str, T_sim: int | None, tick_s: float | None, env_id: str | None,
                    feature_scale: str | None, generator: str | None, timing_mode: str | None, dt: float | None,
                    reset: str | None, reset_delay: bool | None, lam: str | None, max_mode: str | None,
-                   rounding: str | None, as_json: bool) -> None:
-    """Import a NIR graph (e.g. from snnTorch's export_to_nir) into a .qsnn file."""
+                   rounding: str | None, fires_on: str, timeout_s: float, as_json: bool) -> None:
+    """Import a NIR graph (e.g. from snnTorch's export_to_nir) into a .qsnn file.
+
+    The file is scanned before any data is read (no links out of the file, no external storage,
+    size caps) and read in a child process with a time limit.
+    """
     from dsqn_converters.nir_bridge import import_nir, read_nir
     from dsqn_converters.snntorch_checkpoint import file_sha256
     from dsqn_sdk.format import write_qsnn
 
+    if timeout_s < 0:
+        raise click.UsageError("--timeout must be >= 0")
     with _one_line_errors(output, "the imported model is invalid, nothing written: "):
-        graph = read_nir(source)
+        graph = read_nir(source, timeout_s=timeout_s or None)
         model, report = import_nir(
             graph, T_sim=T_sim, tick_s=tick_s, generator=generator, lam=lam, max_mode=max_mode, rounding=rounding,
             env_id=env_id, feature_scale=comma_list(feature_scale, float, "--feature-scale"), dt=dt, reset=reset,
             reset_delay=reset_delay, timing_mode=timing_mode, source_file=Path(source).name,
-            source_sha256=file_sha256(source))
+            source_sha256=file_sha256(source), fires_on=fires_on)
         write_qsnn(model, output)
     doc = {"source": source, "output": output, **report.to_dict()}
     if as_json:

@@ -1,0 +1,264 @@
+"""Run a NIR graph in the SNN libraries that read NIR, and compare them with the emulator.
+
+This is the library side of the interop matrix (``scripts/nir_interop_matrix.py`` and
+``tests/test_nir_interop.py``). Each library is driven through its own public NIR API
+(snnTorch ``import_from_nir``/``export_to_nir``, spikingjelly ``nir_exchange``,
+norse ``from_nir``/``to_nir``), tick by tick on the same input spike rasters, and the
+readout's final membrane is taken from that library's own state. A library that is not
+installed is reported as such (:func:`library_status`), never faked.
+
+How each library reads NIR's LIF (``tau dv/dt = (v_leak - v) + r I``, forward Euler
+at ``dt``), and the correction that makes it agree with NIR (export_nir's ``reader``):
+
+* snnTorch: ``beta = 1 - dt/tau`` with ``dt = 1e-4`` fixed; reset to zero, no delay;
+  reads no LI/I node. Runs the portable graph as NIR says.
+* spikingjelly: accepts ``r = tau/dt`` (input not decayed); fires on ``v >= threshold``
+  where NIR says ``>``: thresholds one float32 step up.
+* norse: ignores ``r`` (input gain ``dt/tau``); default ``dt = 1e-3``: ``r`` folded
+  into the weights, and ``from_nir(graph, dt=<export dt>)``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import io
+import warnings
+from contextlib import redirect_stdout
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .nir_bridge import SNNTORCH_DT
+
+LIBRARIES = ("snntorch", "spikingjelly", "norse")
+"""libraries the interop matrix drives (others: see docs/nir.md for why they are not)"""
+_MODULE = {"snntorch": "snntorch", "spikingjelly": "spikingjelly", "norse": "norse"}
+
+
+def library_status(library: str) -> str | None:
+    """None when ``library`` can be used here, else the reason it cannot."""
+    if library not in _MODULE:
+        return f"unknown library {library!r}"
+    if importlib.util.find_spec(_MODULE[library]) is None:
+        return f"{library} is not installed (pip install -e '.[test]' installs it)"
+    return None
+
+
+@dataclass
+class Agreement:
+    """How a library's readouts compare with a reference on the same rasters."""
+
+    library: str
+    direction: str
+    n: int
+    action_agreement: float
+    max_readout_error: float
+    """max |readout - reference| / max |reference|"""
+
+    def row(self) -> str:
+        return (f"| {self.library} | {self.direction} | {self.n} | {self.action_agreement:.1%} | "
+                f"{self.max_readout_error:.1e} |")
+
+
+def compare(library: str, direction: str, ours: np.ndarray, reference: np.ndarray) -> Agreement:
+    ours, reference = np.asarray(ours, np.float64), np.asarray(reference, np.float64)
+    scale = float(np.max(np.abs(reference))) or 1.0
+    return Agreement(library=library, direction=direction, n=int(reference.shape[0]),
+                     action_agreement=float(np.mean(np.argmax(ours, 1) == np.argmax(reference, 1))),
+                     max_readout_error=float(np.max(np.abs(ours - reference)) / scale))
+
+
+# ----------------------------------------------------------------------------- running a NIR graph
+def _quiet(fn: Callable, *args, **kwargs):
+    """Call a library function with its prints and warnings about NIR parameters silenced."""
+    import logging
+
+    level = logging.root.level
+    logging.root.setLevel(logging.ERROR)
+    try:
+        with warnings.catch_warnings(), redirect_stdout(io.StringIO()):
+            warnings.simplefilter("ignore")
+            return fn(*args, **kwargs)
+    finally:
+        logging.root.setLevel(level)
+
+
+def _readout_key(graph) -> str:
+    """The node feeding the graph's Output (the readout)."""
+    import nir
+
+    out = next(k for k, v in graph.nodes.items() if isinstance(v, nir.Output))
+    return next(a for a, b in graph.edges if b == out)
+
+
+def _run_snntorch(graph, rasters: np.ndarray, dt: float) -> np.ndarray:
+    import snntorch as snn
+    import torch
+    from snntorch.import_nir import import_from_nir
+
+    if dt != SNNTORCH_DT:
+        raise ValueError(f"snnTorch's import_from_nir assumes dt = {SNNTORCH_DT:g}")
+    module = _quiet(import_from_nir, graph)
+    readout = dict(module.named_modules())[_readout_key(graph)]
+    for m in module.modules():
+        if isinstance(m, snn.Leaky):
+            m.init_hidden = True
+            m.mem = torch.zeros(0)  # fresh state (Leaky re-initialises on a shape change)
+    with torch.no_grad():
+        for t in range(rasters.shape[1]):
+            module(torch.as_tensor(rasters[:, t]))
+    return readout.mem.double().numpy()
+
+
+def _run_spikingjelly(graph, rasters: np.ndarray, dt: float) -> np.ndarray:
+    import torch
+    from spikingjelly.activation_based.nir_exchange import import_from_nir
+
+    module = _quiet(import_from_nir, graph, dt=dt)
+    key = _readout_key(graph)
+    state = None
+    with torch.no_grad():
+        for t in range(rasters.shape[1]):
+            _, state = module(torch.as_tensor(rasters[:, t]), state)
+    return state[key][0].double().numpy()
+
+
+def _run_norse(graph, rasters: np.ndarray, dt: float) -> np.ndarray:
+    import norse.torch as norse
+    import torch
+
+    module = _quiet(norse.from_nir, graph, dt=dt)
+    key = _readout_key(graph)
+    state = None
+    with torch.no_grad():
+        for t in range(rasters.shape[1]):
+            _, state = module(torch.as_tensor(rasters[:, t]), state)
+    return state.state[key][0].v.double().numpy()
+
+
+_RUNNERS = {"snntorch": _run_snntorch, "spikingjelly": _run_spikingjelly, "norse": _run_norse}
+
+
+def run_graph(library: str, graph, rasters: np.ndarray, *, dt: float = SNNTORCH_DT) -> np.ndarray:
+    """Final readout membrane (B, n_out) of ``graph`` run by ``library`` on rasters (B, T, n_in)."""
+    reason = library_status(library)
+    if reason:
+        raise RuntimeError(reason)
+    return _RUNNERS[library](graph, np.ascontiguousarray(rasters, dtype=np.float32), dt)
+
+
+# ----------------------------------------------------------------------------- DSQNs built in each library
+@dataclass
+class LibraryNet:
+    """A DSQN-shaped network built in one library: its own NIR export and its own forward pass."""
+
+    library: str
+    graph: object
+    """the nir.NIRGraph the library's exporter wrote"""
+    run: Callable[[np.ndarray], np.ndarray]
+    """rasters (B, T, n_in) -> final readout membrane (B, n_out), computed by the library itself"""
+
+
+def dsqn_weights(sizes: tuple[int, ...], seed: int = 0) -> list[np.ndarray]:
+    """Weights k * 2**-6 with max |k| = 127 per layer: int8 quantisation with lambda 1 is exact."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for a, b in zip(sizes[:-1], sizes[1:]):
+        q = rng.integers(-90, 128, size=(b, a)).astype(np.float32)
+        q[0, 0] = 127.0
+        out.append(q * np.float32(2.0 ** -6))
+    return out
+
+
+def build_snntorch(weights: list[np.ndarray], beta: float, threshold: float, beta_out: float) -> LibraryNet:
+    """snn.Leaky chain, reset to zero, no reset delay; readout a Leaky that never fires."""
+    import snntorch as snn
+    import torch
+    from snntorch.export_nir import export_to_nir
+
+    mods: list[torch.nn.Module] = []
+    for k, w in enumerate(weights):
+        fc = torch.nn.Linear(w.shape[1], w.shape[0], bias=False)
+        fc.weight.data = torch.as_tensor(w)
+        last = k == len(weights) - 1
+        n = w.shape[0]
+        lif = snn.Leaky(beta=torch.full((n,), beta_out if last else beta),
+                        threshold=torch.full((n,), 1e6 if last else threshold), init_hidden=True,
+                        reset_mechanism="none" if last else "zero", reset_delay=False)
+        mods += [fc, lif]
+    net = torch.nn.Sequential(*mods)
+    graph = _quiet(export_to_nir, net, torch.zeros(1, weights[0].shape[1]), ignore_dims=[0])
+
+    def run(rasters: np.ndarray) -> np.ndarray:
+        for m in net.modules():
+            if isinstance(m, snn.Leaky):
+                m.mem = torch.zeros(0)
+        with torch.no_grad():
+            for t in range(rasters.shape[1]):
+                net(torch.as_tensor(rasters[:, t], dtype=torch.float32))
+        return mods[-1].mem.double().numpy()
+
+    return LibraryNet("snntorch", graph, run)
+
+
+def build_spikingjelly(weights: list[np.ndarray], beta: float, threshold: float, beta_out: float) -> LibraryNet:
+    """LIFNode chain (decay_input=False, v_reset=0); readout a LIFNode with an unreachable threshold."""
+    import torch
+    from spikingjelly.activation_based import functional, layer, neuron
+    from spikingjelly.activation_based.nir_exchange import export_to_nir
+
+    mods: list[torch.nn.Module] = []
+    for k, w in enumerate(weights):
+        fc = layer.Linear(w.shape[1], w.shape[0], bias=False)
+        fc.weight.data = torch.as_tensor(w)
+        last = k == len(weights) - 1
+        b = beta_out if last else beta
+        lif = neuron.LIFNode(tau=1.0 / (1.0 - b), decay_input=False, v_reset=0.0,
+                             v_threshold=1e6 if last else threshold)
+        mods += [fc, lif]
+    net = torch.nn.Sequential(*mods)
+    graph = _quiet(export_to_nir, net, torch.zeros(1, weights[0].shape[1]), dt=SNNTORCH_DT)
+
+    def run(rasters: np.ndarray) -> np.ndarray:
+        functional.reset_net(net)
+        with torch.no_grad():
+            for t in range(rasters.shape[1]):
+                net(torch.as_tensor(rasters[:, t], dtype=torch.float32))
+        return mods[-1].v.double().numpy()
+
+    return LibraryNet("spikingjelly", graph, run)
+
+
+def build_norse(weights: list[np.ndarray], beta: float, threshold: float, beta_out: float) -> LibraryNet:
+    """LIFBoxCell chain (norse's current-free LIF, reset to zero) at dt = 1e-4; readout never fires."""
+    import norse.torch as norse
+    import torch
+
+    dt = SNNTORCH_DT
+    cells, fcs = [], []
+    for k, w in enumerate(weights):
+        fc = torch.nn.Linear(w.shape[1], w.shape[0], bias=False)
+        fc.weight.data = torch.as_tensor(w / np.float32(1.0 - (beta_out if k == len(weights) - 1 else beta)))
+        last = k == len(weights) - 1
+        b = beta_out if last else beta
+        n = w.shape[0]
+        p = norse.LIFBoxParameters(tau_mem_inv=torch.full((n,), (1.0 - b) / dt),
+                                   v_th=torch.full((n,), 1e6 if last else threshold),
+                                   v_leak=torch.zeros(n), v_reset=torch.zeros(n))
+        cells.append(norse.LIFBoxCell(p, dt=dt))
+        fcs.append(fc)
+    net = norse.SequentialState(*[m for pair in zip(fcs, cells) for m in pair])
+    graph = _quiet(norse.to_nir, net, torch.zeros(1, weights[0].shape[1]))
+
+    def run(rasters: np.ndarray) -> np.ndarray:
+        state = None
+        with torch.no_grad():
+            for t in range(rasters.shape[1]):
+                _, state = net(torch.as_tensor(rasters[:, t], dtype=torch.float32), state)
+        return state[-1].v.double().numpy()
+
+    return LibraryNet("norse", graph, run)
+
+
+BUILDERS = {"snntorch": build_snntorch, "spikingjelly": build_spikingjelly, "norse": build_norse}
