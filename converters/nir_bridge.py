@@ -510,8 +510,8 @@ def _import_graph(graph, *, T_sim: int | None = None, tick_s: float | None = Non
             report.source[name] = "metadata"
             return from_meta
         if required:
-            raise ConversionError(f"the NIR file does not say {name} (NIR has no such field and the file has no "
-                                  f"metadata['qsnn']); give it as an option")
+            raise nir_error("NIR-E108", f"the NIR file does not say {name} (NIR has no such field and the file has "
+                            "no metadata['qsnn']); give it as an option")
         report.source[name] = "assumed"
         return default
 

@@ -55,6 +55,7 @@ NIR_ERROR_CODES: dict[str, str] = {
     "NIR-E105": "array shapes do not chain (weight, neuron parameters, Input/Output shape)",
     "NIR-E106": "parameter value outside what a .qsnn model can hold (non-finite, tau <= 0, v_leak != 0, ...)",
     "NIR-E107": "metadata['qsnn'] is malformed or invalid",
+    "NIR-E108": "a setting NIR has no field for (T_sim, env_id) is neither in metadata['qsnn'] nor given",
 }
 
 
@@ -230,8 +231,13 @@ def _decode_json(value: Any) -> Any:
     return value
 
 
+def _child_command(path: Path) -> list[str]:
+    """The reading child: isolated mode (-I: no user site, no current folder, no PYTHON* variables)."""
+    return [sys.executable, "-I", "-m", "dsqn_converters.nir_reading", os.fspath(path)]
+
+
 def _read_in_child(path: Path, timeout_s: float) -> dict[str, Any]:
-    cmd = [sys.executable, "-I", "-m", "dsqn_converters.nir_reading", os.fspath(path)]
+    cmd = _child_command(path)
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, stdin=subprocess.DEVNULL)
     except subprocess.TimeoutExpired:
