@@ -262,3 +262,95 @@ def build_norse(weights: list[np.ndarray], beta: float, threshold: float, beta_o
 
 
 BUILDERS = {"snntorch": build_snntorch, "spikingjelly": build_spikingjelly, "norse": build_norse}
+
+
+# ----------------------------------------------------------------------------- the matrix
+def task_rasters(model, n_observations: int = 300, seed: int = 0) -> np.ndarray:
+    """Input rasters (n, T_sim, n_in) of ``n_observations`` states of the model's task (random actions,
+    seeded), encoded as the model's file says."""
+    import gymnasium as gym
+
+    from dsqn_sdk.encoding import Encoder
+
+    encoder = Encoder.for_model(model)
+    rng = np.random.default_rng(seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        env = gym.make(model.metadata.task.env_id)
+    rasters, episode = [], 0
+    try:
+        while len(rasters) < n_observations:
+            obs, _ = env.reset(seed=seed + episode)
+            done = False
+            while not done and len(rasters) < n_observations:
+                rasters.append(encoder.raster(obs, seed=seed, episode=episode, step=len(rasters)))
+                obs, _, terminated, truncated, _ = env.step(int(rng.integers(env.action_space.n)))
+                done = terminated or truncated
+            episode += 1
+    finally:
+        env.close()
+    return np.stack(rasters).astype(np.float32)
+
+
+def emulator_readout(model, rasters: np.ndarray) -> np.ndarray:
+    """The emulator's final readout membrane in the float domain (integer domain / readout scale)."""
+    from dsqn_sdk.registry import get_backend
+
+    with get_backend("emulator") as backend:
+        backend.prepare(model)
+        out = np.asarray(backend.infer_batch(rasters).output, dtype=np.float64)
+    return out / float(model.metadata.quantization.scale[-1])
+
+
+def export_agreement(library: str, model, rasters: np.ndarray, *, corrected: bool = True) -> Agreement:
+    """Export ``model`` portably (with the library's correction unless ``corrected=False``), run it there."""
+    from .nir_bridge import export_nir
+
+    graph, _ = export_nir(model, reader=library if corrected else None, portable=True)
+    theirs = run_graph(library, graph, rasters)
+    return compare(library, "export" if corrected else "export, uncorrected", theirs,
+                   emulator_readout(model, rasters))
+
+
+IMPORT_DT = {"snntorch": SNNTORCH_DT, "spikingjelly": SNNTORCH_DT, "norse": SNNTORCH_DT * 1e-3}
+"""dt to import each library's own export with: norse's to_nir (dt=1e-3 by default) writes tau = 1e-3 / tau_mem_inv,
+1e-3 times the time constant, so its files read at cell dt x 1e-3"""
+IMPORT_FIRES_ON = {"snntorch": ">", "spikingjelly": ">=", "norse": ">"}
+"""the spike test each library uses (import_nir's ``fires_on``)"""
+
+
+def import_agreement(library: str, rasters: np.ndarray, *, sizes=(8, 64, 64, 2), beta: float = 0.8,
+                     threshold: float = 0.5, beta_out: float = 0.875, seed: int = 0, path=None) -> Agreement:
+    """Build a DSQN in ``library``, export it with the library's exporter, import it here, compare outputs.
+
+    With ``path`` the graph goes through a file (nir.write, then the safe reader), as a user's would.
+    """
+    from .nir_bridge import import_nir
+    from .nir_reading import read_nir_file
+
+    net = BUILDERS[library](dsqn_weights(sizes, seed), beta, threshold, beta_out)
+    graph = net.graph
+    if path is not None:
+        import nir
+
+        nir.write(str(path), graph)
+        graph = read_nir_file(path)
+    model, _ = import_nir(graph, T_sim=rasters.shape[1], env_id="CartPole-v0" if sizes[0] == 8 else "Acrobot-v1",
+                          dt=IMPORT_DT[library], fires_on=IMPORT_FIRES_ON[library])
+    return compare(library, "import", emulator_readout(model, rasters), net.run(rasters))
+
+
+def zero_reset_shipped_model(task: str):
+    """The shipped ``task`` checkpoint (cartpole, acrobot) converted with reset zero and no reset delay."""
+    from importlib.resources import files
+
+    from .convert import convert_checkpoint
+    from .snntorch_checkpoint import Architecture
+
+    source = files("dsqn_sdk.models") / f"{task}.pt"
+    model, _, _ = convert_checkpoint(str(source), arch=Architecture(reset="zero", reset_delay=False))
+    return model
+
+
+MATRIX_HEADER = ("| library | direction | observations | action agreement | max readout error / scale |\n"
+                 "|---|---|---|---|---|")

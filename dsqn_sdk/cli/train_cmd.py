@@ -34,6 +34,9 @@ def _terminate_like_ctrl_c() -> dict:
 @click.option("--beta", type=float, default=0.8, show_default=True, help="Leaky decay of hidden layers.")
 @click.option("--threshold", type=float, default=0.5, show_default=True)
 @click.option("--reset", type=click.Choice(["subtract", "zero"]), default="subtract", show_default=True)
+@click.option("--reset-delay/--no-reset-delay", default=True, show_default=True,
+              help="snnTorch's reset one tick after the spike; --reset zero --no-reset-delay trains a model that "
+                   "NIR readers run the same (qsnn export-nir --portable)")
 @click.option("--beta-out", type=float, default=1.0, show_default=True, help="Readout decay (1 = integrator).")
 @click.option("--bias/--no-bias", default=False, show_default=True)
 @click.option("--init", type=click.Choice(["gain", "default"]), default="gain", show_default=True,
@@ -109,7 +112,7 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, arch, featu
         fail(f"invalid option: {exc}", EXIT_USAGE)
     if opts.get("init_from"):
         flags = {"T_sim": "--T", "beta": "--beta", "threshold": "--threshold", "reset": "--reset",
-                 "beta_out": "--beta-out", "bias": "--bias/--no-bias", "generator": "--encoding",
+                 "reset_delay": "--reset-delay/--no-reset-delay", "beta_out": "--beta-out", "bias": "--bias/--no-bias", "generator": "--encoding",
                  "clip_max": "--clip-max"}
         fixed = [flag for name, flag in flags.items() if name in given]
         fixed += [flag for flag, v in (("--arch", arch), ("--feature-scale", feature_scale)) if v]

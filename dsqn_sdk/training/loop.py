@@ -65,6 +65,8 @@ class TrainConfig(BaseModel):
     beta: float = 0.8
     threshold: float = 0.5
     reset: Literal["subtract", "zero"] = "subtract"
+    reset_delay: bool = True
+    """snnTorch's reset one tick after the spike; False (with reset 'zero') is NIR's LIF, which every NIR reader runs"""
     beta_out: float = 1.0
     bias: bool = False
     init: Literal["gain", "default"] = "gain"
@@ -164,7 +166,8 @@ def resolve_config(cfg: TrainConfig, env) -> tuple[TrainConfig, DSQNConfig]:
     elif cfg.env_id.startswith("Acrobot"):
         labels = ["torque_-1", "torque_0", "torque_+1"]
     net_cfg = DSQNConfig(env_id=cfg.env_id, layer_sizes=cfg.layer_sizes, T_sim=cfg.T_sim, beta=cfg.beta,
-                         threshold=cfg.threshold, reset=cfg.reset, beta_out=cfg.beta_out, bias=cfg.bias,
+                         threshold=cfg.threshold, reset=cfg.reset, reset_delay=cfg.reset_delay, beta_out=cfg.beta_out,
+                         bias=cfg.bias,
                          generator=cfg.generator, feature_scale=cfg.feature_scale, clip_max=cfg.clip_max,
                          action_labels=labels)
     return cfg, net_cfg
@@ -258,8 +261,8 @@ def train(cfg: TrainConfig, output: str | Path, *, resume: str | Path | None = N
     encoder = encoder_for(cfg.generator, cfg.feature_scale, cfg.clip_max, cfg.T_sim)
     gen, explore_rng, replay_rng = _seed_everything(cfg.seed, env)
     agent = DQNAgent(net_cfg, encoder, lr=cfg.lr, gamma=cfg.gamma, loss=cfg.loss, double_dqn=cfg.double_dqn,
-                     grad_clip=cfg.grad_clip, fast_path=cfg.fast_path, init=cfg.init, init_gain=cfg.init_gain,
-                     torch_generator=gen)
+                     grad_clip=cfg.grad_clip, fast_path=cfg.fast_path and cfg.reset_delay,  # it has reset_delay only
+                     init=cfg.init, init_gain=cfg.init_gain, torch_generator=gen)
     if init_state is not None:
         agent.online.load_state_dict(init_state)
         agent.sync_target()

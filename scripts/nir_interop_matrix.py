@@ -1,0 +1,58 @@
+"""Print the NIR interop matrix: library x direction x agreement with the emulator.
+
+Export: each shipped task's checkpoint converted with reset zero and no reset delay, exported with
+qsnn export-nir --portable --reader LIB, run in LIB on the task's observations; compared with the
+emulator. Import: a DSQN-shaped network built in LIB, exported with LIB's own exporter, written to a
+file, read back with the safe reader and imported; the emulator compared with LIB's own forward pass.
+
+    python scripts/nir_interop_matrix.py [--observations 300] [--uncorrected]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import warnings
+from datetime import datetime, timezone
+from importlib.metadata import version
+from pathlib import Path
+from tempfile import TemporaryDirectory
+
+from dsqn_converters import nir_interop as interop
+
+TASKS = ("cartpole", "acrobot")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--observations", type=int, default=300)
+    parser.add_argument("--uncorrected", action="store_true", help="also show each export without its correction")
+    args = parser.parse_args()
+    warnings.filterwarnings("ignore")
+    available = [lib for lib in interop.LIBRARIES if interop.library_status(lib) is None]
+    rows = []
+    for task in TASKS:
+        model = interop.zero_reset_shipped_model(task)
+        rasters = interop.task_rasters(model, args.observations)
+        for lib in available:
+            for corrected in (True, False) if args.uncorrected else (True,):
+                a = interop.export_agreement(lib, model, rasters, corrected=corrected)
+                rows.append(a.row().replace(f"| {lib} |", f"| {lib} ({task}) |", 1))
+    cartpole = interop.zero_reset_shipped_model("cartpole")
+    rasters = interop.task_rasters(cartpole, args.observations)
+    with TemporaryDirectory() as tmp:
+        for lib in available:
+            rows.append(interop.import_agreement(lib, rasters, path=Path(tmp) / f"{lib}.nir").row())
+    print(interop.MATRIX_HEADER)
+    print("\n".join(rows))
+    for lib in interop.LIBRARIES:
+        reason = interop.library_status(lib)
+        if reason:
+            print(f"| {lib} | - | - | not run: {reason} | - |")
+    versions = ", ".join(f"{p} {version(p)}" for p in ("nir", "torch", *available))
+    print(f"\n{datetime.now(timezone.utc):%Y-%m-%d}, Python {platform.python_version()}, {versions}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,145 @@
+"""The NIR interop matrix against the real libraries (no mocks): snnTorch, spikingjelly, norse.
+
+Export: the shipped checkpoints converted with reset zero and no reset delay, exported portably,
+run in each library on 300 observations of each task, compared with the emulator.
+Import: a DSQN-shaped network built in each library, exported by that library, imported here.
+A library that is not installed is skipped with the reason. scripts/nir_interop_matrix.py prints
+the same comparisons as a table.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+from importlib.resources import files
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from convert_helpers import exact_float_network
+
+from dsqn_converters import ConversionError, quantize_network
+from dsqn_converters import nir_interop as interop
+from dsqn_converters.nir_bridge import export_nir, portability_problems
+from dsqn_sdk.cli.main import cli
+from dsqn_sdk.format import read_qsnn, write_qsnn
+
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning", "ignore::UserWarning")
+N_OBS = 300
+ACTION_TARGET = 0.99
+READOUT_TARGET = 1e-5
+
+
+def _need(library):
+    reason = interop.library_status(library)
+    if reason:
+        pytest.skip(reason)
+
+
+@pytest.fixture(scope="module", params=["cartpole", "acrobot"])
+def shipped(request):
+    model = interop.zero_reset_shipped_model(request.param)
+    return model, interop.task_rasters(model, N_OBS)
+
+
+@pytest.mark.parametrize("library", interop.LIBRARIES)
+def test_export_direction_agrees_with_the_emulator(shipped, library):
+    _need(library)
+    model, rasters = shipped
+    a = interop.export_agreement(library, model, rasters)
+    assert a.n == N_OBS
+    assert a.action_agreement >= ACTION_TARGET, a.row()
+    assert a.max_readout_error <= READOUT_TARGET, a.row()
+
+
+def test_norse_without_its_correction_shows_the_deviation(shipped):
+    """norse ignores r: the uncorrected graph's readout is off by the factor dt/tau (here 1e-12)."""
+    _need("norse")
+    model, rasters = shipped
+    a = interop.export_agreement("norse", model, rasters, corrected=False)
+    assert a.max_readout_error > 0.5
+
+
+@pytest.mark.parametrize("library", interop.LIBRARIES)
+def test_import_direction_reproduces_the_library(library, tmp_path):
+    _need(library)
+    model = interop.zero_reset_shipped_model("cartpole")
+    rasters = interop.task_rasters(model, N_OBS, seed=1)
+    a = interop.import_agreement(library, rasters, path=tmp_path / f"{library}.nir")
+    assert a.action_agreement >= ACTION_TARGET, a.row()
+    assert a.max_readout_error <= READOUT_TARGET, a.row()
+
+
+def test_spikingjelly_import_needs_its_comparison_correction(tmp_path):
+    """spikingjelly fires on v >= threshold; with k * 2**-6 weights v hits the threshold exactly."""
+    _need("spikingjelly")
+    rasters = interop.task_rasters(interop.zero_reset_shipped_model("cartpole"), 100, seed=1)
+    saved = dict(interop.IMPORT_FIRES_ON)
+    try:
+        interop.IMPORT_FIRES_ON["spikingjelly"] = ">"
+        a = interop.import_agreement("spikingjelly", rasters)
+    finally:
+        interop.IMPORT_FIRES_ON.update(saved)
+    assert a.max_readout_error > 1e-3
+
+
+# ----------------------------------------------------------------------------- portable export
+def test_portable_export_refuses_what_readers_do_not_share(tmp_path):
+    model = read_qsnn(files("dsqn_sdk.models") / "cartpole.qsnn")
+    problems = portability_problems(model)
+    assert any("subtract" in p for p in problems) and any("reset_delay" in p for p in problems)
+    with pytest.raises(ConversionError, match="not portable"):
+        export_nir(model, portable=True)
+    src = write_qsnn(model, tmp_path / "m.qsnn")
+    out = tmp_path / "m.nir"
+    out.write_bytes(b"old")
+    r = CliRunner().invoke(cli, ["export-nir", str(src), str(out), "--portable"])
+    assert r.exit_code == 1 and len(r.output.strip().splitlines()) == 1 and "reset 'subtract'" in r.output
+    assert out.read_bytes() == b"old" and sorted(p.name for p in tmp_path.iterdir()) == ["m.nir", "m.qsnn"]
+
+
+def test_portable_export_writes_a_lif_readout_and_one_value_per_layer():
+    import nir
+
+    model, _, _ = quantize_network(exact_float_network(reset="zero", reset_delay=False), lam=1)
+    graph, report = export_nir(model, portable=True)
+    assert isinstance(graph.nodes["readout"], nir.LIF) and not report.corrections
+    for key in ("lif0", "lif1"):
+        assert isinstance(graph.nodes[key], nir.LIF) and np.unique(graph.nodes[key].v_threshold).size == 1
+    assert all(graph.nodes[k].weight.dtype == np.float32 for k in ("fc0", "fc1", "fc2"))
+    g_norse, rep = export_nir(model, reader="norse")
+    assert np.all(np.asarray(g_norse.nodes["lif0"].r) == 1.0) and "norse" in rep.corrections[0]
+    np.testing.assert_allclose(g_norse.nodes["fc0"].weight,
+                               graph.nodes["fc0"].weight * np.asarray(graph.nodes["lif0"].r)[:, None], rtol=1e-6)
+
+
+def test_exported_files_get_the_permissions_of_qsnn_files(tmp_path):
+    model, _, _ = quantize_network(exact_float_network(reset="zero", reset_delay=False), lam=1)
+    src = write_qsnn(model, tmp_path / "m.qsnn")
+    old = os.umask(0o022)
+    try:
+        r = CliRunner().invoke(cli, ["export-nir", str(src), str(tmp_path / "m.nir")])
+    finally:
+        os.umask(old)
+    assert r.exit_code == 0, r.output
+    assert stat.S_IMODE((tmp_path / "m.nir").stat().st_mode) == 0o644
+    (tmp_path / "m.nir").chmod(0o600)  # replacing a file keeps its mode, as write_qsnn does
+    CliRunner().invoke(cli, ["export-nir", str(src), str(tmp_path / "m.nir")])
+    assert stat.S_IMODE((tmp_path / "m.nir").stat().st_mode) == 0o600
+
+
+@pytest.mark.slow
+def test_train_and_convert_with_zero_reset_make_a_portable_model(tmp_path):
+    ckpt = tmp_path / "c.pt"
+    r = CliRunner().invoke(cli, ["train", "--env", "CartPole-v0", "-o", str(ckpt), "--arch", "8,16,2", "--T", "3",
+                                 "--max-steps", "60", "--batch", "16", "--eval-episodes", "1", "--quiet",
+                                 "--reset", "zero", "--no-reset-delay"])
+    assert r.exit_code == 0, r.output
+    out = tmp_path / "c.qsnn"
+    r = CliRunner().invoke(cli, ["convert", str(ckpt), "-o", str(out), "--check-observations", "0"])
+    assert r.exit_code == 0, r.output
+    model = read_qsnn(out)
+    assert not model.metadata.timing.reset_delay and model.layers[0].meta.reset == "zero"
+    assert portability_problems(model) == []
+    r = CliRunner().invoke(cli, ["export-nir", str(out), str(tmp_path / "c.nir"), "--portable"])
+    assert r.exit_code == 0 and "portable" in r.output
