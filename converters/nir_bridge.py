@@ -351,7 +351,7 @@ def _finite_vec(value: Any, n: int, node: str, name: str) -> np.ndarray:
 
 def _param_size(node: Any, name: str) -> int | None:
     value = getattr(node, name, None)
-    return None if value is None else int(np.size(value))
+    return None if value is None else int(np.asarray(value).size)  # np.size misreads a torch tensor's .size
 
 
 def _check_shapes(graph, pairs: list[tuple[str, str]]) -> None:

@@ -32,8 +32,10 @@ import numpy as np
 from .nir_bridge import SNNTORCH_DT
 
 LIBRARIES = ("snntorch", "spikingjelly", "norse")
-"""libraries the interop matrix drives (others: see docs/nir.md for why they are not)"""
-_MODULE = {"snntorch": "snntorch", "spikingjelly": "spikingjelly", "norse": "norse"}
+"""libraries that run exported graphs (rockpool 3.1.0's from_nir fails on every LIF node)"""
+IMPORT_LIBRARIES = (*LIBRARIES, "rockpool")
+"""libraries whose own NIR export is imported and compared"""
+_MODULE = {"snntorch": "snntorch", "spikingjelly": "spikingjelly", "norse": "norse", "rockpool": "rockpool"}
 
 
 def library_status(library: str) -> str | None:
@@ -261,7 +263,38 @@ def build_norse(weights: list[np.ndarray], beta: float, threshold: float, beta_o
     return LibraryNet("norse", graph, run)
 
 
-BUILDERS = {"snntorch": build_snntorch, "spikingjelly": build_spikingjelly, "norse": build_norse}
+def build_rockpool(weights: list[np.ndarray], beta: float, threshold: float, beta_out: float) -> LibraryNet:
+    """LinearTorch + LIFNeuronTorch chain at dt = 1e-3 (subtract reset, one spike per tick at most)."""
+    import torch
+    from rockpool.nn.combinators import Sequential
+    from rockpool.nn.modules import LIFNeuronTorch, LinearTorch
+    from rockpool.nn.modules.torch.nir import to_nir
+
+    dt = IMPORT_CORRECTIONS["rockpool"].dt
+    mods = []
+    for k, w in enumerate(weights):
+        last = k == len(weights) - 1
+        n = w.shape[0]
+        lin = LinearTorch((w.shape[1], n), has_bias=False)
+        lin.weight.data = torch.as_tensor(np.ascontiguousarray(w.T))
+        tau = -dt / np.log(beta_out if last else beta)
+        mods += [lin, LIFNeuronTorch(n, tau_mem=torch.full((n,), tau), dt=dt, max_spikes_per_dt=torch.tensor(1.0),
+                                     threshold=torch.full((n,), 1e6 if last else threshold))]
+    net = Sequential(*mods)
+    graph = _quiet(to_nir, net)
+    readout = f"{len(mods) - 1}_LIFNeuronTorch"
+
+    def run(rasters: np.ndarray) -> np.ndarray:
+        net.reset_state()
+        with torch.no_grad():
+            _, _, record = net(torch.as_tensor(rasters, dtype=torch.float32), record=True)
+        return record[readout]["vmem"][:, -1].double().numpy()
+
+    return LibraryNet("rockpool", graph, run)
+
+
+BUILDERS = {"snntorch": build_snntorch, "spikingjelly": build_spikingjelly, "norse": build_norse,
+            "rockpool": build_rockpool}
 
 
 # ----------------------------------------------------------------------------- the matrix
@@ -312,11 +345,43 @@ def export_agreement(library: str, model, rasters: np.ndarray, *, corrected: boo
                    emulator_readout(model, rasters))
 
 
-IMPORT_DT = {"snntorch": SNNTORCH_DT, "spikingjelly": SNNTORCH_DT, "norse": SNNTORCH_DT * 1e-3}
-"""dt to import each library's own export with: norse's to_nir (dt=1e-3 by default) writes tau = 1e-3 / tau_mem_inv,
-1e-3 times the time constant, so its files read at cell dt x 1e-3"""
-IMPORT_FIRES_ON = {"snntorch": ">", "spikingjelly": ">=", "norse": ">"}
-"""the spike test each library uses (import_nir's ``fires_on``)"""
+def rockpool_as_nir(graph, dt: float):
+    """rockpool's LIF export rewritten into NIR's forward-Euler reading at ``dt`` (in place; returns it).
+
+    rockpool decays exactly (v <- exp(-dt/tau) v + I) and writes r = tau exp(-dt/tau) / dt; the same
+    dynamics in NIR's Euler reading are tau' = dt / (1 - exp(-dt/tau)) with r' = tau' / dt.
+    """
+    import nir
+
+    for node in graph.nodes.values():
+        if isinstance(node, nir.LIF):
+            beta = np.exp(-dt / np.asarray(node.tau, dtype=np.float64))
+            node.tau = dt / (1.0 - beta)
+            node.r = node.tau / dt
+            node.v_reset = np.zeros_like(node.tau)
+    return graph
+
+
+@dataclass(frozen=True)
+class ImportCorrection:
+    """How to read one library's own NIR export so that it means what that library computes."""
+
+    dt: float
+    fires_on: str = ">"
+    reset: str | None = None
+    """the library's reset, where its file cannot say it (NIR's LIF resets to v_reset)"""
+    rewrite: Callable | None = None
+    """graph, dt -> graph in NIR's reading, for a library that writes its own convention"""
+
+
+IMPORT_CORRECTIONS = {
+    "snntorch": ImportCorrection(dt=SNNTORCH_DT),
+    "spikingjelly": ImportCorrection(dt=SNNTORCH_DT, fires_on=">="),
+    # norse's to_nir (dt=1e-3 by default) writes tau = 1e-3 / tau_mem_inv: 1e-3 times the time constant
+    "norse": ImportCorrection(dt=SNNTORCH_DT * 1e-3),
+    # rockpool's LIFNeuronTorch: exact decay, v >= threshold, subtract reset
+    "rockpool": ImportCorrection(dt=1e-3, fires_on=">=", reset="subtract", rewrite=rockpool_as_nir),
+}
 
 
 def import_agreement(library: str, rasters: np.ndarray, *, sizes=(8, 64, 64, 2), beta: float = 0.8,
@@ -335,8 +400,11 @@ def import_agreement(library: str, rasters: np.ndarray, *, sizes=(8, 64, 64, 2),
 
         nir.write(str(path), graph)
         graph = read_nir_file(path)
+    fix = IMPORT_CORRECTIONS[library]
+    if fix.rewrite is not None:
+        graph = fix.rewrite(graph, fix.dt)
     model, _ = import_nir(graph, T_sim=rasters.shape[1], env_id="CartPole-v0" if sizes[0] == 8 else "Acrobot-v1",
-                          dt=IMPORT_DT[library], fires_on=IMPORT_FIRES_ON[library])
+                          dt=fix.dt, fires_on=fix.fires_on, reset=fix.reset, reset_delay=False)
     return compare(library, "import", emulator_readout(model, rasters), net.run(rasters))
 
 

@@ -21,6 +21,25 @@ from tempfile import TemporaryDirectory
 from dsqn_converters import nir_interop as interop
 
 TASKS = ("cartpole", "acrobot")
+NOT_TESTED = {
+    "sinabs": "sinabs 3.1.3 requires nir<=1.0.4; the bridge needs nir>=1.0.6",
+    "spyx": "spyx 1.0.0 installs beside torch 2.13 but brings jax and about 60 more packages (cloud storage "
+            "clients, tensorstore, orbax); not in the test extra",
+}
+
+
+def _rockpool_loads(model) -> str:
+    """Why rockpool's from_nir cannot run the portable export (its error, one line)."""
+    from rockpool.nn.modules.torch.nir import from_nir
+
+    from dsqn_converters.nir_bridge import export_nir
+
+    graph, _ = export_nir(model, portable=True)
+    try:
+        from_nir(graph)
+    except Exception as exc:  # report whatever rockpool raises
+        return f"from_nir raises {type(exc).__name__}: {str(exc)[:60]}"
+    return "it loaded (update this script)"
 
 
 def main() -> int:
@@ -38,18 +57,23 @@ def main() -> int:
             for corrected in (True, False) if args.uncorrected else (True,):
                 a = interop.export_agreement(lib, model, rasters, corrected=corrected)
                 rows.append(a.row().replace(f"| {lib} |", f"| {lib} ({task}) |", 1))
+        if interop.library_status("rockpool") is None:
+            rows.append(f"| rockpool ({task}) | export | - | does not load: {_rockpool_loads(model)} | - |")
     cartpole = interop.zero_reset_shipped_model("cartpole")
     rasters = interop.task_rasters(cartpole, args.observations)
+    importers = [lib for lib in interop.IMPORT_LIBRARIES if interop.library_status(lib) is None]
     with TemporaryDirectory() as tmp:
-        for lib in available:
+        for lib in importers:
             rows.append(interop.import_agreement(lib, rasters, path=Path(tmp) / f"{lib}.nir").row())
     print(interop.MATRIX_HEADER)
     print("\n".join(rows))
-    for lib in interop.LIBRARIES:
+    for lib in interop.IMPORT_LIBRARIES:
         reason = interop.library_status(lib)
         if reason:
             print(f"| {lib} | - | - | not run: {reason} | - |")
-    versions = ", ".join(f"{p} {version(p)}" for p in ("nir", "torch", *available))
+    for lib, reason in NOT_TESTED.items():
+        print(f"| {lib} | - | - | not run: {reason} | - |")
+    versions = ", ".join(f"{p} {version(p)}" for p in ("nir", "torch", *importers))
     print(f"\n{datetime.now(timezone.utc):%Y-%m-%d}, Python {platform.python_version()}, {versions}")
     return 0
 

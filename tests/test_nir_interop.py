@@ -60,27 +60,54 @@ def test_norse_without_its_correction_shows_the_deviation(shipped):
     assert a.max_readout_error > 0.5
 
 
+@pytest.fixture(scope="module")
+def cartpole_rasters():
+    return interop.task_rasters(interop.zero_reset_shipped_model("cartpole"), N_OBS, seed=1)
+
+
 @pytest.mark.parametrize("library", interop.LIBRARIES)
-def test_import_direction_reproduces_the_library(library, tmp_path):
+def test_import_direction_reproduces_the_library(library, tmp_path, cartpole_rasters):
     _need(library)
-    model = interop.zero_reset_shipped_model("cartpole")
-    rasters = interop.task_rasters(model, N_OBS, seed=1)
-    a = interop.import_agreement(library, rasters, path=tmp_path / f"{library}.nir")
+    a = interop.import_agreement(library, cartpole_rasters, path=tmp_path / f"{library}.nir")
     assert a.action_agreement >= ACTION_TARGET, a.row()
     assert a.max_readout_error <= READOUT_TARGET, a.row()
+
+
+def test_rockpool_exact_decay_is_read_exactly_after_its_correction(tmp_path, cartpole_rasters):
+    """rockpool decays by exp(-dt/tau) and writes its own r; rockpool_as_nir rewrites that into NIR's reading.
+    With thresholds out of reach (no spikes, so no reset) the import is exact; with spikes rockpool's subtract
+    reset differs from the .qsnn one (docs/nir.md), which the matrix script reports."""
+    _need("rockpool")
+    a = interop.import_agreement("rockpool", cartpole_rasters, threshold=1e5, path=tmp_path / "r.nir")
+    assert a.action_agreement == 1.0 and a.max_readout_error <= READOUT_TARGET, a.row()
+
+
+def test_rockpool_files_fail_nirs_strict_type_check_but_import(tmp_path, cartpole_rasters):
+    _need("rockpool")
+    import nir
+
+    net = interop.build_rockpool(interop.dsqn_weights((8, 64, 64, 2)), 0.8, 0.5, 0.875)
+    nir.write(str(tmp_path / "r.nir"), net.graph)
+    with pytest.raises(Exception):
+        nir.read(str(tmp_path / "r.nir"))
+    r = CliRunner().invoke(cli, ["import-nir", str(tmp_path / "r.nir"), str(tmp_path / "r.qsnn"), "--T", "10",
+                                 "--env", "CartPole-v0", "--dt", "1e-3", "--reset", "subtract", "--no-reset-delay",
+                                 "--fires-on", ">="])
+    assert r.exit_code == 0, r.output
 
 
 def test_spikingjelly_import_needs_its_comparison_correction(tmp_path):
     """spikingjelly fires on v >= threshold; with k * 2**-6 weights v hits the threshold exactly."""
     _need("spikingjelly")
     rasters = interop.task_rasters(interop.zero_reset_shipped_model("cartpole"), 100, seed=1)
-    saved = dict(interop.IMPORT_FIRES_ON)
+    exact = interop.import_agreement("spikingjelly", rasters)
+    saved = interop.IMPORT_CORRECTIONS["spikingjelly"]
     try:
-        interop.IMPORT_FIRES_ON["spikingjelly"] = ">"
-        a = interop.import_agreement("spikingjelly", rasters)
+        interop.IMPORT_CORRECTIONS["spikingjelly"] = interop.ImportCorrection(dt=saved.dt, fires_on=">")
+        uncorrected = interop.import_agreement("spikingjelly", rasters)
     finally:
-        interop.IMPORT_FIRES_ON.update(saved)
-    assert a.max_readout_error > 1e-3
+        interop.IMPORT_CORRECTIONS["spikingjelly"] = saved
+    assert exact.max_readout_error <= READOUT_TARGET < 1e-3 < uncorrected.max_readout_error
 
 
 # ----------------------------------------------------------------------------- portable export
