@@ -22,6 +22,7 @@ and bias likewise), or as the int8 integer-domain arrays with ``weights='integer
 
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -487,13 +488,51 @@ def _bridge_record(graph) -> dict[str, Any] | None:
     return rec
 
 
-def _import_graph(graph, *, T_sim: int | None = None, tick_s: float | None = None, generator: str | None = None,
+def _checked_import(convert):
+    """Wrap the conversion: unexpected value errors become NIR-E106, and the result is validated as a .qsnn."""
+
+    @functools.wraps(convert)
+    def wrapper(graph, **options) -> tuple[QSNNModel, NIRImportReport]:
+        from dsqn_sdk.format.errors import QSNNFormatError
+        from dsqn_sdk.format.validate import validate_model
+
+        try:
+            model, report = convert(graph, **options)
+        except (ConversionError, QSNNFormatError):
+            raise
+        except (TypeError, ValueError, KeyError, IndexError, AttributeError, ValidationError) as exc:
+            raise nir_error("NIR-E106", f"a value the graph or metadata['qsnn'] holds cannot be converted: "
+                            f"{type(exc).__name__}: {' '.join(str(exc).split())[:160]}") from None
+        problems = validate_model(model, verify_hash=False)
+        if problems:
+            raise QSNNFormatError(problems, "the imported model")
+        return model, report
+
+    return wrapper
+
+
+@_checked_import
+def import_nir(graph, *, T_sim: int | None = None, tick_s: float | None = None, generator: str | None = None,
                lam: str | float | None = None, max_mode: str | None = None, rounding: str | None = None,
                env_id: str | None = None, feature_scale: list[float] | None = None, dt: float | None = None,
                reset: str | None = None, reset_delay: bool | None = None, timing_mode: str | None = None,
                source_file: str | None = None, source_sha256: str | None = None, fires_on: str = ">"
                ) -> tuple[QSNNModel, NIRImportReport]:
-    """import_nir without the final validation."""
+    """A NIR graph -> (QSNNModel, NIRImportReport).
+
+    With ``metadata['qsnn']`` (written by :func:`export_nir`) everything NIR lacks is
+    restored and the integer weights are recovered exactly; options given here
+    override it (and are reported). Without it, ``T_sim`` and ``env_id`` are
+    required; the rest takes the documented defaults, each listed as 'assumed'
+    in the report: dt 1e-4 (snnTorch), reset 'zero' with no delay (NIR's LIF
+    resets to v_reset at once, as snnTorch's import_from_nir does), generator
+    'regular', feature scale 1, timing 'snntorch', tick 1 ms, lambda 1 per layer.
+
+    ``fires_on='>='`` reads a graph from a library that fires on ``v >= threshold``
+    (spikingjelly) where NIR says ``>``: thresholds go one float32 step down.
+    Every failure is one line with a code (NIRReadError, or QSNNFormatError when the
+    result breaks a .qsnn rule).
+    """
     if fires_on not in (">", ">="):
         raise ConversionError(f"fires_on must be '>' (NIR) or '>=', got {fires_on!r}")
     rec = _bridge_record(graph)
@@ -595,46 +634,6 @@ def _import_graph(graph, *, T_sim: int | None = None, tick_s: float | None = Non
         net, lam=lam_v, max_mode=pick("max_mode", max_mode, q.max_mode if q else None, "per-layer"),
         rounding=pick("rounding", rounding, q.rounding if q else None, "nearest"), converter=f"{CONVERTER_NAME}.nir")
     report.notes.extend(warnings)
-    return model, report
-
-
-def import_nir(graph, *, T_sim: int | None = None, tick_s: float | None = None, generator: str | None = None,
-               lam: str | float | None = None, max_mode: str | None = None, rounding: str | None = None,
-               env_id: str | None = None, feature_scale: list[float] | None = None, dt: float | None = None,
-               reset: str | None = None, reset_delay: bool | None = None, timing_mode: str | None = None,
-               source_file: str | None = None, source_sha256: str | None = None, fires_on: str = ">"
-               ) -> tuple[QSNNModel, NIRImportReport]:
-    """A NIR graph -> (QSNNModel, NIRImportReport).
-
-    With ``metadata['qsnn']`` (written by :func:`export_nir`) everything NIR lacks is
-    restored and the integer weights are recovered exactly; options given here
-    override it (and are reported). Without it, ``T_sim`` and ``env_id`` are
-    required; the rest takes the documented defaults, each listed as 'assumed'
-    in the report: dt 1e-4 (snnTorch), reset 'zero' with no delay (NIR's LIF
-    resets to v_reset at once, as snnTorch's import_from_nir does), generator
-    'regular', feature scale 1, timing 'snntorch', tick 1 ms, lambda 1 per layer.
-
-    ``fires_on='>='`` reads a graph from a library that fires on ``v >= threshold``
-    (spikingjelly) where NIR says ``>``: thresholds go one float32 step down.
-    Every failure is one line with a code (NIRReadError, or QSNNFormatError when the
-    result breaks a .qsnn rule).
-    """
-    from dsqn_sdk.format.errors import QSNNFormatError
-    from dsqn_sdk.format.validate import validate_model
-
-    try:
-        model, report = _import_graph(
-            graph, T_sim=T_sim, tick_s=tick_s, generator=generator, lam=lam, max_mode=max_mode, rounding=rounding,
-            env_id=env_id, feature_scale=feature_scale, dt=dt, reset=reset, reset_delay=reset_delay,
-            timing_mode=timing_mode, source_file=source_file, source_sha256=source_sha256, fires_on=fires_on)
-    except (ConversionError, QSNNFormatError):
-        raise
-    except (TypeError, ValueError, KeyError, IndexError, AttributeError, ValidationError) as exc:
-        raise nir_error("NIR-E106", f"a value the graph or metadata['qsnn'] holds cannot be converted: "
-                        f"{type(exc).__name__}: {' '.join(str(exc).split())[:160]}") from None
-    problems = validate_model(model, verify_hash=False)
-    if problems:
-        raise QSNNFormatError(problems, "the imported model")
     return model, report
 
 
