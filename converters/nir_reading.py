@@ -25,6 +25,7 @@ for container problems, ``NIR-E1xx`` (:data:`NIR_ERROR_CODES`) for graph problem
 
 from __future__ import annotations
 
+import base64
 import json
 import os
 import stat
@@ -214,9 +215,10 @@ def _encode(value: Any) -> Any:
     if isinstance(value, dict):
         return {str(k): _encode(v) for k, v in value.items()}
     if isinstance(value, np.ndarray):
-        kind = "str" if value.dtype.kind in "USO" else value.dtype.str
-        return {"__array__": value.astype(str).tolist() if kind == "str" else value.tolist(), "dtype": kind,
-                "shape": list(value.shape)}
+        if value.dtype.kind in "USO":
+            return {"__array__": value.astype(str).tolist(), "dtype": "str", "shape": list(value.shape)}
+        raw = base64.b64encode(np.ascontiguousarray(value).tobytes()).decode("ascii")  # exact and compact
+        return {"__array__": raw, "dtype": value.dtype.str, "shape": list(value.shape)}
     if isinstance(value, np.generic):
         return _encode(np.asarray(value))
     return value
@@ -225,8 +227,10 @@ def _encode(value: Any) -> Any:
 def _decode_json(value: Any) -> Any:
     if isinstance(value, dict):
         if "__array__" in value:
-            dtype = str if value["dtype"] == "str" else np.dtype(value["dtype"])
-            return np.asarray(value["__array__"], dtype=dtype).reshape(value["shape"])
+            if value["dtype"] == "str":
+                return np.asarray(value["__array__"], dtype=str).reshape(value["shape"])
+            data = base64.b64decode(value["__array__"])
+            return np.frombuffer(data, dtype=np.dtype(value["dtype"])).reshape(value["shape"]).copy()
         return {k: _decode_json(v) for k, v in value.items()}
     return value
 
