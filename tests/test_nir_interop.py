@@ -170,3 +170,16 @@ def test_train_and_convert_with_zero_reset_make_a_portable_model(tmp_path):
     assert portability_problems(model) == []
     r = CliRunner().invoke(cli, ["export-nir", str(out), str(tmp_path / "c.nir"), "--portable"])
     assert r.exit_code == 0 and "portable" in r.output
+
+
+def test_snntorch_integrator_readout_is_refused_naming_the_node_and_the_cause():
+    """snnTorch exports a beta = 1 Leaky as tau = r = inf; the gain r dt / tau is NaN, and the error says why."""
+    _need("snntorch")
+    from dsqn_converters.nir_bridge import import_nir
+    from dsqn_converters.nir_reading import NIRReadError
+
+    net = interop.build_snntorch(interop.dsqn_weights((8, 16, 2)), 0.8, 0.5, 1.0)
+    with pytest.raises(NIRReadError) as exc:
+        import_nir(net.graph, T_sim=5, env_id="CartPole-v0")
+    assert exc.value.code == "NIR-E106" and exc.value.layer == "3" and "infinite tau or r" in str(exc.value)
+    assert "weight" not in str(exc.value).split(":")[1]
