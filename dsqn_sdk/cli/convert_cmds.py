@@ -114,8 +114,8 @@ def _print_report(report: dict[str, Any]) -> None:
 @click.option("--trust-pickle", is_flag=True, help="allow pickled objects in SOURCE (runs code from the file)")
 @click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
 def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str | None, layer_sizes: str | None,
-                T_sim: int | None, beta: float | None, threshold: float | None, beta_out: float | None,
-                reset: str | None, reset_delay: bool | None, feature_scale: str | None, lam: str | None, max_mode: str | None,
+                T_sim: int | None, beta: float | None, threshold: float | None, beta_out: float | None, reset_delay: bool | None,
+                reset: str | None, feature_scale: str | None, lam: str | None, max_mode: str | None,
                 rounding: str | None, timing_mode: str | None, generator: str | None, model_name: str | None, check_observations: int,
                 check_episodes: int, seed: int, plot_dir: str | None, trust_pickle: bool, as_json: bool) -> None:
     """Quantise an snnTorch checkpoint (qsnn train model.pt, a state_dict, or .safetensors) into a .qsnn file.
