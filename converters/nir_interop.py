@@ -335,14 +335,21 @@ def emulator_readout(model, rasters: np.ndarray) -> np.ndarray:
     return out / float(model.metadata.quantization.scale[-1])
 
 
-def export_agreement(library: str, model, rasters: np.ndarray, *, corrected: bool = True) -> Agreement:
-    """Export ``model`` portably (with the library's correction unless ``corrected=False``), run it there."""
+def export_agreement(library: str, model, rasters: np.ndarray, *, corrected: bool = True,
+                     portable: bool = True) -> Agreement:
+    """Export ``model`` portably (with the library's correction unless ``corrected=False``), run it there.
+
+    ``portable=False`` exports a model that is not portable (e.g. subtract reset) as is, with a LIF readout.
+    """
     from .nir_bridge import export_nir
 
-    graph, _ = export_nir(model, reader=library if corrected else None, portable=True)
-    theirs = run_graph(library, graph, rasters)
-    return compare(library, "export" if corrected else "export, uncorrected", theirs,
-                   emulator_readout(model, rasters))
+    if portable:
+        graph, _ = export_nir(model, reader=library if corrected else None, portable=True)
+        direction = "export" if corrected else "export, uncorrected"
+    else:
+        graph, _ = export_nir(model, readout="lif")
+        direction = "export, not portable"
+    return compare(library, direction, run_graph(library, graph, rasters), emulator_readout(model, rasters))
 
 
 def rockpool_as_nir(graph, dt: float):

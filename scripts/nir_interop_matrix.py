@@ -45,7 +45,8 @@ def _rockpool_loads(model) -> str:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--observations", type=int, default=300)
-    parser.add_argument("--uncorrected", action="store_true", help="also show each export without its correction")
+    parser.add_argument("--uncorrected", action="store_true",
+                        help="also show each export without its correction, and the shipped models exported as is")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
     available = [lib for lib in interop.LIBRARIES if interop.library_status(lib) is None]
@@ -57,6 +58,17 @@ def main() -> int:
             for corrected in (True, False) if args.uncorrected else (True,):
                 a = interop.export_agreement(lib, model, rasters, corrected=corrected)
                 rows.append(a.row().replace(f"| {lib} |", f"| {lib} ({task}) |", 1))
+        if args.uncorrected:  # the shipped subtract-reset model exported as is
+            from importlib.resources import files
+
+            from dsqn_sdk.format import read_qsnn
+
+            shipped = read_qsnn(files("dsqn_sdk.models") / f"{task}.qsnn")
+            for lib in ("snntorch", "spikingjelly"):
+                if lib in available:
+                    a = interop.export_agreement(lib, shipped, interop.task_rasters(shipped, args.observations),
+                                                 portable=False)
+                    rows.append(a.row().replace(f"| {lib} |", f"| {lib} ({task}, shipped subtract reset) |", 1))
         if interop.library_status("rockpool") is None:
             rows.append(f"| rockpool ({task}) | export | - | does not load: {_rockpool_loads(model)} | - |")
     cartpole = interop.zero_reset_shipped_model("cartpole")
