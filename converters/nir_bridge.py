@@ -86,16 +86,32 @@ def _per_neuron(value: np.ndarray, n: int) -> np.ndarray:
     return np.broadcast_to(np.asarray(value, dtype=np.float32), (n,)).astype(np.float32).copy()
 
 
-READERS = ("snntorch", "spikingjelly", "norse")
+READERS = ("snntorch", "spikingjelly", "norse", "spyx")
 """libraries with a reader-specific correction (export_nir's ``reader``); see docs/nir.md"""
 
 
-def portability_problems(model: QSNNModel) -> list[str]:
+def _spyx_problems(model: QSNNModel) -> list[str]:
+    """spyx reads every LIF as snnTorch's subtract reset with the one-tick reset delay, whatever v_reset says."""
+    problems = []
+    zero = [str(k) for k, layer in enumerate(model.layers) if layer.meta.reset == "zero"]
+    if zero:
+        problems.append(f"reset 'zero' (layers {', '.join(zero)}): spyx always subtracts the threshold")
+    if not model.metadata.timing.reset_delay:
+        problems.append("reset_delay=False: spyx resets from the previous tick's membrane (reset_delay=True)")
+    if model.metadata.timing.mode == "spinnaker2":
+        problems.append("timing mode 'spinnaker2' has no NIR reading")
+    return problems
+
+
+def portability_problems(model: QSNNModel, reader: str | None = None) -> list[str]:
     """What in ``model`` the NIR readers do not share (empty: the model exports portably).
 
-    Every tested reader runs NIR's LIF as reset-to-zero at once, one tick per step,
-    with one threshold and one decay per layer.
+    snnTorch, spikingjelly and norse run NIR's LIF as reset-to-zero at once, one tick per
+    step, with one threshold and one decay per layer. ``reader='spyx'``: what spyx cannot
+    run (it reads every LIF as subtract reset with a one-tick delay).
     """
+    if reader == "spyx":
+        return _spyx_problems(model)
     problems = []
     subtract = [str(k) for k, layer in enumerate(model.layers) if layer.meta.reset == "subtract"]
     if subtract:
@@ -138,11 +154,12 @@ def export_nir(model: QSNNModel, *, dt: float = SNNTORCH_DT, weights: str = "flo
         raise ConversionError(f"reader must be one of {', '.join(READERS)}, got {reader!r}")
     portable = portable or reader is not None
     if portable:
-        problems = portability_problems(model)
+        problems = portability_problems(model, reader)
         if problems:
-            raise ConversionError("not portable to NIR readers: " + "; ".join(problems) + ". Convert the "
-                                  "checkpoint with qsnn convert --reset zero --no-reset-delay --timing snntorch, "
-                                  "or export without --portable (the loss is then reported)")
+            fix = ("convert the checkpoint with the default subtract reset and reset delay" if reader == "spyx"
+                   else "convert the checkpoint with qsnn convert --reset zero --no-reset-delay --timing snntorch")
+            raise ConversionError(f"not portable to {reader or 'NIR readers'}: {'; '.join(problems)}. To fix, "
+                                  f"{fix}, or export without --portable (the loss is then reported)")
         if weights != "float" or readout != "lif":
             weights, readout = "float", "lif"
     meta = model.metadata
@@ -261,6 +278,11 @@ def _apply_reader_correction(graph, reader: str) -> list[str]:
             lif.r = np.ones_like(np.asarray(lif.r))
         return ["norse ignores r: r folded into the weights (W' = r W, r = 1; the same NIR equations); "
                 "run with norse.torch.from_nir(graph, dt=<the export's dt>)"]
+    if reader == "spyx":
+        return ["spyx subtracts the threshold whatever v_reset says, from the previous tick's membrane (the .qsnn "
+                "subtract reset with reset_delay), and its spikes leave each layer one tick late: run "
+                "spyx.nir.from_nir(graph, x, dt=<the export's dt>) on T_sim + (spiking layers) ticks, the last "
+                "ones empty, and read the readout at the end"]
     if reader == "spikingjelly":  # fires on v >= threshold where NIR says v > threshold
         for _, lif_key in pairs:
             lif = graph.nodes[lif_key]

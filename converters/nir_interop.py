@@ -31,11 +31,12 @@ import numpy as np
 
 from .nir_bridge import SNNTORCH_DT
 
-LIBRARIES = ("snntorch", "spikingjelly", "norse")
+LIBRARIES = ("snntorch", "spikingjelly", "norse", "spyx")
 """libraries that run exported graphs (rockpool 3.1.0's from_nir fails on every LIF node)"""
-IMPORT_LIBRARIES = (*LIBRARIES, "rockpool")
+IMPORT_LIBRARIES = ("snntorch", "spikingjelly", "norse", "rockpool")
 """libraries whose own NIR export is imported and compared"""
-_MODULE = {"snntorch": "snntorch", "spikingjelly": "spikingjelly", "norse": "norse", "rockpool": "rockpool"}
+_MODULE = {"snntorch": "snntorch", "spikingjelly": "spikingjelly", "norse": "norse", "rockpool": "rockpool",
+           "spyx": "spyx"}
 
 
 def library_status(library: str) -> str | None:
@@ -63,11 +64,20 @@ class Agreement:
                 f"{self.max_readout_error:.1e} |")
 
 
+TIE_TOLERANCE = 1e-5
+"""Q-values within this fraction of max |Q| count as a tie, decided by the lowest index (as the decoder does)"""
+
+
 def compare(library: str, direction: str, ours: np.ndarray, reference: np.ndarray) -> Agreement:
+    """Actions (argmax, ties within TIE_TOLERANCE x max|Q| to the lowest index on both sides) and readouts."""
+    from .fidelity import tie_aware_actions
+
     ours, reference = np.asarray(ours, np.float64), np.asarray(reference, np.float64)
     scale = float(np.max(np.abs(reference))) or 1.0
+    tol = TIE_TOLERANCE * scale
+    same = tie_aware_actions(ours, tol) == tie_aware_actions(reference, tol)
     return Agreement(library=library, direction=direction, n=int(reference.shape[0]),
-                     action_agreement=float(np.mean(np.argmax(ours, 1) == np.argmax(reference, 1))),
+                     action_agreement=float(np.mean(same)),
                      max_readout_error=float(np.max(np.abs(ours - reference)) / scale))
 
 
@@ -139,7 +149,19 @@ def _run_norse(graph, rasters: np.ndarray, dt: float) -> np.ndarray:
     return state.state[key][0].v.double().numpy()
 
 
-_RUNNERS = {"snntorch": _run_snntorch, "spikingjelly": _run_spikingjelly, "norse": _run_norse}
+def _run_spyx(graph, rasters: np.ndarray, dt: float) -> np.ndarray:
+    import jax.numpy as jnp
+    import nir
+    from spyx.nir import from_nir
+
+    # spikes leave each spiking layer one tick late: one empty tick per spiking layer, then read the readout
+    lag = sum(isinstance(v, nir.LIF) for v in graph.nodes.values()) - 1
+    padded = np.concatenate([rasters, np.zeros((rasters.shape[0], lag, rasters.shape[2]), np.float32)], axis=1)
+    _, (_, states) = _quiet(from_nir, graph, jnp.asarray(padded.transpose(1, 0, 2)), dt=dt, return_all_states=True)
+    return np.asarray(states[-1][-1], dtype=np.float64)
+
+
+_RUNNERS = {"snntorch": _run_snntorch, "spikingjelly": _run_spikingjelly, "norse": _run_norse, "spyx": _run_spyx}
 
 
 def run_graph(library: str, graph, rasters: np.ndarray, *, dt: float = SNNTORCH_DT) -> np.ndarray:
@@ -413,6 +435,18 @@ def import_agreement(library: str, rasters: np.ndarray, *, sizes=(8, 64, 64, 2),
     model, _ = import_nir(graph, T_sim=rasters.shape[1], env_id="CartPole-v0" if sizes[0] == 8 else "Acrobot-v1",
                           dt=fix.dt, fires_on=fix.fires_on, reset=fix.reset, reset_delay=False)
     return compare(library, "import", emulator_readout(model, rasters), net.run(rasters))
+
+
+def export_model(library: str, task: str):
+    """The model of ``task`` the export direction uses for ``library``: zero reset, except for spyx (which
+    reads every LIF as subtract reset with the reset delay): the shipped model."""
+    if library == "spyx":
+        from importlib.resources import files
+
+        from dsqn_sdk.format import read_qsnn
+
+        return read_qsnn(files("dsqn_sdk.models") / f"{task}.qsnn")
+    return zero_reset_shipped_model(task)
 
 
 def zero_reset_shipped_model(task: str):

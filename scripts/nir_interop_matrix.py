@@ -1,8 +1,8 @@
 """Print the NIR interop matrix: library x direction x agreement with the emulator.
 
-Export: each shipped task's checkpoint converted with reset zero and no reset delay, exported with
-qsnn export-nir --portable --reader LIB, run in LIB on the task's observations; compared with the
-emulator. Import: a DSQN-shaped network built in LIB, exported with LIB's own exporter, written to a
+Export: each shipped task's checkpoint converted with reset zero and no reset delay (for spyx, which reads
+every LIF as subtract reset with a delay: the shipped model), exported with qsnn export-nir --portable
+--reader LIB, run in LIB on the task's observations; compared with the emulator. Import: a DSQN-shaped network built in LIB, exported with LIB's own exporter, written to a
 file, read back with the safe reader and imported; the emulator compared with LIB's own forward pass.
 
     python scripts/nir_interop_matrix.py [--observations 300] [--uncorrected]
@@ -23,18 +23,21 @@ from dsqn_converters import nir_interop as interop
 TASKS = ("cartpole", "acrobot")
 NOT_TESTED = {
     "sinabs": "sinabs 3.1.3 requires nir<=1.0.4; the bridge needs nir>=1.0.6",
-    "spyx": "spyx 1.0.0 installs beside torch 2.13 but brings jax and about 60 more packages (cloud storage "
-            "clients, tensorstore, orbax); not in the test extra",
+    "spyx (import)": "building a DSQN in spyx and importing its export is not part of this matrix",
 }
 
 
-def _rockpool_loads(model) -> str:
+def _row(agreement: interop.Agreement, what: str) -> str:
+    return agreement.row().replace(f"| {agreement.library} |", f"| {agreement.library} ({what}) |", 1)
+
+
+def _rockpool_loads(task: str) -> str:
     """Why rockpool's from_nir cannot run the portable export (its error, one line)."""
     from rockpool.nn.modules.torch.nir import from_nir
 
     from dsqn_converters.nir_bridge import export_nir
 
-    graph, _ = export_nir(model, portable=True)
+    graph, _ = export_nir(interop.zero_reset_shipped_model(task), portable=True)
     try:
         from_nir(graph)
     except Exception as exc:  # report whatever rockpool raises
@@ -52,25 +55,25 @@ def main() -> int:
     available = [lib for lib in interop.LIBRARIES if interop.library_status(lib) is None]
     rows = []
     for task in TASKS:
-        model = interop.zero_reset_shipped_model(task)
-        rasters = interop.task_rasters(model, args.observations)
         for lib in available:
-            for corrected in (True, False) if args.uncorrected else (True,):
-                a = interop.export_agreement(lib, model, rasters, corrected=corrected)
-                rows.append(a.row().replace(f"| {lib} |", f"| {lib} ({task}) |", 1))
-        if args.uncorrected:  # the shipped subtract-reset model exported as is
-            from importlib.resources import files
-
-            from dsqn_sdk.format import read_qsnn
-
-            shipped = read_qsnn(files("dsqn_sdk.models") / f"{task}.qsnn")
-            for lib in ("snntorch", "spikingjelly"):
-                if lib in available:
-                    a = interop.export_agreement(lib, shipped, interop.task_rasters(shipped, args.observations),
-                                                 portable=False)
-                    rows.append(a.row().replace(f"| {lib} |", f"| {lib} ({task}, shipped subtract reset) |", 1))
+            model = interop.export_model(lib, task)
+            rasters = interop.task_rasters(model, args.observations)
+            rows.append(_row(interop.export_agreement(lib, model, rasters), task))
+            if not args.uncorrected:
+                continue
+            if lib == "spyx":  # the zero-reset model, which spyx cannot run
+                zero = interop.zero_reset_shipped_model(task)
+                a = interop.export_agreement(lib, zero, interop.task_rasters(zero, args.observations), portable=False)
+                rows.append(_row(a, f"{task}, zero reset"))
+            else:
+                rows.append(_row(interop.export_agreement(lib, model, rasters, corrected=False), task))
+            if lib in ("snntorch", "spikingjelly"):  # the shipped subtract-reset model exported as is
+                shipped = interop.export_model("spyx", task)
+                a = interop.export_agreement(lib, shipped, interop.task_rasters(shipped, args.observations),
+                                             portable=False)
+                rows.append(_row(a, f"{task}, shipped subtract reset"))
         if interop.library_status("rockpool") is None:
-            rows.append(f"| rockpool ({task}) | export | - | does not load: {_rockpool_loads(model)} | - |")
+            rows.append(f"| rockpool ({task}) | export | - | does not load: {_rockpool_loads(task)} | - |")
     cartpole = interop.zero_reset_shipped_model("cartpole")
     rasters = interop.task_rasters(cartpole, args.observations)
     importers = [lib for lib in interop.IMPORT_LIBRARIES if interop.library_status(lib) is None]
@@ -85,7 +88,8 @@ def main() -> int:
             print(f"| {lib} | - | - | not run: {reason} | - |")
     for lib, reason in NOT_TESTED.items():
         print(f"| {lib} | - | - | not run: {reason} | - |")
-    versions = ", ".join(f"{p} {version(p)}" for p in ("nir", "torch", *importers))
+    used = [lib for lib in (*interop.LIBRARIES, "rockpool") if lib in available or lib in importers]
+    versions = ", ".join(f"{p} {version(p)}" for p in ("nir", "torch", *used, *(["jax"] if "spyx" in used else [])))
     print(f"\n{datetime.now(timezone.utc):%Y-%m-%d}, Python {platform.python_version()}, {versions}")
     return 0
 

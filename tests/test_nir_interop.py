@@ -1,4 +1,4 @@
-"""The NIR interop matrix against the real libraries (no mocks): snnTorch, spikingjelly, norse.
+"""The NIR interop matrix against the real libraries (no mocks): snnTorch, spikingjelly, norse, spyx, rockpool.
 
 Export: the shipped checkpoints converted with reset zero and no reset delay, exported portably,
 run in each library on 300 observations of each task, compared with the emulator.
@@ -46,6 +46,9 @@ def shipped(request):
 def test_export_direction_agrees_with_the_emulator(shipped, library):
     _need(library)
     model, rasters = shipped
+    if library == "spyx":  # spyx reads every LIF as subtract reset with the delay: the shipped model itself
+        model = interop.export_model("spyx", model.metadata.task.env_id.split("-")[0].lower())
+        rasters = interop.task_rasters(model, N_OBS)
     a = interop.export_agreement(library, model, rasters)
     assert a.n == N_OBS
     assert a.action_agreement >= ACTION_TARGET, a.row()
@@ -65,7 +68,7 @@ def cartpole_rasters():
     return interop.task_rasters(interop.zero_reset_shipped_model("cartpole"), N_OBS, seed=1)
 
 
-@pytest.mark.parametrize("library", interop.LIBRARIES)
+@pytest.mark.parametrize("library", ["snntorch", "spikingjelly", "norse"])
 def test_import_direction_reproduces_the_library(library, tmp_path, cartpole_rasters):
     _need(library)
     a = interop.import_agreement(library, cartpole_rasters, path=tmp_path / f"{library}.nir")
@@ -183,3 +186,12 @@ def test_snntorch_integrator_readout_is_refused_naming_the_node_and_the_cause():
         import_nir(net.graph, T_sim=5, env_id="CartPole-v0")
     assert exc.value.code == "NIR-E106" and exc.value.layer == "3" and "infinite tau or r" in str(exc.value)
     assert "weight" not in str(exc.value).split(":")[1]
+
+
+def test_spyx_refuses_a_zero_reset_model_and_cannot_run_one(shipped):
+    _need("spyx")
+    model, rasters = shipped
+    with pytest.raises(ConversionError, match="spyx always subtracts"):
+        export_nir(model, reader="spyx")
+    a = interop.export_agreement("spyx", model, rasters, portable=False)
+    assert a.action_agreement < 0.9  # the deviation the refusal prevents

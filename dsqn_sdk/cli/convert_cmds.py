@@ -169,9 +169,9 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
 @click.option("--portable", is_flag=True,
               help="write only what every tested NIR reader runs the same; refuse a model that needs more "
                    "(subtract reset, reset delay, spinnaker2 timing, per-neuron parameters)")
-@click.option("--reader", type=click.Choice(["snntorch", "spikingjelly", "norse"]),
+@click.option("--reader", type=click.Choice(["snntorch", "spikingjelly", "norse", "spyx"]),
               help="--portable plus this library's documented correction (norse: r folded into the weights; "
-                   "spikingjelly: thresholds for its >= comparison)")
+                   "spikingjelly: thresholds for its >= comparison; spyx: subtract-reset models only)")
 @click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
 def export_nir_cmd(source: str, output: str, dt: float, weights: str, readout: str | None, portable: bool,
                    reader: str | None, as_json: bool) -> None:
