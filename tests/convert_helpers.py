@@ -28,3 +28,13 @@ def exact_float_network(sizes=(8, 16, 16, 2), *, seed=0, threshold=1.5, beta=0.7
             bias=(rng.integers(-8, 9, size=b) * 2.0 ** -6) if bias else None))
     return FloatNetwork(layers=layers, env_id=env_id, feature_scale=np.array([2.4, 3.0, 0.21, 3.0][: sizes[0] // 2]),
                         T_sim=10, timing_mode=timing_mode, reset_delay=reset_delay, generator=generator)
+
+
+def output_args(command: str, out) -> list[str]:
+    """OUTPUT for a qsnn command: ``-o OUT`` where the command has that option, else the positional argument."""
+    import click
+
+    from dsqn_sdk.cli.main import cli
+
+    params = cli.get_command(click.Context(cli), command).params  # the group loads its commands lazily
+    return ["-o", str(out)] if any("--output" in p.opts for p in params) else [str(out)]

@@ -16,7 +16,7 @@ from importlib.resources import files
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from convert_helpers import exact_float_network
+from convert_helpers import exact_float_network, output_args
 
 from dsqn_converters import ConversionError, quantize_network
 from dsqn_converters import nir_interop as interop
@@ -123,7 +123,7 @@ def test_portable_export_refuses_what_readers_do_not_share(tmp_path):
     src = write_qsnn(model, tmp_path / "m.qsnn")
     out = tmp_path / "m.nir"
     out.write_bytes(b"old")
-    r = CliRunner().invoke(cli, ["export-nir", str(src), str(out), "--portable"])
+    r = CliRunner().invoke(cli, ["export-nir", str(src), *output_args("export-nir", out), "--portable"])
     assert r.exit_code == 1 and len(r.output.strip().splitlines()) == 1 and "reset 'subtract'" in r.output
     assert out.read_bytes() == b"old" and sorted(p.name for p in tmp_path.iterdir()) == ["m.nir", "m.qsnn"]
 

@@ -11,7 +11,7 @@ import h5py
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from convert_helpers import exact_float_network
+from convert_helpers import exact_float_network, output_args
 
 from dsqn_converters import quantize_network
 from dsqn_converters.nir_bridge import export_nir, import_nir, write_nir_atomic
@@ -41,7 +41,7 @@ def nir_file(tmp_path):
 def _import_cli(src, out, *extra):
     """Run qsnn import-nir; (exit code, output, seconds)."""
     t0 = time.monotonic()
-    r = CliRunner().invoke(cli, ["import-nir", str(src), str(out), *extra])
+    r = CliRunner().invoke(cli, ["import-nir", str(src), *output_args("import-nir", out), *extra])
     return r.exit_code, r.output, time.monotonic() - t0
 
 
