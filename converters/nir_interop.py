@@ -149,16 +149,34 @@ def _run_norse(graph, rasters: np.ndarray, dt: float) -> np.ndarray:
     return state.state[key][0].v.double().numpy()
 
 
-def _run_spyx(graph, rasters: np.ndarray, dt: float) -> np.ndarray:
+def _spyx_readout(path: str, rasters: np.ndarray, dt: float) -> np.ndarray:
+    """In a spawned process: run the NIR file ``path`` in spyx (jax) and return the final readout."""
     import jax.numpy as jnp
     import nir
     from spyx.nir import from_nir
 
+    graph = nir.read(path)
     # spikes leave each spiking layer one tick late: one empty tick per spiking layer, then read the readout
     lag = sum(isinstance(v, nir.LIF) for v in graph.nodes.values()) - 1
     padded = np.concatenate([rasters, np.zeros((rasters.shape[0], lag, rasters.shape[2]), np.float32)], axis=1)
     _, (_, states) = _quiet(from_nir, graph, jnp.asarray(padded.transpose(1, 0, 2)), dt=dt, return_all_states=True)
     return np.asarray(states[-1][-1], dtype=np.float64)
+
+
+def _run_spyx(graph, rasters: np.ndarray, dt: float) -> np.ndarray:
+    """spyx runs in a spawned process: jax starts threads, and a later os.fork() of this process could deadlock."""
+    import multiprocessing
+    import tempfile
+    from concurrent.futures import ProcessPoolExecutor
+    from pathlib import Path
+
+    import nir
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "graph.nir"
+        nir.write(str(path), graph)
+        with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+            return pool.submit(_spyx_readout, str(path), rasters, dt).result()
 
 
 _RUNNERS = {"snntorch": _run_snntorch, "spikingjelly": _run_spikingjelly, "norse": _run_norse, "spyx": _run_spyx}
