@@ -59,6 +59,7 @@ nav:
       - Run on SpiNNaker2: spinnaker2.md
       - Performance: performance.md
       - Bench, sweep and tune jobs: experiments.md
+      - Exchange models with NIR: nir.md
       - Untrusted files and failing disks: security.md
   - Reference:
       - Command line: reference/cli.md

@@ -59,6 +59,9 @@ SHARED = {o.names[-1]: o for o in (
     SharedOption(("--ray-address",), "text", "a running Ray cluster for --executor ray"),
     SharedOption(("--markdown",), "flag", "print the table as Markdown", (False,)),
     SharedOption(("--csv",), "flag", "print the table as CSV", (False,)),
+    SharedOption(("--no-reset-delay", "--reset-delay"), "flag", "snnTorch's reset one tick after the spike "
+                 "(--no-reset-delay: NIR's immediate reset)"),
+    SharedOption(("--timeout",), "float", "seconds a child process may take to read the file (0: in this process)"),
 )}
 """by long name"""
 

@@ -85,6 +85,8 @@ class TrainConfig(BaseModel):
     beta: _Unit = 0.8
     threshold: _Positive = 0.5
     reset: HiddenResetKind = "subtract"
+    reset_delay: bool = True
+    """snnTorch's reset one tick after the spike; False (with reset 'zero') is NIR's LIF, which every NIR reader runs"""
     beta_out: _Unit = 1.0
     bias: bool = False
     init: Literal["gain", "default"] = "gain"
@@ -200,7 +202,8 @@ def resolve_config(cfg: TrainConfig, env) -> tuple[TrainConfig, DSQNConfig]:
     elif cfg.env_id.startswith("Acrobot"):
         labels = ["torque_-1", "torque_0", "torque_+1"]
     net_cfg = DSQNConfig(env_id=cfg.env_id, layer_sizes=cfg.layer_sizes, T_sim=cfg.T_sim, beta=cfg.beta,
-                         threshold=cfg.threshold, reset=cfg.reset, beta_out=cfg.beta_out, bias=cfg.bias,
+                         threshold=cfg.threshold, reset=cfg.reset, reset_delay=cfg.reset_delay, beta_out=cfg.beta_out,
+                         bias=cfg.bias,
                          generator=cfg.generator, feature_scale=cfg.feature_scale, clip_max=cfg.clip_max,
                          action_labels=labels)
     return cfg, net_cfg
@@ -313,7 +316,8 @@ class _Run:
         self.encoder = encoder_for(cfg.generator, cfg.feature_scale, cfg.clip_max, cfg.T_sim)
         self.gen, self.explore_rng, self.replay_rng = _seed_everything(cfg.seed, self.env)
         self.agent = DQNAgent(net_cfg, self.encoder, lr=cfg.lr, gamma=cfg.gamma, loss=cfg.loss,
-                              double_dqn=cfg.double_dqn, grad_clip=cfg.grad_clip, fast_path=cfg.fast_path,
+                              double_dqn=cfg.double_dqn, grad_clip=cfg.grad_clip,
+                              fast_path=cfg.fast_path and cfg.reset_delay,  # the fast path has reset_delay only
                               init=cfg.init, init_gain=cfg.init_gain, torch_generator=self.gen)
         if init_state is not None:
             self.agent.online.load_state_dict(init_state)

@@ -1,0 +1,483 @@
+"""Run a NIR graph in the SNN libraries that read NIR, and compare them with the emulator.
+
+This is the library side of the interop matrix (``scripts/nir_interop_matrix.py`` and
+``tests/test_nir_interop.py``). Each library is driven through its own public NIR API
+(snnTorch ``import_from_nir``/``export_to_nir``, spikingjelly ``nir_exchange``,
+norse ``from_nir``/``to_nir``), tick by tick on the same input spike rasters, and the
+readout's final membrane is taken from that library's own state. A library that is not
+installed is reported as such (:func:`library_status`), never faked.
+
+How each library reads NIR's LIF (``tau dv/dt = (v_leak - v) + r I``, forward Euler
+at ``dt``), and the correction that makes it agree with NIR (export_nir's ``reader``):
+
+* snnTorch: ``beta = 1 - dt/tau`` with ``dt = 1e-4`` fixed; reset to zero, no delay;
+  reads no LI/I node. Runs the portable graph as NIR says.
+* spikingjelly: accepts ``r = tau/dt`` (input not decayed); fires on ``v >= threshold``
+  where NIR says ``>``: thresholds one float32 step up.
+* norse: ignores ``r`` (input gain ``dt/tau``); default ``dt = 1e-3``: ``r`` folded
+  into the weights, and ``from_nir(graph, dt=<export dt>)``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import io
+import warnings
+from contextlib import redirect_stdout
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .nir_bridge import SNNTORCH_DT
+
+LIBRARIES = ("snntorch", "spikingjelly", "norse", "spyx")
+"""libraries that run exported graphs (rockpool 3.1.0's from_nir fails on every LIF node)"""
+IMPORT_LIBRARIES = ("snntorch", "spikingjelly", "norse", "rockpool")
+"""libraries whose own NIR export is imported and compared"""
+_MODULE = {"snntorch": "snntorch", "spikingjelly": "spikingjelly", "norse": "norse", "rockpool": "rockpool",
+           "spyx": "spyx"}
+
+
+def library_status(library: str) -> str | None:
+    """None when ``library`` can be used here, else the reason it cannot."""
+    if library not in _MODULE:
+        return f"unknown library {library!r}"
+    if importlib.util.find_spec(_MODULE[library]) is None:
+        return f"{library} is not installed (pip install -e '.[test]' installs it)"
+    return None
+
+
+@dataclass
+class Agreement:
+    """How a library's readouts compare with a reference on the same rasters."""
+
+    library: str
+    direction: str
+    n: int
+    action_agreement: float
+    max_readout_error: float
+    """max |readout - reference| / max |reference|"""
+
+    def row(self) -> str:
+        return (f"| {self.library} | {self.direction} | {self.n} | {self.action_agreement:.1%} | "
+                f"{self.max_readout_error:.1e} |")
+
+
+TIE_TOLERANCE = 1e-5
+"""Q-values within this fraction of max |Q| count as a tie, decided by the lowest index (as the decoder does)"""
+
+
+def compare(library: str, direction: str, ours: np.ndarray, reference: np.ndarray) -> Agreement:
+    """Actions (argmax, ties within TIE_TOLERANCE x max|Q| to the lowest index on both sides) and readouts."""
+    from .fidelity import tie_aware_actions
+
+    ours, reference = np.asarray(ours, np.float64), np.asarray(reference, np.float64)
+    scale = float(np.max(np.abs(reference))) or 1.0
+    tol = TIE_TOLERANCE * scale
+    same = tie_aware_actions(ours, tol) == tie_aware_actions(reference, tol)
+    return Agreement(library=library, direction=direction, n=int(reference.shape[0]),
+                     action_agreement=float(np.mean(same)),
+                     max_readout_error=float(np.max(np.abs(ours - reference)) / scale))
+
+
+# ----------------------------------------------------------------------------- running a NIR graph
+def _quiet(fn: Callable, *args, **kwargs):
+    """Call a library function with its prints and warnings about NIR parameters silenced."""
+    import logging
+
+    level = logging.root.level
+    logging.root.setLevel(logging.ERROR)
+    try:
+        with warnings.catch_warnings(), redirect_stdout(io.StringIO()):
+            warnings.simplefilter("ignore")
+            return fn(*args, **kwargs)
+    finally:
+        logging.root.setLevel(level)
+
+
+def _readout_key(graph) -> str:
+    """The node feeding the graph's Output (the readout)."""
+    import nir
+
+    out = next(k for k, v in graph.nodes.items() if isinstance(v, nir.Output))
+    return next(a for a, b in graph.edges if b == out)
+
+
+def _run_snntorch(graph, rasters: np.ndarray, dt: float) -> np.ndarray:
+    import snntorch as snn
+    import torch
+    from snntorch.import_nir import import_from_nir
+
+    if dt != SNNTORCH_DT:
+        raise ValueError(f"snnTorch's import_from_nir assumes dt = {SNNTORCH_DT:g}")
+    module = _quiet(import_from_nir, graph)
+    readout = dict(module.named_modules())[_readout_key(graph)]
+    for m in module.modules():
+        if isinstance(m, snn.Leaky):
+            m.init_hidden = True
+            m.mem = torch.zeros(0)  # fresh state (Leaky re-initialises on a shape change)
+    with torch.no_grad():
+        for t in range(rasters.shape[1]):
+            module(torch.as_tensor(rasters[:, t]))
+    return readout.mem.double().numpy()
+
+
+def _run_spikingjelly(graph, rasters: np.ndarray, dt: float) -> np.ndarray:
+    import torch
+    from spikingjelly.activation_based.nir_exchange import import_from_nir
+
+    module = _quiet(import_from_nir, graph, dt=dt)
+    key = _readout_key(graph)
+    state = None
+    with torch.no_grad():
+        for t in range(rasters.shape[1]):
+            _, state = module(torch.as_tensor(rasters[:, t]), state)
+    return state[key][0].double().numpy()
+
+
+def _run_norse(graph, rasters: np.ndarray, dt: float) -> np.ndarray:
+    import norse.torch as norse
+    import torch
+
+    module = _quiet(norse.from_nir, graph, dt=dt)
+    key = _readout_key(graph)
+    state = None
+    with torch.no_grad():
+        for t in range(rasters.shape[1]):
+            _, state = module(torch.as_tensor(rasters[:, t]), state)
+    return state.state[key][0].v.double().numpy()
+
+
+def _spyx_readout(path: str, rasters: np.ndarray, dt: float) -> np.ndarray:
+    """In a spawned process: run the NIR file ``path`` in spyx (jax) and return the final readout."""
+    import jax.numpy as jnp
+    import nir
+    from spyx.nir import from_nir
+
+    graph = nir.read(path)
+    # spikes leave each spiking layer one tick late: one empty tick per spiking layer, then read the readout
+    lag = sum(isinstance(v, nir.LIF) for v in graph.nodes.values()) - 1
+    padded = np.concatenate([rasters, np.zeros((rasters.shape[0], lag, rasters.shape[2]), np.float32)], axis=1)
+    _, (_, states) = _quiet(from_nir, graph, jnp.asarray(padded.transpose(1, 0, 2)), dt=dt, return_all_states=True)
+    return np.asarray(states[-1][-1], dtype=np.float64)
+
+
+def _run_spyx(graph, rasters: np.ndarray, dt: float) -> np.ndarray:
+    """spyx runs in a spawned process: jax starts threads, and a later os.fork() of this process could deadlock."""
+    import multiprocessing
+    import tempfile
+    from concurrent.futures import ProcessPoolExecutor
+    from pathlib import Path
+
+    import nir
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "graph.nir"
+        nir.write(str(path), graph)
+        with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+            return pool.submit(_spyx_readout, str(path), rasters, dt).result()
+
+
+_RUNNERS = {"snntorch": _run_snntorch, "spikingjelly": _run_spikingjelly, "norse": _run_norse, "spyx": _run_spyx}
+
+
+def run_graph(library: str, graph, rasters: np.ndarray, *, dt: float = SNNTORCH_DT) -> np.ndarray:
+    """Final readout membrane (B, n_out) of ``graph`` run by ``library`` on rasters (B, T, n_in)."""
+    reason = library_status(library)
+    if reason:
+        raise RuntimeError(reason)
+    return _RUNNERS[library](graph, np.ascontiguousarray(rasters, dtype=np.float32), dt)
+
+
+# ----------------------------------------------------------------------------- DSQNs built in each library
+@dataclass
+class LibraryNet:
+    """A DSQN-shaped network built in one library: its own NIR export and its own forward pass."""
+
+    library: str
+    graph: object
+    """the nir.NIRGraph the library's exporter wrote"""
+    run: Callable[[np.ndarray], np.ndarray]
+    """rasters (B, T, n_in) -> final readout membrane (B, n_out), computed by the library itself"""
+
+
+def dsqn_weights(sizes: tuple[int, ...], seed: int = 0) -> list[np.ndarray]:
+    """Weights k * 2**-6 with max |k| = 127 per layer: int8 quantisation with lambda 1 is exact."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for a, b in zip(sizes[:-1], sizes[1:]):
+        q = rng.integers(-90, 128, size=(b, a)).astype(np.float32)
+        q[0, 0] = 127.0
+        out.append(q * np.float32(2.0 ** -6))
+    return out
+
+
+def build_snntorch(weights: list[np.ndarray], beta: float, threshold: float, beta_out: float) -> LibraryNet:
+    """snn.Leaky chain, reset to zero, no reset delay; readout a Leaky that never fires."""
+    import snntorch as snn
+    import torch
+    from snntorch.export_nir import export_to_nir
+
+    mods: list[torch.nn.Module] = []
+    for k, w in enumerate(weights):
+        fc = torch.nn.Linear(w.shape[1], w.shape[0], bias=False)
+        fc.weight.data = torch.as_tensor(w)
+        last = k == len(weights) - 1
+        n = w.shape[0]
+        lif = snn.Leaky(beta=torch.full((n,), beta_out if last else beta),
+                        threshold=torch.full((n,), 1e6 if last else threshold), init_hidden=True,
+                        reset_mechanism="none" if last else "zero", reset_delay=False)
+        mods += [fc, lif]
+    net = torch.nn.Sequential(*mods)
+    graph = _quiet(export_to_nir, net, torch.zeros(1, weights[0].shape[1]), ignore_dims=[0])
+
+    def run(rasters: np.ndarray) -> np.ndarray:
+        for m in net.modules():
+            if isinstance(m, snn.Leaky):
+                m.mem = torch.zeros(0)
+        with torch.no_grad():
+            for t in range(rasters.shape[1]):
+                net(torch.as_tensor(rasters[:, t], dtype=torch.float32))
+        return mods[-1].mem.double().numpy()
+
+    return LibraryNet("snntorch", graph, run)
+
+
+def build_spikingjelly(weights: list[np.ndarray], beta: float, threshold: float, beta_out: float) -> LibraryNet:
+    """LIFNode chain (decay_input=False, v_reset=0); readout a LIFNode with an unreachable threshold."""
+    import torch
+    from spikingjelly.activation_based import functional, layer, neuron
+    from spikingjelly.activation_based.nir_exchange import export_to_nir
+
+    mods: list[torch.nn.Module] = []
+    for k, w in enumerate(weights):
+        fc = layer.Linear(w.shape[1], w.shape[0], bias=False)
+        fc.weight.data = torch.as_tensor(w)
+        last = k == len(weights) - 1
+        b = beta_out if last else beta
+        lif = neuron.LIFNode(tau=1.0 / (1.0 - b), decay_input=False, v_reset=0.0,
+                             v_threshold=1e6 if last else threshold)
+        mods += [fc, lif]
+    net = torch.nn.Sequential(*mods)
+    graph = _quiet(export_to_nir, net, torch.zeros(1, weights[0].shape[1]), dt=SNNTORCH_DT)
+
+    def run(rasters: np.ndarray) -> np.ndarray:
+        functional.reset_net(net)
+        with torch.no_grad():
+            for t in range(rasters.shape[1]):
+                net(torch.as_tensor(rasters[:, t], dtype=torch.float32))
+        return mods[-1].v.double().numpy()
+
+    return LibraryNet("spikingjelly", graph, run)
+
+
+def build_norse(weights: list[np.ndarray], beta: float, threshold: float, beta_out: float) -> LibraryNet:
+    """LIFBoxCell chain (norse's current-free LIF, reset to zero) at dt = 1e-4; readout never fires."""
+    import norse.torch as norse
+    import torch
+
+    dt = SNNTORCH_DT
+    cells, fcs = [], []
+    for k, w in enumerate(weights):
+        fc = torch.nn.Linear(w.shape[1], w.shape[0], bias=False)
+        fc.weight.data = torch.as_tensor(w / np.float32(1.0 - (beta_out if k == len(weights) - 1 else beta)))
+        last = k == len(weights) - 1
+        b = beta_out if last else beta
+        n = w.shape[0]
+        p = norse.LIFBoxParameters(tau_mem_inv=torch.full((n,), (1.0 - b) / dt),
+                                   v_th=torch.full((n,), 1e6 if last else threshold),
+                                   v_leak=torch.zeros(n), v_reset=torch.zeros(n))
+        cells.append(norse.LIFBoxCell(p, dt=dt))
+        fcs.append(fc)
+    net = norse.SequentialState(*[m for pair in zip(fcs, cells) for m in pair])
+    graph = _quiet(norse.to_nir, net, torch.zeros(1, weights[0].shape[1]))
+
+    def run(rasters: np.ndarray) -> np.ndarray:
+        state = None
+        with torch.no_grad():
+            for t in range(rasters.shape[1]):
+                _, state = net(torch.as_tensor(rasters[:, t], dtype=torch.float32), state)
+        return state[-1].v.double().numpy()
+
+    return LibraryNet("norse", graph, run)
+
+
+def build_rockpool(weights: list[np.ndarray], beta: float, threshold: float, beta_out: float) -> LibraryNet:
+    """LinearTorch + LIFNeuronTorch chain at dt = 1e-3 (subtract reset, one spike per tick at most)."""
+    import torch
+    from rockpool.nn.combinators import Sequential
+    from rockpool.nn.modules import LIFNeuronTorch, LinearTorch
+    from rockpool.nn.modules.torch.nir import to_nir
+
+    dt = IMPORT_CORRECTIONS["rockpool"].dt
+    mods = []
+    for k, w in enumerate(weights):
+        last = k == len(weights) - 1
+        n = w.shape[0]
+        lin = LinearTorch((w.shape[1], n), has_bias=False)
+        lin.weight.data = torch.as_tensor(np.ascontiguousarray(w.T))
+        tau = -dt / np.log(beta_out if last else beta)
+        mods += [lin, LIFNeuronTorch(n, tau_mem=torch.full((n,), tau), dt=dt, max_spikes_per_dt=torch.tensor(1.0),
+                                     threshold=torch.full((n,), 1e6 if last else threshold))]
+    net = Sequential(*mods)
+    graph = _quiet(to_nir, net)
+    readout = f"{len(mods) - 1}_LIFNeuronTorch"
+
+    def run(rasters: np.ndarray) -> np.ndarray:
+        net.reset_state()
+        with torch.no_grad():
+            _, _, record = net(torch.as_tensor(rasters, dtype=torch.float32), record=True)
+        return record[readout]["vmem"][:, -1].double().numpy()
+
+    return LibraryNet("rockpool", graph, run)
+
+
+BUILDERS = {"snntorch": build_snntorch, "spikingjelly": build_spikingjelly, "norse": build_norse,
+            "rockpool": build_rockpool}
+
+
+# ----------------------------------------------------------------------------- the matrix
+def task_rasters(model, n_observations: int = 300, seed: int = 0) -> np.ndarray:
+    """Input rasters (n, T_sim, n_in) of ``n_observations`` states of the model's task (random actions,
+    seeded), encoded as the model's file says."""
+    import gymnasium as gym
+
+    from dsqn_sdk.encoding import Encoder
+
+    encoder = Encoder.for_model(model)
+    rng = np.random.default_rng(seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        env = gym.make(model.metadata.task.env_id)
+    rasters, episode = [], 0
+    try:
+        while len(rasters) < n_observations:
+            obs, _ = env.reset(seed=seed + episode)
+            done = False
+            while not done and len(rasters) < n_observations:
+                rasters.append(encoder.raster(obs, seed=seed, episode=episode, step=len(rasters)))
+                obs, _, terminated, truncated, _ = env.step(int(rng.integers(env.action_space.n)))
+                done = terminated or truncated
+            episode += 1
+    finally:
+        env.close()
+    return np.stack(rasters).astype(np.float32)
+
+
+def emulator_readout(model, rasters: np.ndarray) -> np.ndarray:
+    """The emulator's final readout membrane in the float domain (integer domain / readout scale)."""
+    from dsqn_sdk.registry import get_backend
+
+    with get_backend("emulator") as backend:
+        backend.prepare(model)
+        out = np.asarray(backend.infer_batch(rasters).output, dtype=np.float64)
+    return out / float(model.metadata.quantization.scale[-1])
+
+
+def export_agreement(library: str, model, rasters: np.ndarray, *, corrected: bool = True,
+                     portable: bool = True) -> Agreement:
+    """Export ``model`` portably (with the library's correction unless ``corrected=False``), run it there.
+
+    ``portable=False`` exports a model that is not portable (e.g. subtract reset) as is, with a LIF readout.
+    """
+    from .nir_bridge import export_nir
+
+    if portable:
+        graph, _ = export_nir(model, reader=library if corrected else None, portable=True)
+        direction = "export" if corrected else "export, uncorrected"
+    else:
+        graph, _ = export_nir(model, readout="lif")
+        direction = "export, not portable"
+    return compare(library, direction, run_graph(library, graph, rasters), emulator_readout(model, rasters))
+
+
+def rockpool_as_nir(graph, dt: float):
+    """rockpool's LIF export rewritten into NIR's forward-Euler reading at ``dt`` (in place; returns it).
+
+    rockpool decays exactly (v <- exp(-dt/tau) v + I) and writes r = tau exp(-dt/tau) / dt; the same
+    dynamics in NIR's Euler reading are tau' = dt / (1 - exp(-dt/tau)) with r' = tau' / dt.
+    """
+    import nir
+
+    for node in graph.nodes.values():
+        if isinstance(node, nir.LIF):
+            beta = np.exp(-dt / np.asarray(node.tau, dtype=np.float64))
+            node.tau = dt / (1.0 - beta)
+            node.r = node.tau / dt
+            node.v_reset = np.zeros_like(node.tau)
+    return graph
+
+
+@dataclass(frozen=True)
+class ImportCorrection:
+    """How to read one library's own NIR export so that it means what that library computes."""
+
+    dt: float
+    fires_on: str = ">"
+    reset: str | None = None
+    """the library's reset, where its file cannot say it (NIR's LIF resets to v_reset)"""
+    rewrite: Callable | None = None
+    """graph, dt -> graph in NIR's reading, for a library that writes its own convention"""
+
+
+IMPORT_CORRECTIONS = {
+    "snntorch": ImportCorrection(dt=SNNTORCH_DT),
+    "spikingjelly": ImportCorrection(dt=SNNTORCH_DT, fires_on=">="),
+    # norse's to_nir (dt=1e-3 by default) writes tau = 1e-3 / tau_mem_inv: 1e-3 times the time constant
+    "norse": ImportCorrection(dt=SNNTORCH_DT * 1e-3),
+    # rockpool's LIFNeuronTorch: exact decay, v >= threshold, subtract reset
+    "rockpool": ImportCorrection(dt=1e-3, fires_on=">=", reset="subtract", rewrite=rockpool_as_nir),
+}
+
+
+def import_agreement(library: str, rasters: np.ndarray, *, sizes=(8, 64, 64, 2), beta: float = 0.8,
+                     threshold: float = 0.5, beta_out: float = 0.875, seed: int = 0, path=None) -> Agreement:
+    """Build a DSQN in ``library``, export it with the library's exporter, import it here, compare outputs.
+
+    With ``path`` the graph goes through a file (nir.write, then the safe reader), as a user's would.
+    """
+    from .nir_bridge import import_nir
+    from .nir_reading import read_nir_file
+
+    net = BUILDERS[library](dsqn_weights(sizes, seed), beta, threshold, beta_out)
+    graph = net.graph
+    if path is not None:
+        import nir
+
+        nir.write(str(path), graph)
+        graph = read_nir_file(path)
+    fix = IMPORT_CORRECTIONS[library]
+    if fix.rewrite is not None:
+        graph = fix.rewrite(graph, fix.dt)
+    model, _ = import_nir(graph, T_sim=rasters.shape[1], env_id="CartPole-v0" if sizes[0] == 8 else "Acrobot-v1",
+                          dt=fix.dt, fires_on=fix.fires_on, reset=fix.reset, reset_delay=False)
+    return compare(library, "import", emulator_readout(model, rasters), net.run(rasters))
+
+
+def export_model(library: str, task: str):
+    """The model of ``task`` the export direction uses for ``library``: zero reset, except for spyx (which
+    reads every LIF as subtract reset with the reset delay): the shipped model."""
+    if library == "spyx":
+        from importlib.resources import files
+
+        from dsqn_sdk.format import read_qsnn
+
+        return read_qsnn(files("dsqn_sdk.models") / f"{task}.qsnn")
+    return zero_reset_shipped_model(task)
+
+
+def zero_reset_shipped_model(task: str):
+    """The shipped ``task`` checkpoint (cartpole, acrobot) converted with reset zero and no reset delay."""
+    from importlib.resources import files
+
+    from .convert import convert_checkpoint
+    from .snntorch_checkpoint import Architecture
+
+    source = files("dsqn_sdk.models") / f"{task}.pt"
+    model, _, _ = convert_checkpoint(str(source), arch=Architecture(reset="zero", reset_delay=False))
+    return model
+
+
+MATRIX_HEADER = ("| library | direction | observations | action agreement | max readout error / scale |\n"
+                 "|---|---|---|---|---|")
