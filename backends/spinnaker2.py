@@ -90,7 +90,7 @@ from dsqn_sdk.decoding import decode_action
 from dsqn_sdk.energy import EnergyEstimate, spinnaker2_model_energy
 from dsqn_sdk.env_vars import env_value
 from dsqn_sdk.format.model import QSNNModel
-from dsqn_sdk.spikes import InputLike, SpikeInputError, spike_lists_to_raster
+from dsqn_sdk.spikes import InputLike, SpikeInputError, check_raster_values, spike_lists_to_raster
 
 INSTALL_HINT = ("py-spinnaker2 is not installed; it is not on PyPI: "
                 "pip install spinnaker2@git+https://gitlab.com/spinnaker2/py-spinnaker2.git")
@@ -394,23 +394,18 @@ class SpiNNaker2Backend(Backend):
         return hardware.SpiNNaker2Chip(eth_ip=self.eth_ip)  # the documented practice: one per run
 
     # ---------------------------------------------------------------- input
-    def _rasters(self, rasters: np.ndarray) -> np.ndarray:
-        arr = np.asarray(rasters)
+    def _rasters(self, rasters: np.ndarray, what: str = "batched rasters") -> np.ndarray:
+        arr = rasters if isinstance(rasters, np.ndarray) else np.asarray(rasters)
         expected = (self._T, self._n_in)
-        if arr.dtype.kind not in "biuf":
-            raise SpikeInputError(f"batched rasters have dtype {arr.dtype}, expected numbers (float32)")
         if arr.ndim != 3 or arr.shape[1:] != expected:
-            raise SpikeInputError(f"batched rasters have shape {arr.shape}, expected (B, {expected[0]}, "
-                                  f"{expected[1]})")
-        if not np.all((arr == 0) | (arr == 1)):
-            raise SpikeInputError("raster holds values other than 0 and 1 (spike input)")
-        return arr != 0
+            raise SpikeInputError(f"{what} have shape {arr.shape}, expected (B, {expected[0]}, {expected[1]})")
+        return check_raster_values(arr, analog=False, what=what) != 0
 
     def _raster(self, spikes: InputLike) -> np.ndarray:
         if isinstance(spikes, np.ndarray):
             if spikes.shape != (self._T, self._n_in):
                 raise SpikeInputError(f"raster has shape {spikes.shape}, expected ({self._T}, {self._n_in})")
-            return self._rasters(spikes[None])[0]
+            return self._rasters(spikes[None], "raster")[0]
         return spike_lists_to_raster(spikes, self._n_in, self._T) != 0
 
     # ---------------------------------------------------------------- inference

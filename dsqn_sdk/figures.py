@@ -11,6 +11,8 @@ from collections.abc import Iterable, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
+from .atomic_write import write_via_buffer
+
 FIGURE_FORMATS = ("png", "svg", "pdf")
 DEFAULT_FORMATS = ("png", "svg")
 PNG_DPI = 200
@@ -68,14 +70,12 @@ def parse_formats(text: str | Sequence[str] | None) -> tuple[str, ...]:
 
 
 def save_figure(fig, stem: str | os.PathLike[str], formats: Iterable[str] = DEFAULT_FORMATS) -> list[Path]:
-    """Write ``fig`` as ``stem.<format>`` for each format (temp file + rename); returns the paths."""
+    """Write ``fig`` as ``stem.<format>`` for each format (atomically, :mod:`dsqn_sdk.atomic_write`); returns the paths."""
     stem = Path(stem)
     paths = []
     with figure_style():  # the vector formats read their font settings at save time
         for fmt in parse_formats(list(formats)):
             path = stem.with_name(f"{stem.name}.{fmt}")
-            tmp = path.with_name(f".{path.name}.tmp")
-            fig.savefig(tmp, format=fmt, dpi=PNG_DPI, bbox_inches="tight")
-            os.replace(tmp, path)
+            write_via_buffer(path, lambda buffer: fig.savefig(buffer, format=fmt, dpi=PNG_DPI, bbox_inches="tight"))
             paths.append(path)
     return paths

@@ -168,6 +168,8 @@ class ExportNirReport(_Doc):
     output: str
     convention: dict[str, Any] = Field(description="the declared NIR convention: name, dt, tau, r, v_leak, ...")
     lost: list[str] = Field(description="what NIR cannot express (kept in the graph's metadata['qsnn'])")
+    portable: bool = Field(description="written with --portable or --reader: only what the tested NIR readers share")
+    corrections: list[str] = Field(description="the --reader library's documented corrections applied to the graph")
 
 
 class ImportNirReport(_Doc):

@@ -133,3 +133,8 @@ def output_path(positional: str | None, option: str | None, default: str) -> str
         deprecation_warning("the OUTPUT argument", "-o/--output")
         return positional
     return option if option is not None else default
+
+
+def option_names(ctx: click.Context) -> dict[str, str]:
+    """Parameter name -> its longest option flag (``batch_size`` -> ``--batch``), to name a refused value."""
+    return {p.name: max(p.opts, key=len) for p in ctx.command.params if p.name and getattr(p, "opts", None)}

@@ -1,4 +1,5 @@
-"""Small file-writing helpers of the experiment engine: an atomic replace and a durable append."""
+"""Small file-writing helpers of the experiment engine: an atomic replace (the project's one atomic writer,
+:mod:`dsqn_sdk.atomic_write`), a durable append and a folder check."""
 
 from __future__ import annotations
 
@@ -6,27 +7,13 @@ import os
 import tempfile
 from pathlib import Path
 
+from ..atomic_write import write_bytes_atomic
+
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
-    """Write ``data`` to ``path`` so that a reader (or a crash) sees the old file or the new one, never half.
-
-    The bytes go to a temporary file in the same folder, are fsynced, and the file is renamed over ``path``.
-    """
-    target = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    _fsync_folder(target.parent)
+    """Write ``data`` to ``path`` so that a reader (or a crash) sees the old file or the new one, never half
+    (:func:`dsqn_sdk.atomic_write.write_bytes_atomic`: temp file in the same folder, fsync, rename)."""
+    write_bytes_atomic(path, data)
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
@@ -46,19 +33,6 @@ def durable_append(path: str | os.PathLike[str], line: bytes) -> None:
             written = os.write(fd, view)
             view = view[written:]
         os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _fsync_folder(folder: Path) -> None:
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
     finally:
         os.close(fd)
 

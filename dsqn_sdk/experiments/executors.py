@@ -14,7 +14,6 @@ imported in place of an installed one.
 
 from __future__ import annotations
 
-import contextlib
 import multiprocessing
 import os
 import socket
@@ -22,6 +21,7 @@ import sys
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
+from ..format.isolation import safe_worker_path
 from .jobs import Job, JobRecord, execute_group, group_jobs
 
 RAY_CONNECT_TIMEOUT_S = 5.0
@@ -58,24 +58,6 @@ def _worker_init() -> None:
         torch.set_num_threads(1)
 
 
-@contextlib.contextmanager
-def _safe_child_start() -> Iterator[None]:
-    """While worker processes start: children run with PYTHONSAFEPATH and inherit a path without the cwd."""
-    saved_env = os.environ.get("PYTHONSAFEPATH")
-    saved_path = list(sys.path)
-    unsafe = {"", ".", os.getcwd()}
-    os.environ["PYTHONSAFEPATH"] = "1"
-    sys.path[:] = [p for p in sys.path if p not in unsafe]
-    try:
-        yield
-    finally:
-        sys.path[:] = saved_path
-        if saved_env is None:
-            os.environ.pop("PYTHONSAFEPATH", None)
-        else:
-            os.environ["PYTHONSAFEPATH"] = saved_env
-
-
 class LocalExecutor(Executor):
     """``workers`` = 1 runs the jobs one after another in this process; more use that many worker processes,
     started on the first run and kept until :meth:`close` (so a multi-stage tune pays their start once)."""
@@ -97,7 +79,7 @@ class LocalExecutor(Executor):
         if self._pool is None:
             self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
                                              initializer=_worker_init)
-        with _safe_child_start():  # every worker is started by one of these submits
+        with safe_worker_path():  # every worker is started by one of these submits
             pending = {self._pool.submit(execute_group, group) for group in groups}
         try:
             while pending:

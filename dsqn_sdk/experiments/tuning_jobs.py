@@ -107,8 +107,11 @@ def tune_on_engine(model: QSNNModel | str | os.PathLike[str], backend: str = "em
         if isinstance(model, QSNNModel):
             path = str(write_qsnn(model, Path(scratch) / "input.qsnn"))
             qmodel = read_qsnn(path)
-        else:
-            path, qmodel = str(model), read_qsnn(model)
+        else:  # a path or a shipped name, read in the isolated reader as every untrusted file is
+            from ..runner import resolve_model
+
+            qmodel, resolved = resolve_model(model)
+            path = str(resolved)
         return _tune(qmodel, path, backend, Path(journal), layers, scales, episodes, seed, executor, progress,
                      on_stage, backend_options)
 

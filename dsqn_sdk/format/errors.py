@@ -38,6 +38,11 @@ ERROR_CODES: dict[str, str] = {
     "QSNN-E024": "array holds NaN or infinite values",
     "QSNN-E025": "readout layer must be the last layer, non-spiking, with reset 'none'",
     "QSNN-E026": "per-layer (or per-action) list has the wrong length",
+    "QSNN-E027": "decompressed data larger than the reader's byte budget (per dataset or in all)",
+    "QSNN-E028": "chunked layout over the reader's caps (too many chunks, or a chunk too large)",
+    "QSNN-E029": "more attributes in the file than the reader's cap",
+    "QSNN-E030": "attribute text or JSON over the size or nesting-depth cap",
+    "QSNN-E031": "reading ran out of its time or memory budget (isolated reader)",
 }
 
 
@@ -81,3 +86,18 @@ class QSNNFormatError(Exception):
     @property
     def path(self) -> str:
         return self.issues[0].path
+
+
+def validation_summary(exc, names: dict[str, str] | None = None, limit: int = 3) -> str:
+    """One line naming each field a pydantic ``ValidationError`` refused (``names`` maps a field to an option)."""
+    parts = []
+    for err in exc.errors()[:limit]:
+        loc = [str(p) for p in err.get("loc", ())]
+        field = ".".join(loc) or "(root)"
+        if names and loc and loc[0] in names:
+            field = ".".join([names[loc[0]], *loc[1:]])
+        got = repr(err.get("input"))
+        got = got if len(got) <= 60 else got[:57] + "..."
+        parts.append(f"{field}: {err['msg']} (got {got})")
+    more = len(exc.errors()) - limit
+    return "; ".join(parts) + (f"; +{more} more" if more > 0 else "")

@@ -7,6 +7,8 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from ..format.isolation import safe_worker_path
+
 
 def seed_output(output: str | Path, seed: int) -> Path:
     """``model.pt`` -> ``model-s<seed>.pt``."""
@@ -29,7 +31,7 @@ def train_seeds(cfg, seeds: list[int], output: str | Path, *, safetensors: bool 
     """Train ``cfg`` once per seed (``model-s<seed>.pt``) in ``jobs`` spawned processes; summaries in seed order."""
     jobs = jobs or min(len(seeds), mp.cpu_count() or 1)
     ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+    with safe_worker_path(), ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
         futures = [pool.submit(_run_one, cfg.model_copy(update={"seed": s}).model_dump(),
                                str(seed_output(output, s)), safetensors) for s in seeds]
         return [f.result() for f in futures]

@@ -1,0 +1,98 @@
+"""Print the NIR interop matrix: library x direction x agreement with the emulator.
+
+Export: each shipped task's checkpoint converted with reset zero and no reset delay (for spyx, which reads
+every LIF as subtract reset with a delay: the shipped model), exported with qsnn export-nir --portable
+--reader LIB, run in LIB on the task's observations; compared with the emulator. Import: a DSQN-shaped network built in LIB, exported with LIB's own exporter, written to a
+file, read back with the safe reader and imported; the emulator compared with LIB's own forward pass.
+
+    python scripts/nir_interop_matrix.py [--observations 300] [--uncorrected]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import warnings
+from datetime import datetime, timezone
+from importlib.metadata import version
+from pathlib import Path
+from tempfile import TemporaryDirectory
+
+from dsqn_converters import nir_interop as interop
+
+TASKS = ("cartpole", "acrobot")
+NOT_TESTED = {
+    "sinabs": "sinabs 3.1.3 requires nir<=1.0.4; the bridge needs nir>=1.0.6",
+    "spyx (import)": "building a DSQN in spyx and importing its export is not part of this matrix",
+}
+
+
+def _row(agreement: interop.Agreement, what: str) -> str:
+    return agreement.row().replace(f"| {agreement.library} |", f"| {agreement.library} ({what}) |", 1)
+
+
+def _rockpool_loads(task: str) -> str:
+    """Why rockpool's from_nir cannot run the portable export (its error, one line)."""
+    from rockpool.nn.modules.torch.nir import from_nir
+
+    from dsqn_converters.nir_bridge import export_nir
+
+    graph, _ = export_nir(interop.zero_reset_shipped_model(task), portable=True)
+    try:
+        from_nir(graph)
+    except Exception as exc:  # report whatever rockpool raises
+        return f"from_nir raises {type(exc).__name__}: {str(exc)[:60]}"
+    return "it loaded (update this script)"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--observations", type=int, default=300)
+    parser.add_argument("--uncorrected", action="store_true",
+                        help="also show each export without its correction, and the shipped models exported as is")
+    args = parser.parse_args()
+    warnings.filterwarnings("ignore")
+    available = [lib for lib in interop.LIBRARIES if interop.library_status(lib) is None]
+    rows = []
+    for task in TASKS:
+        for lib in available:
+            model = interop.export_model(lib, task)
+            rasters = interop.task_rasters(model, args.observations)
+            rows.append(_row(interop.export_agreement(lib, model, rasters), task))
+            if not args.uncorrected:
+                continue
+            if lib == "spyx":  # the zero-reset model, which spyx cannot run
+                zero = interop.zero_reset_shipped_model(task)
+                a = interop.export_agreement(lib, zero, interop.task_rasters(zero, args.observations), portable=False)
+                rows.append(_row(a, f"{task}, zero reset"))
+            else:
+                rows.append(_row(interop.export_agreement(lib, model, rasters, corrected=False), task))
+            if lib in ("snntorch", "spikingjelly"):  # the shipped subtract-reset model exported as is
+                shipped = interop.export_model("spyx", task)
+                a = interop.export_agreement(lib, shipped, interop.task_rasters(shipped, args.observations),
+                                             portable=False)
+                rows.append(_row(a, f"{task}, shipped subtract reset"))
+        if interop.library_status("rockpool") is None:
+            rows.append(f"| rockpool ({task}) | export | - | does not load: {_rockpool_loads(task)} | - |")
+    cartpole = interop.zero_reset_shipped_model("cartpole")
+    rasters = interop.task_rasters(cartpole, args.observations)
+    importers = [lib for lib in interop.IMPORT_LIBRARIES if interop.library_status(lib) is None]
+    with TemporaryDirectory() as tmp:
+        for lib in importers:
+            rows.append(interop.import_agreement(lib, rasters, path=Path(tmp) / f"{lib}.nir").row())
+    print(interop.MATRIX_HEADER)
+    print("\n".join(rows))
+    for lib in interop.IMPORT_LIBRARIES:
+        reason = interop.library_status(lib)
+        if reason:
+            print(f"| {lib} | - | - | not run: {reason} | - |")
+    for lib, reason in NOT_TESTED.items():
+        print(f"| {lib} | - | - | not run: {reason} | - |")
+    used = [lib for lib in (*interop.LIBRARIES, "rockpool") if lib in available or lib in importers]
+    versions = ", ".join(f"{p} {version(p)}" for p in ("nir", "torch", *used, *(["jax"] if "spyx" in used else [])))
+    print(f"\n{datetime.now(timezone.utc):%Y-%m-%d}, Python {platform.python_version()}, {versions}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
