@@ -8,6 +8,7 @@ from pydantic import BaseModel
 
 from ..experiments.jobs import canonical_json
 from ..experiments.tables import Table
+from ..units import si as si_value
 
 Kind = Literal["measured", "modelled", "unavailable"]
 
@@ -115,15 +116,7 @@ class BenchReport(BaseModel):
 
 def si(fig: Figure) -> str:
     """'20 ms', '6.68 mJ' or 'unavailable' (never a bare 0 for an unknown)."""
-    if fig.value is None:
-        return "unavailable"
-    value, unit = fig.value, fig.unit
-    if value == 0:
-        return f"0 {unit}"
-    for factor, prefix in ((1.0, ""), (1e-3, "m"), (1e-6, "u"), (1e-9, "n"), (1e-12, "p")):
-        if abs(value) >= factor:
-            return f"{value / factor:.3g} {prefix}{unit}"
-    return f"{value:.3g} {unit}"
+    return "unavailable" if fig.value is None else si_value(fig.value, fig.unit)
 
 
 def ratios(rows: list[BenchRow]) -> list[Ratio]:

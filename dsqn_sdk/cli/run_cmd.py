@@ -11,19 +11,10 @@ from pathlib import Path
 import click
 
 from ..energy import EnergyEstimate
+from ..units import si as _si
 from ..env_vars import env_value
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
 from .params import backend_options_option, figure_formats
-
-
-def _si(value: float, unit: str) -> str:
-    """A value with an SI prefix, e.g. 0.00075 J -> '750 uJ'."""
-    if value == 0:
-        return f"0 {unit}"
-    for factor, prefix in ((1.0, ""), (1e-3, "m"), (1e-6, "u"), (1e-9, "n"), (1e-12, "p")):
-        if abs(value) >= factor:
-            return f"{value / factor:.3g} {prefix}{unit}"
-    return f"{value:.3g} {unit}"
 
 
 def _energy_cell(est: EnergyEstimate) -> str:
