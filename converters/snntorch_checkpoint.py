@@ -17,7 +17,6 @@ because unpickling it would run code from the file.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import pickle
 import re
@@ -35,7 +34,7 @@ from dsqn_sdk.format.errors import validation_summary
 from dsqn_sdk.format.safety import check_json_text
 from dsqn_sdk.format.validate import MAX_T_SIM
 from dsqn_sdk.input_files import (MAX_SOURCE_BYTES, MAX_TENSOR_ELEMENTS, UnsafeInputError, check_tensor,
-                                  check_zip_members)
+                                  check_zip_members, file_sha256)
 from dsqn_sdk.input_files import regular_file as _regular_file
 
 from .float_network import ConversionError, FloatLayer, FloatNetwork
@@ -94,14 +93,6 @@ def regular_file(path: str | Path, what: str, limit: int = MAX_SOURCE_BYTES) -> 
         return _regular_file(path, what, limit)
     except UnsafeInputError as exc:
         raise ConversionError(str(exc)) from None
-
-
-def file_sha256(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def load_architecture(path: str | Path, *, lenient: bool = False) -> Architecture:

@@ -6,6 +6,7 @@ Each check raises :class:`UnsafeInputError` (a ``ValueError``) with one line nam
 
 from __future__ import annotations
 
+import hashlib
 import os
 import stat
 import zipfile
@@ -112,3 +113,12 @@ def safe_torch_load(path: str | Path, what: str) -> Any:
                                f"{first[:200]}") from None
     check_tensors(payload, "")
     return payload
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """SHA-256 of a file's bytes, read in 1 MiB blocks (a checkpoint's or a model's identity)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()

@@ -34,7 +34,8 @@ from ..energy import EnergyEstimate, paper_duration_s
 from ..experiments.atomic import atomic_write_text, check_writable_folder
 from ..experiments.engine import JOURNAL_NAME, backend_problem, run_grid
 from ..experiments.executors import Executor
-from ..experiments.jobs import Job, file_sha256
+from ..experiments.jobs import Job
+from ..input_files import file_sha256
 from .measure import DEFAULT_CORE_POWER_W, DEFAULT_WINDOW_S, PowerFigure, host_counter, sustained_measurement
 from .report import BenchReport, BenchRow, EnergyFigures, Figure, LatencyFigures, ratios
 

@@ -268,7 +268,7 @@ def import_nir_cmd(source: str, output_arg: str | None, output: str | None, T_si
     size caps) and read in a child process with a time limit.
     """
     from dsqn_converters.nir_bridge import import_nir, read_nir
-    from dsqn_converters.snntorch_checkpoint import file_sha256
+    from ..input_files import file_sha256
     from dsqn_sdk.format import write_qsnn
 
     output = output_path(output_arg, output, str(Path(source).with_suffix(".qsnn")))

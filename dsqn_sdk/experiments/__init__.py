@@ -5,6 +5,7 @@ through an executor (``local`` processes or ``ray``); every finished job is appe
 disk, so a killed run resumes with the same command and ends with the result of an uninterrupted one.
 """
 
+from ..input_files import file_sha256
 from .atomic import atomic_write_bytes, atomic_write_text, check_writable_folder
 from .engine import JOURNAL_NAME, GridError, GridResult, run_grid
 from .executors import (
@@ -16,7 +17,7 @@ from .executors import (
     check_ray_address,
     make_executor,
 )
-from .jobs import Job, JobRecord, canonical_json, execute_job, file_sha256
+from .jobs import Job, JobRecord, canonical_json, execute_job
 from .journal import Journal, JournalError
 
 __all__ = [

@@ -35,15 +35,6 @@ def canonical_json(value: Any) -> str:
     return json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
-def file_sha256(path: str | Path) -> str:
-    """SHA-256 of a file's bytes (a model's identity in a job key)."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 @dataclass(frozen=True)
 class Job:
     """One evaluation: ``task(**params, **inputs)`` returns a JSON-able dict."""

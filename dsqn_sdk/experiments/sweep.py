@@ -29,7 +29,8 @@ from pydantic import BaseModel
 from .atomic import atomic_write_text, check_writable_folder
 from .engine import JOURNAL_NAME, backend_problem, run_grid
 from .executors import Executor
-from .jobs import Job, canonical_json, file_sha256
+from ..input_files import file_sha256
+from .jobs import Job, canonical_json
 from .tables import Table, fmt
 
 MAX_MODES = ("per-layer", "global")

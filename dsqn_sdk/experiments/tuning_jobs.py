@@ -29,7 +29,8 @@ from ..tuning import (DEFAULT_SCALES, best_scale, check_tuning_request, hidden_l
                       with_threshold_scale)
 from .engine import run_grid
 from .executors import Executor
-from .jobs import Job, JobRecord, canonical_json, file_sha256
+from ..input_files import file_sha256
+from .jobs import Job, JobRecord, canonical_json
 from .journal import Journal
 
 TASK = "dsqn_sdk.experiments.tuning_jobs:evaluate_candidate"
