@@ -97,6 +97,16 @@ def best_scale(scales: Sequence[float], means: Sequence[float]) -> float:
     return min((s for s, m in zip(scales, means) if m == top), key=lambda s: (abs(s - 1.0), s))
 
 
+def stage_record(layer: int, scales: Sequence[float], means: Sequence[float], *, backend: str, episodes: int,
+                 seed: int) -> TuningRecord:
+    """The record of one layer's sweep: its candidates, their mean returns and the chosen scale."""
+    return TuningRecord(
+        parameter=f"threshold_scale.{layer}", values=list(scales), backend=backend, metric="mean_return",
+        results=list(means), chosen=best_scale(scales, means), created_utc=utc_now(),
+        note=f"layer {layer} thresholds x scale, other layers as tuned so far; {episodes} greedy episodes, "
+             f"env seeds {seed}..{seed + episodes - 1}")
+
+
 def tune_thresholds(model: QSNNModel | str, backend: str | Backend = "emulator", *, layers: Sequence[int] | None = None,
                     scales: Sequence[float] = DEFAULT_SCALES, episodes: int = 5, seed: int = 0,
                     progress: Callable[[int, float, float], None] | None = None,
@@ -123,13 +133,9 @@ def tune_thresholds(model: QSNNModel | str, backend: str | Backend = "emulator",
             if progress is not None:
                 for s, mean in zip(scales, means):
                     progress(k, s, mean)
-            chosen = best_scale(scales, means)
-            current = with_threshold_scale(current, k, chosen)
-            records.append(TuningRecord(
-                parameter=f"threshold_scale.{k}", values=scales, backend=be.name, metric="mean_return",
-                results=means, chosen=chosen, created_utc=utc_now(),
-                note=f"layer {k} thresholds x scale, other layers as tuned so far; {episodes} greedy episodes, "
-                     f"env seeds {seed}..{seed + episodes - 1}"))
+            record = stage_record(k, scales, means, backend=be.name, episodes=episodes, seed=seed)
+            current = with_threshold_scale(current, k, record.chosen)
+            records.append(record)
     finally:
         if isinstance(backend, str):
             be.close()

@@ -24,12 +24,12 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from ..format import QSNNModel, TuningRecord, read_qsnn, utc_now, write_qsnn
-from ..tuning import (DEFAULT_SCALES, best_scale, check_tuning_request, hidden_layers, lockstep_mean_returns,
+from ..format import QSNNModel, TuningRecord, read_qsnn, write_qsnn
+from ..input_files import file_sha256
+from ..tuning import (DEFAULT_SCALES, check_tuning_request, hidden_layers, lockstep_mean_returns, stage_record,
                       with_threshold_scale)
 from .engine import run_grid
 from .executors import Executor
-from ..input_files import file_sha256
 from .jobs import Job, JobRecord, canonical_json
 from .journal import Journal
 
@@ -135,14 +135,9 @@ def _tune(qmodel: QSNNModel, path: str, backend: str, journal: Path, layers, sca
             _drop_if_nothing_finished(journal)
             raise TuningJobError(_failure_message(k, grid.failed))
         means = [r.result["mean_return"] for r in grid.records]
-        chosen = best_scale(scales, means)
-        applied.append((k, chosen))
-        tuned = with_threshold_scale(tuned, k, chosen)
-        record = TuningRecord(
-            parameter=f"threshold_scale.{k}", values=scales, backend=backend, metric="mean_return", results=means,
-            chosen=chosen, created_utc=utc_now(),
-            note=f"layer {k} thresholds x scale, other layers as tuned so far; {episodes} greedy episodes, "
-                 f"env seeds {seed}..{seed + episodes - 1}")
+        record = stage_record(k, scales, means, backend=backend, episodes=episodes, seed=seed)
+        applied.append((k, record.chosen))
+        tuned = with_threshold_scale(tuned, k, record.chosen)
         records.append(record)
         if on_stage is not None:
             on_stage(record)
