@@ -137,8 +137,11 @@ class TrainReport(_Doc):
     last_eval: EvaluationRecord | None
     recent_return_mean: float | None = Field(description="mean of the last 10 training returns")
     output: str
-    last_checkpoint: str
+    last_checkpoint: str | None = Field(description="the resumable <stem>.last.pt; None for --method distill")
     stopped_by_reward: bool
+    distill: dict[str, Any] | None = Field(None, description="with --method distill: the teacher (file, steps, "
+                                                             "best_eval_mean), lookahead, best_round, "
+                                                             "states_labelled and per-round records")
     final_eval: dict[str, float] | None = Field(None, description="with --final-eval N: the best checkpoint "
                                                                   "over N fresh seeds")
 

@@ -53,7 +53,7 @@ def _terminate_like_ctrl_c() -> dict:
               help="Scaled observations are clipped to [0, clip-max] before encoding.")
 @click.option("--replay", "replay_size", type=int, default=10_000, show_default=True,
               help="Replay memory size (transitions).")
-@click.option("--gamma", type=float, default=None, help="Discount (default 0.999; Acrobot preset 0.99).")
+@click.option("--gamma", type=float, default=None, help="Discount of --method dqn (default 0.999; Acrobot preset 0.99); the distill teacher uses 0.99.")
 @click.option("--lr", type=float, default=1e-3, show_default=True,
               help="Adam learning rate (may be lowered on --resume).")
 @click.option("--batch", "batch_size", type=int, default=128, show_default=True, help="Replay batch per update.")
@@ -87,6 +87,21 @@ def _terminate_like_ctrl_c() -> dict:
 @click.option("--rounding", "quant_rounding", type=click.Choice(["floor", "nearest"]), default="floor",
               show_default=True, help="With --quant-aware: the qsnn convert --rounding the network is fine-tuned for.")
 @renamed_option("--quant-rounding", "--rounding", "quant_rounding", type=click.Choice(["floor", "nearest"]))
+@click.option("--method", type=click.Choice(["dqn", "distill"]), default="dqn", show_default=True,
+              help="dqn: DQN on the DSQN itself (the paper's); distill: train a float DQN teacher, then fit the "
+                   "DSQN to its Q-values on the states it and the DSQN visit (DAgger); writes <stem>.teacher.pt.")
+@click.option("--teacher", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="With --method distill: reuse this <stem>.teacher.pt instead of training a teacher.")
+@click.option("--teacher-steps", type=int, default=150_000, show_default=True,
+              help="With --method distill: env steps of the teacher's DQN training.")
+@click.option("--teacher-episode-steps", type=int, default=None,
+              help="With --method distill: the teacher's episode time limit (default: the task's); e.g. 500 for "
+                   "CartPole-v0, so that the teacher keeps the cart in bounds well past the 200 evaluated steps.")
+@click.option("--lookahead", type=int, default=0, show_default=True,
+              help="With --method distill: label states with a depth-d search in the task's simulator "
+                   "(classic-control tasks; 3^d simulator steps per state for 3 actions); 0: the teacher's Q.")
+@click.option("--distill-rounds", type=int, default=12, show_default=True,
+              help="With --method distill: DAgger rounds (each adds the DSQN's own episodes and refits).")
 @click.option("--max-episodes", type=int, default=None,
               help="Episode budget (default 1000 when no other budget is given).")
 @click.option("--max-steps", type=int, default=None, help="Env-step budget.")

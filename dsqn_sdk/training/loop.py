@@ -39,6 +39,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from ..dynamics import HiddenResetKind
 from ..json_reports import EvaluationRecord as Evaluation
 from ..torch_dsqn import DSQNConfig
+from .lookahead import MAX_LOOKAHEAD_DEPTH
 from .agent import DQNAgent, encode_one
 from .batch_encoding import encoder_for
 from .checkpoints import last_checkpoint_path, write_checkpoint, write_safetensors
@@ -117,6 +118,16 @@ class TrainConfig(BaseModel):
     quant_aware: bool = False
     quant_max: Literal["per-layer", "global"] = "per-layer"
     quant_rounding: Literal["floor", "nearest"] = "floor"  # the paper's formula, as qsnn convert
+    # --method distill (dsqn_sdk.training.distill): a float DQN teacher, then its Q-values into the DSQN
+    method: Literal["dqn", "distill"] = "dqn"
+    teacher: str | None = None
+    """a teacher file of an earlier distill run (<stem>.teacher.pt) to reuse instead of training one"""
+    teacher_steps: Annotated[int, Field(ge=1, le=100_000_000)] = 150_000
+    teacher_episode_steps: Annotated[int, Field(ge=1, le=1_000_000)] | None = None
+    """the teacher's episode time limit (None: the task's own)"""
+    lookahead: Annotated[int, Field(ge=0, le=MAX_LOOKAHEAD_DEPTH)] = 0
+    """label states with a depth-d search in the task's simulator (0: the teacher's own Q-values)"""
+    distill_rounds: Annotated[int, Field(ge=1, le=10_000)] = 12
     # budget and evaluation
     max_episodes: Annotated[int, Field(ge=1)] | None = None
     max_steps: Annotated[int, Field(ge=1)] | None = None
@@ -125,6 +136,18 @@ class TrainConfig(BaseModel):
     eval_every: Annotated[int, Field(ge=1)] = 10
     eval_episodes: Annotated[int, Field(ge=1, le=100_000)] = 20
     stop_reward: _Finite | None = None
+
+    @model_validator(mode="after")
+    def _method_options(self) -> "TrainConfig":
+        if self.method == "dqn":
+            given = [name for name in ("teacher", "lookahead", "teacher_episode_steps") if name in self.model_fields_set
+                     and getattr(self, name) not in (None, 0)]
+            if given:
+                raise ValueError(f"{', '.join(given)} only apply to method 'distill'")
+        elif self.quant_aware or self.init_from is not None:
+            raise ValueError("method 'distill' trains a new network: it cannot be combined with init_from or "
+                             "quant_aware (fine-tune its output afterwards with init_from)")
+        return self
 
     @model_validator(mode="after")
     def _fits_in_memory(self) -> "TrainConfig":
@@ -147,7 +170,8 @@ class TrainResult:
     summary: dict[str, Any]
     """the JSON summary (``qsnn train --json``): see :class:`dsqn_sdk.json_reports.TrainReport`"""
     output: Path
-    last: Path
+    last: Path | None
+    """the resumable ``<stem>.last.pt`` (None for --method distill, which is not resumable)"""
 
 
 @dataclass
@@ -528,6 +552,13 @@ def train(cfg: TrainConfig, output: str | Path, *, resume: str | Path | None = N
     resume_payload = None
     if resume is not None:
         cfg, resume_payload = _load_resume(resume, cfg)
+        if cfg.method == "distill":
+            raise TrainingInputError(f"{resume}: a distill run cannot be resumed; rerun it with --teacher "
+                                     "<stem>.teacher.pt to reuse its teacher")
+    if cfg.method == "distill":
+        from .distilled_run import train_distilled
+
+        return train_distilled(cfg, output, safetensors=safetensors, progress=progress, on_event=on_event)
     run = _Run(cfg, Path(output), resume_payload=resume_payload, safetensors=safetensors)
     bar = _ProgressBar(run) if progress else None
     try:
