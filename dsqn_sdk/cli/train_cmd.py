@@ -23,8 +23,39 @@ def _terminate_like_ctrl_c() -> dict:
     return {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGINT)}
 
 
+def _list_presets(ctx: click.Context, param: click.Parameter, value: bool) -> None:
+    if value:
+        from ..training.recipes import recipes_table
+
+        rows = recipes_table()
+        widths = [max(len(r[i]) for r in rows) for i in range(2)]
+        for name, env_id, description in rows:
+            click.echo(f"{name:<{widths[0]}}  {env_id:<{widths[1]}}  {description}")
+        ctx.exit(0)
+
+
+def _preset_fields(ctx: click.Context, preset: str, fields: dict, resume) -> dict:
+    """The TrainConfig fields of ``--preset`` under the options given explicitly; the overrides go to stderr."""
+    from ..training.recipes import apply_recipe, get_recipe
+
+    if resume is not None:
+        fail("--resume continues a run with its stored settings; drop --preset", EXIT_USAGE)
+    default = click.core.ParameterSource.DEFAULT
+    explicit = {k: v for k, v in fields.items() if ctx.get_parameter_source(k) is not default
+                or (k in ("layer_sizes", "feature_scale") and v is not None)}
+    applied = apply_recipe(get_recipe(preset), explicit, option_names(ctx))
+    for note in applied.notes:
+        click.echo(f"note: {note}", err=True)
+    return {**fields, **applied.fields}
+
+
 @click.command(name="train", cls=QsnnCommand, help="Train a DSQN with snnTorch on a gymnasium task (DQN, paper defaults).")
-@click.option("--env", "env_id", required=True, help="gymnasium id with a 1-D Box observation and Discrete actions.")
+@click.option("--env", "env_id", default=None,
+              help="gymnasium id with a 1-D Box observation and Discrete actions (optional with --preset).")
+@click.option("--preset", default=None,
+              help="A named recipe (--list-presets): its environment and settings; options you give win.")
+@click.option("--list-presets", is_flag=True, is_eager=True, expose_value=False, callback=_list_presets,
+              help="Print the recipes of --preset (name, environment, description) and exit.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
               help="Best-evaluation checkpoint (model.pt); the resumable state goes to <stem>.last.pt.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
@@ -88,11 +119,15 @@ def _terminate_like_ctrl_c() -> dict:
               show_default=True, help="With --quant-aware: the qsnn convert --rounding the network is fine-tuned for.")
 @renamed_option("--quant-rounding", "--rounding", "quant_rounding", type=click.Choice(["floor", "nearest"]))
 @click.option("--max-episodes", type=int, default=None,
-              help="Episode budget (default 1000 when no other budget is given).")
-@click.option("--max-steps", type=int, default=None, help="Env-step budget.")
-@click.option("--time-limit", "time_limit_s", type=float, default=None, help="Wall seconds of training.")
+              help="Episode budget (default 1000 when no other budget is given); at least --eval-every.")
+@click.option("--max-steps", type=int, default=None,
+              help="Env-step budget; at least --eval-every (an episode is at least one step).")
+@click.option("--time-limit", "time_limit_s", type=float, default=None,
+              help="Wall seconds of training; at least (eval-every + eval-episodes) x T x 1 us, "
+                   "the least one evaluation could take.")
 @click.option("--cpu-limit", "cpu_limit_s", type=float, default=None,
-              help="CPU seconds of training (this process); on a shared machine this is the fair budget.")
+              help="CPU seconds of training (this process); on a shared machine this is the fair budget. "
+                   "The same floor as --time-limit.")
 @click.option("--eval-every", type=int, default=10, show_default=True, help="Episodes between greedy evaluations.")
 @click.option("--eval-episodes", type=int, default=20, show_default=True,
               help="Fresh-seed episodes per greedy evaluation.")
@@ -105,14 +140,15 @@ def _terminate_like_ctrl_c() -> dict:
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary at the end.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @click.pass_context
-def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, layer_sizes, feature_scale, resume, safetensors,
-              as_json, quiet, final_eval, **opts) -> None:
+def train_cmd(ctx: click.Context, env_id, preset, output, seed, seeds, jobs, layer_sizes, feature_scale, resume,
+              safetensors, as_json, quiet, final_eval, **opts) -> None:
     from concurrent.futures.process import BrokenProcessPool
 
     import torch
     from pydantic import ValidationError
 
     from ..format.errors import validation_summary
+    from ..training.budget import check_budget
     from ..training.checkpoints import check_run_outputs, check_writable
     from ..training.loop import TrainConfig, load_init_from, resolve_config, train
     from ..training.parallel import seed_output, train_seeds
@@ -123,7 +159,14 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, layer_sizes
     fields = dict(opts, env_id=env_id, seed=seed, layer_sizes=comma_list(layer_sizes, int, "--layer-sizes"),
                   feature_scale=comma_list(feature_scale, float, "--feature-scale"))
     try:
+        if preset is not None:
+            fields = _preset_fields(ctx, preset, fields, resume)
+        elif env_id is None:
+            fail("give --env (or --preset)", EXIT_USAGE)
+        env_id = fields["env_id"]
         cfg = TrainConfig(**fields)
+    except TrainingInputError as exc:
+        fail(str(exc), EXIT_USAGE)
     except ValidationError as exc:
         names = option_names(ctx)
         fail(f"invalid option: {validation_summary(exc, names)}", EXIT_USAGE)
@@ -151,7 +194,7 @@ def train_cmd(ctx: click.Context, env_id, output, seed, seeds, jobs, layer_sizes
                               inputs={"--init-from": opts.get("init_from"), "--resume": resume})
         if resume is None:
             env = make_env(env_id)
-            resolve_config(load_init_from(cfg)[0] if cfg.init_from else cfg, env)
+            check_budget(resolve_config(load_init_from(cfg)[0] if cfg.init_from else cfg, env)[0])
             env.close()
     except TrainingInputError as exc:
         fail(str(exc), EXIT_USAGE)

@@ -3,7 +3,8 @@
 Modules: ``loop`` (TrainConfig, train), ``agent`` (online/target nets, one DQN update),
 ``fast_forward`` + ``lif_kernels`` (the layer-wise fast path, tested equal to the snnTorch
 modules), ``batch_encoding`` (training rasters, equal to dsqn_sdk.encoding.Encoder),
-``replay``, ``presets`` (per-task defaults, environment checks), ``evaluation``,
+``replay``, ``presets`` (per-task defaults, environment checks), ``recipes`` (named recipes,
+``qsnn train --preset``), ``budget`` (budgets too short to evaluate once), ``evaluation``,
 ``checkpoints`` (atomic model.pt / safetensors writes), ``parallel`` (several seeds).
 """
 
