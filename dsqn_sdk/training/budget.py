@@ -15,8 +15,8 @@ from __future__ import annotations
 from .presets import TrainingInputError
 
 MIN_TICK_SECONDS = 1e-6
-"""A floor on one network tick of a training step: about ten times below what a greedy step costs on
-one core of a 2-vCPU VM (CartPole [8,64,64,2] and Acrobot [12,256,256,3]: 10-20 us per tick)."""
+"""A floor on one network tick of a training step, well below what a greedy acting step costs per tick
+(``bench/bench_greedy_step.py``; the figures are on the results page)."""
 
 
 def least_seconds(cfg) -> float:
