@@ -25,12 +25,12 @@ def _terminate_like_ctrl_c() -> dict:
 
 def _list_presets(ctx: click.Context, param: click.Parameter, value: bool) -> None:
     if value:
-        from ..training.recipes import recipes_table
+        from ..training.recipes import recipes
 
-        rows = recipes_table()
-        widths = [max(len(r[i]) for r in rows) for i in range(2)]
-        for name, env_id, description in rows:
-            click.echo(f"{name:<{widths[0]}}  {env_id:<{widths[1]}}  {description}")
+        name_width = max(len(r.name) for r in recipes())
+        env_width = max(len(r.env_id) for r in recipes())
+        for r in recipes():
+            click.echo(f"{r.name:<{name_width}}  {r.env_id:<{env_width}}  {r.description}")
         ctx.exit(0)
 
 

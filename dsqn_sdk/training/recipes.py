@@ -151,19 +151,18 @@ def apply_recipe(recipe: Recipe, given: Mapping[str, Any], names: Mapping[str, s
     return AppliedRecipe(fields={**settings, **given, "env_id": recipe.env_id}, notes=notes)
 
 
-def recipes_table() -> list[tuple[str, str, str]]:
-    """(name, environment, description) of every recipe, by name."""
-    return [(r.name, r.env_id, r.description) for r in (RECIPES[n] for n in recipe_names())]
+def recipes() -> list[Recipe]:
+    """Every recipe, by name."""
+    return [RECIPES[n] for n in recipe_names()]
 
 
 def recipes_markdown(width: int = 100) -> str:
     """The recipes as the training guide shows them (a test keeps the guide equal to this): a table of
     name, environment and description, then the command each stands for, wrapped at ``width``."""
-    recipes = [RECIPES[n] for n in recipe_names()]
     lines = ["| preset | environment | what it is |", "|---|---|---|"]
-    lines += [f"| `{r.name}` | {r.env_id} | {r.description} |" for r in recipes]
+    lines += [f"| `{r.name}` | {r.env_id} | {r.description} |" for r in recipes()]
     lines += ["", "The command each preset stands for:", "", "```bash"]
-    for r in recipes:
+    for r in recipes():
         lines.append(f"# --preset {r.name}")
         row = ""
         for part in r.command_parts:
