@@ -208,3 +208,15 @@ def test_a_backend_bug_is_one_line_without_traceback(model_file, monkeypatch):
     assert r.exit_code == 1
     assert "unexpected ZeroDivisionError while running on backend 'crashes': kernel bug" in r.stderr
     assert "second line" not in r.stderr
+
+
+def test_every_shipped_file_has_a_short_name_that_runs():
+    from dsqn_sdk import models
+
+    shipped = {**models.SHIPPED, **models.SHIPPED_VARIANTS, **models.SHIPPED_SPINNAKER2}
+    files = {p.name for p in shipped_model_path("cartpole").parent.glob("*.qsnn")}
+    assert set(shipped.values()) == files
+    r = run("cartpole-poisson", "--episodes", "1", "--json")
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert doc["model"]["generator"] == "poisson" and doc["episodes"][0]["reward"] == 200.0

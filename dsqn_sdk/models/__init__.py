@@ -7,18 +7,25 @@ from pathlib import Path
 
 SHIPPED = {"cartpole": "cartpole.qsnn", "acrobot": "acrobot.qsnn"}
 """the default examples (snntorch timing), run by ``qsnn run`` without a model"""
-SHIPPED_SPINNAKER2 = {"cartpole-s2": "cartpole-s2.qsnn", "acrobot-s2": "acrobot-s2.qsnn"}
+SHIPPED_VARIANTS = {"cartpole-poisson": "cartpole-poisson.qsnn"}
+"""further examples (snntorch timing): CartPole-v0 with the paper's Poisson input"""
+SHIPPED_SPINNAKER2 = {"cartpole-s2": "cartpole-s2.qsnn", "acrobot-s2": "acrobot-s2.qsnn",
+                      "cartpole-poisson-s2": "cartpole-poisson-s2.qsnn"}
 """the same checkpoints converted for SpiNNaker2 (spinnaker2 timing, weights in [-127, 127], thresholds tuned)"""
+
+
+def _all_shipped() -> dict[str, str]:
+    return {**SHIPPED, **SHIPPED_VARIANTS, **SHIPPED_SPINNAKER2}
 
 
 def is_shipped(name: str) -> bool:
     """True for the short name of any shipped model."""
-    return name in SHIPPED or name in SHIPPED_SPINNAKER2
+    return name in _all_shipped()
 
 
 def shipped_model_path(name: str) -> Path:
     """Path of a shipped model by short name; KeyError lists the known names."""
-    file = SHIPPED.get(name) or SHIPPED_SPINNAKER2.get(name)
+    file = _all_shipped().get(name)
     if file is None:
-        raise KeyError(f"no shipped model '{name}'; shipped: {', '.join(sorted({**SHIPPED, **SHIPPED_SPINNAKER2}))}")
+        raise KeyError(f"no shipped model '{name}'; shipped: {', '.join(sorted(_all_shipped()))}")
     return Path(str(files(__name__).joinpath(file)))

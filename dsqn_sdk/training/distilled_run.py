@@ -17,6 +17,7 @@ import torch
 from ..torch_dsqn import DSQN
 from .agent import init_weights
 from .batch_encoding import encoder_for
+from .budget import check_budget
 from .checkpoints import write_checkpoint, write_safetensors
 from .distill import DistillConfig, distill
 from .presets import TrainingInputError, make_env
@@ -50,6 +51,7 @@ def train_distilled(cfg, output: str | Path, *, safetensors: bool = False, progr
     env = make_env(cfg.env_id)
     try:
         cfg, net_cfg = resolve_config(cfg, env)
+        check_budget(cfg)
         threshold = getattr(env.spec, "reward_threshold", None)
     finally:
         env.close()

@@ -42,6 +42,7 @@ from ..torch_dsqn import DSQNConfig
 from .lookahead import MAX_LOOKAHEAD_DEPTH
 from .agent import DQNAgent, encode_one
 from .batch_encoding import encoder_for
+from .budget import check_budget
 from .checkpoints import last_checkpoint_path, write_checkpoint, write_safetensors
 from .evaluation import greedy_returns
 from .presets import TrainingInputError, check_architecture, default_feature_scale, make_env, preset_for
@@ -147,6 +148,9 @@ class TrainConfig(BaseModel):
         elif self.quant_aware or self.init_from is not None:
             raise ValueError("method 'distill' trains a new network: it cannot be combined with init_from or "
                              "quant_aware (fine-tune its output afterwards with init_from)")
+        elif any(getattr(self, name) is not None for name in ("max_episodes", "max_steps")):
+            raise ValueError("method 'distill' has no episode or step budget: its budget is teacher_steps, "
+                             "distill_rounds and time_limit_s / cpu_limit_s")
         return self
 
     @model_validator(mode="after")
@@ -213,7 +217,8 @@ def resolve_config(cfg: TrainConfig, env) -> tuple[TrainConfig, DSQNConfig]:
     for name in ("gamma", "target_update", "target_update_unit", "train_every"):
         if getattr(cfg, name) is None:
             upd[name] = getattr(preset, name)
-    if all(v is None for v in (cfg.max_episodes, cfg.max_steps, cfg.time_limit_s, cfg.cpu_limit_s)):
+    if cfg.method == "dqn" and all(v is None for v in (cfg.max_episodes, cfg.max_steps, cfg.time_limit_s,
+                                                       cfg.cpu_limit_s)):
         upd["max_episodes"] = preset.max_episodes
     cfg = cfg.model_copy(update=upd)
     check_architecture(cfg.layer_sizes, n_obs, n_act, cfg.env_id)
@@ -333,6 +338,8 @@ class _Run:
         elif resume_payload is not None:
             stored_net_cfg = DSQNConfig.model_validate(resume_payload["config"])
         cfg, net_cfg = resolve_config(cfg, self.env)
+        if resume_payload is None:
+            check_budget(cfg)
         if stored_net_cfg is not None:  # timing mode, tick and labels too, as the checkpoint has them
             net_cfg = stored_net_cfg
         self.cfg = cfg

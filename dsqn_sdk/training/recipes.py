@@ -97,6 +97,18 @@ RECIPES: dict[str, Recipe] = {r.name: r for r in (
             "lr": 3e-4, "loss": "huber", "double_dqn": True, "target_update": 250, "target_update_unit": "step",
             "eps_decay": 0.97, "eps_decay_unit": "episode", "train_every": 4, "max_episodes": 1860,
             "eval_every": 10, "eval_episodes": 50}),
+    Recipe("cartpole-poisson", "CartPole-v0",
+           "The paper's CartPole-v0 network with its Poisson input, distilled from a float DQN teacher "
+           "that trains on 500-step episodes (the shipped cartpole-poisson.pt)",
+           {"layer_sizes": [8, 64, 64, 2], "T_sim": 10, **PAPER_NETWORK, "generator": "poisson",
+            "feature_scale": [1.2, 1.0, 0.1, 1.0], "method": "distill", "teacher_steps": 20_000,
+            "teacher_episode_steps": 500, "distill_rounds": 8, "eval_episodes": 50}),
+    Recipe("cartpole-fast", "CartPole-v0",
+           "The paper's CartPole-v0 network with regular input, distilled from a short float DQN run; "
+           "stops at a greedy 200",
+           {"layer_sizes": [8, 64, 64, 2], "T_sim": 10, **PAPER_NETWORK, "generator": "regular",
+            "feature_scale": [2.4, 3.0, 0.21, 3.0], "method": "distill", "teacher_steps": 10_000,
+            "teacher_episode_steps": 500, "distill_rounds": 6, "eval_episodes": 20, "stop_reward": 200.0}),
 )}
 """every named recipe, by name"""
 
