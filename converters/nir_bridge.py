@@ -22,6 +22,7 @@ and bias likewise), or as the int8 integer-domain arrays with ``weights='integer
 
 from __future__ import annotations
 
+import copy
 import functools
 import json
 from dataclasses import dataclass, field
@@ -87,8 +88,10 @@ def _per_neuron(value: np.ndarray, n: int) -> np.ndarray:
     return np.broadcast_to(np.asarray(value, dtype=np.float32), (n,)).astype(np.float32).copy()
 
 
-READERS = ("snntorch", "spikingjelly", "norse", "spyx")
+READERS = ("snntorch", "spikingjelly", "norse", "spyx", "rockpool")
 """libraries with a reader-specific correction (export_nir's ``reader``); see docs/nir.md"""
+WRITERS = ("rockpool",)
+"""libraries whose own NIR files import_nir reads in their own convention (``writer``); see docs/nir.md"""
 
 
 def _spyx_problems(model: QSNNModel) -> list[str]:
@@ -109,10 +112,15 @@ def portability_problems(model: QSNNModel, reader: str | None = None) -> list[st
 
     snnTorch, spikingjelly and norse run NIR's LIF as reset-to-zero at once, one tick per
     step, with one threshold and one decay per layer. ``reader='spyx'``: what spyx cannot
-    run (it reads every LIF as subtract reset with a one-tick delay).
+    run (it reads every LIF as subtract reset with a one-tick delay); ``reader='rockpool'``:
+    what rockpool cannot (it runs the spinnaker2 timing's subtract-reset neuron).
     """
     if reader == "spyx":
         return _spyx_problems(model)
+    if reader == "rockpool":
+        from .nir_rockpool import rockpool_problems
+
+        return rockpool_problems(model)
     problems = []
     subtract = [str(k) for k, layer in enumerate(model.layers) if layer.meta.reset == "subtract"]
     if subtract:
@@ -141,7 +149,8 @@ def export_nir(model: QSNNModel, *, dt: float = SNNTORCH_DT, weights: str = "flo
     (:func:`portability_problems`) with a ConversionError naming each problem.
     ``reader``: one of :data:`READERS` (implies ``portable``): also apply that library's
     documented correction (norse: the input gain r folded into the weights, since it ignores
-    ``r``; spikingjelly: thresholds one float32 step up, since it fires on ``>=``).
+    ``r``; spikingjelly: thresholds one float32 step up, since it fires on ``>=``; rockpool:
+    every LIF as a CubaLIF its from_nir reads, see :mod:`dsqn_converters.nir_rockpool`).
     """
     import nir
 
@@ -157,8 +166,8 @@ def export_nir(model: QSNNModel, *, dt: float = SNNTORCH_DT, weights: str = "flo
     if portable:
         problems = portability_problems(model, reader)
         if problems:
-            fix = ("convert the checkpoint with the default subtract reset and reset delay" if reader == "spyx"
-                   else "convert the checkpoint with qsnn convert --reset zero --no-reset-delay --timing snntorch")
+            fix = _PORTABLE_FIX.get(reader, "convert the checkpoint with qsnn convert --reset zero "
+                                    "--no-reset-delay --timing snntorch")
             raise ConversionError(f"not portable to {reader or 'NIR readers'}: {'; '.join(problems)}. To fix, "
                                   f"{fix}, or export without --portable (the loss is then reported)")
         if weights != "float" or readout != "lif":
@@ -239,7 +248,7 @@ def export_nir(model: QSNNModel, *, dt: float = SNNTORCH_DT, weights: str = "flo
     }}
     graph = nir.NIRGraph(nodes=nodes, edges=edges, metadata=graph_meta)
     if reader is not None:
-        report.corrections = _apply_reader_correction(graph, reader)
+        report.corrections = _apply_reader_correction(graph, reader, dt)
 
     subtract = [str(k) for k, r in enumerate(resets) if r == "subtract"]
     if subtract:
@@ -264,9 +273,20 @@ def export_nir(model: QSNNModel, *, dt: float = SNNTORCH_DT, weights: str = "flo
     return graph, report
 
 
-def _apply_reader_correction(graph, reader: str) -> list[str]:
+_PORTABLE_FIX = {
+    "spyx": "convert the checkpoint with the default subtract reset and reset delay",
+    "rockpool": "convert the checkpoint with qsnn convert --timing spinnaker2 (the default subtract reset)",
+}
+
+
+def _apply_reader_correction(graph, reader: str, dt: float) -> list[str]:
     """Change ``graph`` in place for one reader's documented deviation from NIR; what was changed."""
     import nir
+
+    if reader == "rockpool":
+        from .nir_rockpool import write_for_rockpool
+
+        return write_for_rockpool(graph, dt)
 
     pairs = [(a, b) for a, b in graph.edges if isinstance(graph.nodes[b], nir.LIF)]
     if reader == "norse":  # norse ignores r: an NIR-equivalent graph with r = 1 and r folded into the weights
@@ -543,8 +563,8 @@ def import_nir(graph, *, T_sim: int | None = None, tick_s: float | None = None, 
                lam: str | float | None = None, max_mode: str | None = None, rounding: str | None = None,
                env_id: str | None = None, feature_scale: list[float] | None = None, dt: float | None = None,
                reset: str | None = None, reset_delay: bool | None = None, timing_mode: str | None = None,
-               source_file: str | None = None, source_sha256: str | None = None, fires_on: str = ">"
-               ) -> tuple[QSNNModel, NIRImportReport]:
+               source_file: str | None = None, source_sha256: str | None = None, fires_on: str | None = None,
+               writer: str | None = None) -> tuple[QSNNModel, NIRImportReport]:
     """A NIR graph -> (QSNNModel, NIRImportReport).
 
     With ``metadata['qsnn']`` (written by :func:`export_nir`) everything NIR lacks is
@@ -556,25 +576,44 @@ def import_nir(graph, *, T_sim: int | None = None, tick_s: float | None = None, 
     'regular', feature scale 1, timing 'snntorch', tick 1 ms, lambda 1 per layer.
 
     ``fires_on='>='`` reads a graph from a library that fires on ``v >= threshold``
-    (spikingjelly) where NIR says ``>``: thresholds go one float32 step down.
+    (spikingjelly) where NIR says ``>``: thresholds go one float32 step down (default ``>``).
+    ``writer='rockpool'`` reads a file from rockpool's ``to_nir`` as rockpool computes it
+    (:mod:`dsqn_converters.nir_rockpool`): its exact decay at the dt its ``r`` implies (or
+    ``dt``, which must match), and unless given otherwise reset 'subtract', fires on ``>=``,
+    timing 'spinnaker2'.
     Every failure is one line with a code (NIRReadError, or QSNNFormatError when the
     result breaks a .qsnn rule).
     """
-    if fires_on not in (">", ">="):
+    if fires_on not in (None, ">", ">="):
         raise ConversionError(f"fires_on must be '>' (NIR) or '>=', got {fires_on!r}")
+    if writer not in (None, *WRITERS):
+        raise ConversionError(f"writer must be one of {', '.join(WRITERS)}, got {writer!r}")
     rec = _bridge_record(graph)
     report = NIRImportReport(restored_from_metadata=rec is not None)
     qmeta: dict[str, Any] = rec["qsnn_metadata"] if rec else {}
+    reading: dict[str, Any] = {}
+    if writer == "rockpool":
+        from .nir_rockpool import READING, read_rockpool_graph
+
+        graph = copy.deepcopy(graph)
+        report.source["dt"] = "option" if dt is not None else "graph"
+        dt, notes = read_rockpool_graph(graph, dt)
+        report.notes.extend(notes)
+        reading = READING
 
     def pick(name: str, option: Any, from_meta: Any, default: Any, required: bool = False) -> Any:
         if option is not None:
             if from_meta is not None and option != from_meta:
                 report.notes.append(f"{name}: option {option!r} overrides {from_meta!r} from metadata['qsnn']")
-            report.source[name] = "option"
+            report.source[name] = report.source.get(name, "option")
             return option
         if from_meta is not None:
             report.source[name] = "metadata"
             return from_meta
+        by_writer = reading.get(name.split("[")[0])
+        if by_writer is not None:
+            report.source[name] = f"writer {writer}"
+            return by_writer
         if required:
             raise nir_error("NIR-E108", f"the NIR file does not say {name} (NIR has no such field and the file has "
                             "no metadata['qsnn']); give it as an option")
@@ -588,6 +627,9 @@ def import_nir(graph, *, T_sim: int | None = None, tick_s: float | None = None, 
     tick_s = pick("tick_s", tick_s, tm.get("tick_s"), 1e-3)
     timing_mode = pick("timing_mode", timing_mode, tm.get("mode"), "snntorch")
     reset_delay = pick("reset_delay", reset_delay, tm.get("reset_delay"), False)
+    if fires_on is None and "fires_on" in reading:
+        report.source["fires_on"] = f"writer {writer}"
+    fires_on = fires_on or reading.get("fires_on", ">")
     generator = pick("generator", generator, enc.get("generator"), "regular")
     layer_meta = rec["layers"] if rec else None
 
@@ -635,6 +677,12 @@ def import_nir(graph, *, T_sim: int | None = None, tick_s: float | None = None, 
         name = (layer_meta[k].get("name") if layer_meta else None) or lin_key
         layers.append(FloatLayer(name=name, weight=w, threshold=threshold, beta=_squeeze(beta), reset=layer_reset,
                                  spiking=spiking, bias=bias))
+    by_writer = sorted({k.split("[")[0] for k, v in report.source.items() if v == f"writer {writer}"})
+    if by_writer:
+        report.notes.append(f"{writer}'s reading: " + ", ".join(f"{k} {reading[k]}" for k in by_writer))
+    if writer is not None and timing_mode == "spinnaker2" and any(layer.bias is not None for layer in layers):
+        report.lost.append(f"biases: the spinnaker2 timing adds them in the leading ticks too, {writer} does not "
+                           "(outputs differ from it)")
     n_obs = layers[0].n_in // 2
     fs_meta = rec["feature_scale"] if rec else None
     fs = pick("feature_scale", feature_scale, fs_meta, [1.0] * n_obs)

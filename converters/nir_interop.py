@@ -3,8 +3,9 @@
 This is the library side of the interop matrix (``scripts/nir_interop_matrix.py`` and
 ``tests/test_nir_interop.py``). Each library is driven through its own public NIR API
 (snnTorch ``import_from_nir``/``export_to_nir``, spikingjelly ``nir_exchange``,
-norse ``from_nir``/``to_nir``), tick by tick on the same input spike rasters, and the
-readout's final membrane is taken from that library's own state. A library that is not
+norse ``from_nir``/``to_nir``, spyx ``from_nir``, rockpool ``from_nir``/``to_nir``), on the
+same input spike rasters, and the readout's final membrane is taken from that library's own
+state or record. A library that is not
 installed is reported as such (:func:`library_status`), never faked.
 
 How each library reads NIR's LIF (``tau dv/dt = (v_leak - v) + r I``, forward Euler
@@ -16,6 +17,9 @@ at ``dt``), and the correction that makes it agree with NIR (export_nir's ``read
   where NIR says ``>``: thresholds one float32 step up.
 * norse: ignores ``r`` (input gain ``dt/tau``); default ``dt = 1e-3``: ``r`` folded
   into the weights, and ``from_nir(graph, dt=<export dt>)``.
+* rockpool: fails on LIF nodes; runs CubaLIF as the spinnaker2 timing's subtract-reset
+  neuron with ``>=`` and up to 2**16 spikes per step: CubaLIF nodes with an instantaneous
+  synapse, and ``max_spikes_per_dt = 1`` (:mod:`dsqn_converters.nir_rockpool`).
 """
 
 from __future__ import annotations
@@ -31,8 +35,9 @@ import numpy as np
 
 from .nir_bridge import SNNTORCH_DT
 
-LIBRARIES = ("snntorch", "spikingjelly", "norse", "spyx")
-"""libraries that run exported graphs (rockpool 3.1.0's from_nir fails on every LIF node)"""
+LIBRARIES = ("snntorch", "spikingjelly", "norse", "spyx", "rockpool")
+"""libraries that run exported graphs (rockpool: the CubaLIF graph of --reader rockpool; its from_nir fails on
+every LIF node)"""
 IMPORT_LIBRARIES = ("snntorch", "spikingjelly", "norse", "rockpool")
 """libraries whose own NIR export is imported and compared"""
 _MODULE = {"snntorch": "snntorch", "spikingjelly": "spikingjelly", "norse": "norse", "rockpool": "rockpool",
@@ -179,7 +184,41 @@ def _run_spyx(graph, rasters: np.ndarray, dt: float) -> np.ndarray:
             return pool.submit(_spyx_readout, str(path), rasters, dt).result()
 
 
-_RUNNERS = {"snntorch": _run_snntorch, "spikingjelly": _run_spikingjelly, "norse": _run_norse, "spyx": _run_spyx}
+def _chain_keys(graph) -> list[str]:
+    """The graph's nodes from Input to Output (a chain), Input and Output excluded."""
+    import nir
+
+    nxt = dict(graph.edges)
+    key = next(k for k, v in graph.nodes.items() if isinstance(v, nir.Input))
+    keys = []
+    while not isinstance(graph.nodes[nxt[key]], nir.Output):
+        key = nxt[key]
+        keys.append(key)
+    return keys
+
+
+def _run_rockpool(graph, rasters: np.ndarray, dt: float, max_spikes_per_dt: float | None = 1.0) -> np.ndarray:
+    """rockpool's from_nir modules, run in the graph's order with rockpool's ``evolve(record=True)`` (the
+    executor from_nir returns keeps the state of the first batch entry only). ``max_spikes_per_dt``: set on
+    every LIFTorch (1: one spike per step, as the .qsnn neuron; None: rockpool's default, 2**16)."""
+    import torch
+    from rockpool.nn.modules import LIFTorch
+    from rockpool.nn.modules.torch.nir import from_nir
+
+    executor = _quiet(from_nir, graph)
+    modules = [executor.get_submodule(key) for key in _chain_keys(graph)]
+    x = torch.as_tensor(rasters)
+    with torch.no_grad():
+        for module in modules:
+            if isinstance(module, LIFTorch) and max_spikes_per_dt is not None:
+                module.max_spikes_per_dt = torch.tensor(float(max_spikes_per_dt))
+            module.reset_state()
+            x, _, record = module.evolve(x, record=True)
+    return record["vmem"][:, -1].double().numpy()
+
+
+_RUNNERS = {"snntorch": _run_snntorch, "spikingjelly": _run_spikingjelly, "norse": _run_norse, "spyx": _run_spyx,
+            "rockpool": _run_rockpool}
 
 
 def run_graph(library: str, graph, rasters: np.ndarray, *, dt: float = SNNTORCH_DT) -> np.ndarray:
@@ -310,7 +349,7 @@ def build_rockpool(weights: list[np.ndarray], beta: float, threshold: float, bet
     from rockpool.nn.modules import LIFNeuronTorch, LinearTorch
     from rockpool.nn.modules.torch.nir import to_nir
 
-    dt = IMPORT_CORRECTIONS["rockpool"].dt
+    dt = ROCKPOOL_DT
     mods = []
     for k, w in enumerate(weights):
         last = k == len(weights) - 1
@@ -392,50 +431,40 @@ def export_agreement(library: str, model, rasters: np.ndarray, *, corrected: boo
     return compare(library, direction, run_graph(library, graph, rasters), emulator_readout(model, rasters))
 
 
-def rockpool_as_nir(graph, dt: float):
-    """rockpool's LIF export rewritten into NIR's forward-Euler reading at ``dt`` (in place; returns it).
-
-    rockpool decays exactly (v <- exp(-dt/tau) v + I) and writes r = tau exp(-dt/tau) / dt; the same
-    dynamics in NIR's Euler reading are tau' = dt / (1 - exp(-dt/tau)) with r' = tau' / dt.
-    """
-    import nir
-
-    for node in graph.nodes.values():
-        if isinstance(node, nir.LIF):
-            beta = np.exp(-dt / np.asarray(node.tau, dtype=np.float64))
-            node.tau = dt / (1.0 - beta)
-            node.r = node.tau / dt
-            node.v_reset = np.zeros_like(node.tau)
-    return graph
-
-
 @dataclass(frozen=True)
 class ImportCorrection:
-    """How to read one library's own NIR export so that it means what that library computes."""
+    """How to read one library's own NIR export so that it means what that library computes (import_nir's
+    options; None leaves the option to the file, the writer's reading or the default)."""
 
-    dt: float
-    fires_on: str = ">"
+    dt: float | None
+    fires_on: str | None = None
     reset: str | None = None
     """the library's reset, where its file cannot say it (NIR's LIF resets to v_reset)"""
-    rewrite: Callable | None = None
-    """graph, dt -> graph in NIR's reading, for a library that writes its own convention"""
+    reset_delay: bool | None = False
+    timing_mode: str | None = None
+    writer: str | None = None
+    """import_nir's ``writer``: the library's own convention (rockpool: exact decay, subtract, >=, spinnaker2)"""
 
 
+ROCKPOOL_DT = 1e-3
+"""the dt the rockpool DSQN is built with (rockpool's default)"""
 IMPORT_CORRECTIONS = {
     "snntorch": ImportCorrection(dt=SNNTORCH_DT),
     "spikingjelly": ImportCorrection(dt=SNNTORCH_DT, fires_on=">="),
     # norse's to_nir (dt=1e-3 by default) writes tau = 1e-3 / tau_mem_inv: 1e-3 times the time constant
     "norse": ImportCorrection(dt=SNNTORCH_DT * 1e-3),
-    # rockpool's LIFNeuronTorch: exact decay, v >= threshold, subtract reset
-    "rockpool": ImportCorrection(dt=1e-3, fires_on=">=", reset="subtract", rewrite=rockpool_as_nir),
+    # rockpool's LIFNeuronTorch: exact decay (dt from its r), v >= threshold, subtract reset in the same step
+    "rockpool": ImportCorrection(dt=None, reset_delay=None, writer="rockpool"),
 }
 
 
 def import_agreement(library: str, rasters: np.ndarray, *, sizes=(8, 64, 64, 2), beta: float = 0.8,
-                     threshold: float = 0.5, beta_out: float = 0.875, seed: int = 0, path=None) -> Agreement:
+                     threshold: float = 0.5, beta_out: float = 0.875, seed: int = 0, path=None,
+                     correction: ImportCorrection | None = None) -> Agreement:
     """Build a DSQN in ``library``, export it with the library's exporter, import it here, compare outputs.
 
     With ``path`` the graph goes through a file (nir.write, then the safe reader), as a user's would.
+    ``correction`` replaces the library's :data:`IMPORT_CORRECTIONS` entry (to show what it corrects).
     """
     from .nir_bridge import import_nir
     from .nir_reading import read_nir_file
@@ -447,24 +476,35 @@ def import_agreement(library: str, rasters: np.ndarray, *, sizes=(8, 64, 64, 2),
 
         nir.write(str(path), graph)
         graph = read_nir_file(path)
-    fix = IMPORT_CORRECTIONS[library]
-    if fix.rewrite is not None:
-        graph = fix.rewrite(graph, fix.dt)
+    fix = correction or IMPORT_CORRECTIONS[library]
     model, _ = import_nir(graph, T_sim=rasters.shape[1], env_id="CartPole-v0" if sizes[0] == 8 else "Acrobot-v1",
-                          dt=fix.dt, fires_on=fix.fires_on, reset=fix.reset, reset_delay=False)
+                          dt=fix.dt, fires_on=fix.fires_on, reset=fix.reset, reset_delay=fix.reset_delay,
+                          timing_mode=fix.timing_mode, writer=fix.writer)
     return compare(library, "import", emulator_readout(model, rasters), net.run(rasters))
 
 
 def export_model(library: str, task: str):
     """The model of ``task`` the export direction uses for ``library``: zero reset, except for spyx (which
-    reads every LIF as subtract reset with the reset delay): the shipped model."""
-    if library == "spyx":
+    reads every LIF as subtract reset with the reset delay: the shipped model) and rockpool (which runs the
+    spinnaker2 timing's subtract-reset neuron: the shipped spinnaker2 model)."""
+    shipped = {"spyx": task, "rockpool": f"{task}-s2"}
+    if library in shipped:
         from importlib.resources import files
 
         from dsqn_sdk.format import read_qsnn
 
-        return read_qsnn(files("dsqn_sdk.models") / f"{task}.qsnn")
+        return read_qsnn(files("dsqn_sdk.models") / f"{shipped[library]}.qsnn")
     return zero_reset_shipped_model(task)
+
+
+def rockpool_default_spikes_agreement(model, rasters: np.ndarray) -> Agreement:
+    """The --reader rockpool export run with rockpool's default max_spikes_per_dt (floor(v/threshold) spikes
+    per step, each subtracting the threshold) instead of 1."""
+    from .nir_bridge import export_nir
+
+    graph, _ = export_nir(model, reader="rockpool")
+    ours = _run_rockpool(graph, np.ascontiguousarray(rasters, dtype=np.float32), SNNTORCH_DT, max_spikes_per_dt=None)
+    return compare("rockpool", "export, default max_spikes_per_dt", ours, emulator_readout(model, rasters))
 
 
 def zero_reset_shipped_model(task: str):

@@ -1,9 +1,11 @@
 """Print the NIR interop matrix: library x direction x agreement with the emulator.
 
 Export: each shipped task's checkpoint converted with reset zero and no reset delay (for spyx, which reads
-every LIF as subtract reset with a delay: the shipped model), exported with qsnn export-nir --portable
---reader LIB, run in LIB on the task's observations; compared with the emulator. Import: a DSQN-shaped network built in LIB, exported with LIB's own exporter, written to a
-file, read back with the safe reader and imported; the emulator compared with LIB's own forward pass.
+every LIF as subtract reset with a delay: the shipped model; for rockpool, which runs the spinnaker2
+timing's neuron: the shipped spinnaker2 model), exported with qsnn export-nir --portable --reader LIB, run
+in LIB on the task's observations; compared with the emulator. Import: a DSQN-shaped network built in LIB,
+exported with LIB's own exporter, written to a file, read back with the safe reader and imported; the
+emulator compared with LIB's own forward pass.
 
     python scripts/nir_interop_matrix.py [--observations 300] [--uncorrected]
 """
@@ -32,7 +34,7 @@ def _row(agreement: interop.Agreement, what: str) -> str:
 
 
 def _rockpool_loads(task: str) -> str:
-    """Why rockpool's from_nir cannot run the portable export (its error, one line)."""
+    """Why rockpool's from_nir cannot run the portable export without --reader rockpool (its error, one line)."""
     from rockpool.nn.modules.torch.nir import from_nir
 
     from dsqn_converters.nir_bridge import export_nir
@@ -65,6 +67,10 @@ def main() -> int:
                 zero = interop.zero_reset_shipped_model(task)
                 a = interop.export_agreement(lib, zero, interop.task_rasters(zero, args.observations), portable=False)
                 rows.append(_row(a, f"{task}, zero reset"))
+            elif lib == "rockpool":  # rockpool's default of many spikes per step; the LIF nodes it cannot load
+                rows.append(_row(interop.rockpool_default_spikes_agreement(model, rasters), task))
+                rows.append(f"| rockpool ({task}, zero reset) | export, uncorrected | - | does not load: "
+                            f"{_rockpool_loads(task)} | - |")
             else:
                 rows.append(_row(interop.export_agreement(lib, model, rasters, corrected=False), task))
             if lib in ("snntorch", "spikingjelly"):  # the shipped subtract-reset model exported as is
@@ -72,8 +78,6 @@ def main() -> int:
                 a = interop.export_agreement(lib, shipped, interop.task_rasters(shipped, args.observations),
                                              portable=False)
                 rows.append(_row(a, f"{task}, shipped subtract reset"))
-        if interop.library_status("rockpool") is None:
-            rows.append(f"| rockpool ({task}) | export | - | does not load: {_rockpool_loads(task)} | - |")
     cartpole = interop.zero_reset_shipped_model("cartpole")
     rasters = interop.task_rasters(cartpole, args.observations)
     importers = [lib for lib in interop.IMPORT_LIBRARIES if interop.library_status(lib) is None]
@@ -88,7 +92,7 @@ def main() -> int:
             print(f"| {lib} | - | - | not run: {reason} | - |")
     for lib, reason in NOT_TESTED.items():
         print(f"| {lib} | - | - | not run: {reason} | - |")
-    used = [lib for lib in (*interop.LIBRARIES, "rockpool") if lib in available or lib in importers]
+    used = [lib for lib in interop.LIBRARIES if lib in available or lib in importers]
     versions = ", ".join(f"{p} {version(p)}" for p in ("nir", "torch", *used, *(["jax"] if "spyx" in used else [])))
     print(f"\n{datetime.now(timezone.utc):%Y-%m-%d}, Python {platform.python_version()}, {versions}")
     return 0

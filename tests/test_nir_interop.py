@@ -1,7 +1,8 @@
 """The NIR interop matrix against the real libraries (no mocks): snnTorch, spikingjelly, norse, spyx, rockpool.
 
 Export: the shipped checkpoints converted with reset zero and no reset delay, exported portably,
-run in each library on 300 observations of each task, compared with the emulator.
+run in each library on 300 observations of each task, compared with the emulator (spyx: the shipped
+subtract-reset model; rockpool: the shipped spinnaker2 model).
 Import: a DSQN-shaped network built in each library, exported by that library, imported here.
 A library that is not installed is skipped with the reason. scripts/nir_interop_matrix.py prints
 the same comparisons as a table.
@@ -46,8 +47,8 @@ def shipped(request):
 def test_export_direction_agrees_with_the_emulator(shipped, library):
     _need(library)
     model, rasters = shipped
-    if library == "spyx":  # spyx reads every LIF as subtract reset with the delay: the shipped model itself
-        model = interop.export_model("spyx", model.metadata.task.env_id.split("-")[0].lower())
+    if library in ("spyx", "rockpool"):  # the shipped subtract-reset model, resp. the shipped spinnaker2 model
+        model = interop.export_model(library, model.metadata.task.env_id.split("-")[0].lower())
         rasters = interop.task_rasters(model, N_OBS)
     a = interop.export_agreement(library, model, rasters)
     assert a.n == N_OBS
@@ -68,7 +69,7 @@ def cartpole_rasters():
     return interop.task_rasters(interop.zero_reset_shipped_model("cartpole"), N_OBS, seed=1)
 
 
-@pytest.mark.parametrize("library", ["snntorch", "spikingjelly", "norse"])
+@pytest.mark.parametrize("library", interop.IMPORT_LIBRARIES)
 def test_import_direction_reproduces_the_library(library, tmp_path, cartpole_rasters):
     _need(library)
     a = interop.import_agreement(library, cartpole_rasters, path=tmp_path / f"{library}.nir")
@@ -77,26 +78,108 @@ def test_import_direction_reproduces_the_library(library, tmp_path, cartpole_ras
 
 
 def test_rockpool_exact_decay_is_read_exactly_after_its_correction(tmp_path, cartpole_rasters):
-    """rockpool decays by exp(-dt/tau) and writes its own r; rockpool_as_nir rewrites that into NIR's reading.
-    With thresholds out of reach (no spikes, so no reset) the import is exact; with spikes rockpool's subtract
-    reset differs from the .qsnn one (docs/nir.md), which the matrix script reports."""
+    """rockpool decays by exp(-dt/tau) and writes its own r; writer='rockpool' reads that (no spikes here)."""
     _need("rockpool")
     a = interop.import_agreement("rockpool", cartpole_rasters, threshold=1e5, path=tmp_path / "r.nir")
     assert a.action_agreement == 1.0 and a.max_readout_error <= READOUT_TARGET, a.row()
 
 
-def test_rockpool_files_fail_nirs_strict_type_check_but_import(tmp_path, cartpole_rasters):
+def test_rockpool_subtract_reset_is_not_the_snntorch_timing_one(cartpole_rasters):
+    """rockpool tests v after decay and input and subtracts once: the spinnaker2 timing's neuron. The snntorch
+    timing's subtract reset (snnTorch's Leaky) subtracts once more while v stays above the threshold."""
     _need("rockpool")
+    fix = interop.IMPORT_CORRECTIONS["rockpool"]
+    a = interop.import_agreement("rockpool", cartpole_rasters, correction=interop.ImportCorrection(
+        dt=fix.dt, reset_delay=False, timing_mode="snntorch", writer=fix.writer))
+    assert a.action_agreement < ACTION_TARGET and a.max_readout_error > 1e-3, a.row()
+
+
+@pytest.fixture(scope="module")
+def rockpool_file(tmp_path_factory):
     import nir
 
     net = interop.build_rockpool(interop.dsqn_weights((8, 64, 64, 2)), 0.8, 0.5, 0.875)
-    nir.write(str(tmp_path / "r.nir"), net.graph)
+    path = tmp_path_factory.mktemp("rockpool") / "r.nir"
+    nir.write(str(path), net.graph)
+    return net, path
+
+
+def test_rockpool_files_fail_nirs_strict_type_check_but_import_as_rockpool_runs_them(rockpool_file, tmp_path,
+                                                                                      cartpole_rasters):
+    _need("rockpool")
+    import nir
+
+    net, path = rockpool_file
     with pytest.raises(Exception):
-        nir.read(str(tmp_path / "r.nir"))
-    r = CliRunner().invoke(cli, ["import-nir", str(tmp_path / "r.nir"), str(tmp_path / "r.qsnn"), "--T", "10",
-                                 "--env", "CartPole-v0", "--dt", "1e-3", "--reset", "subtract", "--no-reset-delay",
-                                 "--fires-on", ">="])
+        nir.read(str(path))
+    out = tmp_path / "r.qsnn"
+    r = CliRunner().invoke(cli, ["import-nir", str(path), "-o", str(out), "--T", str(cartpole_rasters.shape[1]),
+                                 "--env", "CartPole-v0", "--writer", "rockpool", "--json"])
     assert r.exit_code == 0, r.output
+    model = read_qsnn(out)
+    assert model.metadata.timing.mode == "spinnaker2" and model.layers[0].meta.reset == "subtract"
+    a = interop.compare("rockpool", "import", interop.emulator_readout(model, cartpole_rasters),
+                        net.run(cartpole_rasters))
+    assert a.action_agreement == 1.0 and a.max_readout_error <= READOUT_TARGET, a.row()
+
+
+def test_rockpool_import_refuses_a_dt_its_r_does_not_imply(rockpool_file, tmp_path):
+    _need("rockpool")
+    _, path = rockpool_file
+    out = tmp_path / "r.qsnn"
+    r = CliRunner().invoke(cli, ["import-nir", str(path), "-o", str(out), "--T", "10", "--env", "CartPole-v0",
+                                 "--writer", "rockpool", "--dt", "1e-4"])
+    assert r.exit_code == 1 and len(r.output.strip().splitlines()) == 1, r.output
+    assert "NIR-E106" in r.output and "dt = 0.001" in r.output and not out.exists()
+
+
+def test_rockpool_from_nir_fails_on_lif_and_needs_one_spike_per_step(shipped):
+    """Why --reader rockpool writes CubaLIF nodes, and why the user sets max_spikes_per_dt = 1 after from_nir."""
+    _need("rockpool")
+    from rockpool.nn.modules.torch.nir import from_nir
+
+    graph, _ = export_nir(shipped[0], portable=True)
+    with pytest.raises(AttributeError, match="tau_mem"):
+        from_nir(graph)
+    model = interop.export_model("rockpool", shipped[0].metadata.task.env_id.split("-")[0].lower())
+    a = interop.rockpool_default_spikes_agreement(model, interop.task_rasters(model, 100))
+    assert a.action_agreement < 0.9, a.row()
+
+
+def test_rockpool_reader_refuses_what_rockpool_runs_otherwise(shipped, tmp_path):
+    zero = shipped[0]
+    with pytest.raises(ConversionError, match="rockpool always subtracts"):
+        export_nir(zero, reader="rockpool")
+    src = write_qsnn(read_qsnn(files("dsqn_sdk.models") / "cartpole.qsnn"), tmp_path / "m.qsnn")
+    r = CliRunner().invoke(cli, ["export-nir", str(src), "-o", str(tmp_path / "m.nir"), "--reader", "rockpool"])
+    assert r.exit_code == 1 and "--timing spinnaker2" in r.output and not (tmp_path / "m.nir").exists()
+
+
+def test_rockpool_export_through_a_file_runs_in_rockpool_as_in_the_emulator(tmp_path):
+    _need("rockpool")
+    import nir
+
+    r = CliRunner().invoke(cli, ["export-nir", str(files("dsqn_sdk.models") / "cartpole-s2.qsnn"),
+                                 "-o", str(tmp_path / "m.nir"), "--reader", "rockpool"])
+    assert r.exit_code == 0 and "max_spikes_per_dt = 1" in r.output, r.output
+    graph = nir.read(str(tmp_path / "m.nir"))
+    assert {type(v).__name__ for v in graph.nodes.values()} == {"Input", "Linear", "CubaLIF", "Output"}
+    model = read_qsnn(files("dsqn_sdk.models") / "cartpole-s2.qsnn")
+    rasters = interop.task_rasters(model, 100, seed=2)
+    a = interop.compare("rockpool", "export", interop.run_graph("rockpool", graph, rasters),
+                        interop.emulator_readout(model, rasters))
+    assert a.action_agreement >= ACTION_TARGET and a.max_readout_error <= READOUT_TARGET, a.row()
+
+
+def test_cli_reader_and_writer_choices_are_the_bridge_lists():
+    import click
+
+    from dsqn_converters.nir_bridge import READERS, WRITERS
+
+    export, imp = (cli.get_command(click.Context(cli), name) for name in ("export-nir", "import-nir"))
+    reader = next(p for p in export.params if p.name == "reader")
+    writer = next(p for p in imp.params if p.name == "writer")
+    assert tuple(reader.type.choices) == READERS and tuple(writer.type.choices) == WRITERS
 
 
 def test_spikingjelly_import_needs_its_comparison_correction(tmp_path):
@@ -104,12 +187,8 @@ def test_spikingjelly_import_needs_its_comparison_correction(tmp_path):
     _need("spikingjelly")
     rasters = interop.task_rasters(interop.zero_reset_shipped_model("cartpole"), 100, seed=1)
     exact = interop.import_agreement("spikingjelly", rasters)
-    saved = interop.IMPORT_CORRECTIONS["spikingjelly"]
-    try:
-        interop.IMPORT_CORRECTIONS["spikingjelly"] = interop.ImportCorrection(dt=saved.dt, fires_on=">")
-        uncorrected = interop.import_agreement("spikingjelly", rasters)
-    finally:
-        interop.IMPORT_CORRECTIONS["spikingjelly"] = saved
+    uncorrected = interop.import_agreement("spikingjelly", rasters, correction=interop.ImportCorrection(
+        dt=interop.IMPORT_CORRECTIONS["spikingjelly"].dt, fires_on=">"))
     assert exact.max_readout_error <= READOUT_TARGET < 1e-3 < uncorrected.max_readout_error
 
 

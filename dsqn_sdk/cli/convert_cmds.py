@@ -195,9 +195,10 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
 @click.option("--portable", is_flag=True,
               help="write only what every tested NIR reader runs the same; refuse a model that needs more "
                    "(subtract reset, reset delay, spinnaker2 timing, per-neuron parameters)")
-@click.option("--reader", type=click.Choice(["snntorch", "spikingjelly", "norse", "spyx"]),
+@click.option("--reader", type=click.Choice(["snntorch", "spikingjelly", "norse", "spyx", "rockpool"]),
               help="--portable plus this library's documented correction (norse: r folded into the weights; "
-                   "spikingjelly: thresholds for its >= comparison; spyx: subtract-reset models only)")
+                   "spikingjelly: thresholds for its >= comparison; spyx: subtract-reset models only; rockpool: "
+                   "CubaLIF nodes, spinnaker2-timed subtract-reset models only)")
 @click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
 def export_nir_cmd(source: str, output_arg: str | None, output: str | None, dt: float, weights: str,
                    readout: str | None, portable: bool, reader: str | None, as_json: bool) -> None:
@@ -253,15 +254,20 @@ def export_nir_cmd(source: str, output_arg: str | None, output: str | None, dt: 
 @click.option("--lambda", "lam", help="re-quantise with this spread factor (default: restore / 1)")
 @click.option("--max", "max_mode", type=click.Choice(["per-layer", "global"]), help="max|w| mode when quantising")
 @click.option("--rounding", type=click.Choice(["floor", "nearest"]), help="rounding when quantising")
-@click.option("--fires-on", type=click.Choice([">", ">="]), default=">", show_default=True,
-              help="spike test of the library that wrote the file: > (NIR, snnTorch, norse) or >= (spikingjelly)")
+@click.option("--fires-on", type=click.Choice([">", ">="]),
+              help="spike test of the library that wrote the file: > (NIR, snnTorch, norse; the default) or >= "
+                   "(spikingjelly)")
+@click.option("--writer", type=click.Choice(["rockpool"]),
+              help="read the file in this library's own convention (rockpool: exact decay at the dt its r implies, "
+                   "subtract reset, >=, spinnaker2 timing; options given override these)")
 @click.option("--timeout", "timeout_s", type=click.FloatRange(min=0), default=30.0, show_default=True,
               help="seconds the reading child process may take (0: read in this process)")
 @click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
 def import_nir_cmd(source: str, output_arg: str | None, output: str | None, T_sim: int | None, tick_s: float | None, env_id: str | None,
                    feature_scale: str | None, generator: str | None, timing_mode: str | None, dt: float | None,
                    reset: str | None, reset_delay: bool | None, lam: str | None, max_mode: str | None,
-                   rounding: str | None, fires_on: str, timeout_s: float, as_json: bool) -> None:
+                   rounding: str | None, fires_on: str | None, writer: str | None, timeout_s: float,
+                   as_json: bool) -> None:
     """Import a NIR graph (e.g. from snnTorch's export_to_nir) into a .qsnn file.
 
     The file is scanned before any data is read (no links out of the file, no external storage,
@@ -279,7 +285,7 @@ def import_nir_cmd(source: str, output_arg: str | None, output: str | None, T_si
             graph, T_sim=T_sim, tick_s=tick_s, generator=generator, lam=lam, max_mode=max_mode, rounding=rounding,
             env_id=env_id, feature_scale=comma_list(feature_scale, float, "--feature-scale"), dt=dt, reset=reset,
             reset_delay=reset_delay, timing_mode=timing_mode, source_file=Path(source).name,
-            source_sha256=file_sha256(source), fires_on=fires_on)
+            source_sha256=file_sha256(source), fires_on=fires_on, writer=writer)
         write_qsnn(model, output)
     fields = report.to_dict()
     doc = {"source": source, "output": output, "value_sources": fields.pop("source"), **fields}
