@@ -10,8 +10,10 @@ same numbers come out layer by layer instead:
 3. the non-spiking readout's last-tick membrane is a weighted sum over ticks,
    ``Q = sum_t beta_out^(T-1-t) (W s_t + b)``, i.e. one matrix product.
 
-The recurrence is snnTorch ``Leaky`` with reset_delay=True, the ``snntorch`` timing mode of
-:mod:`dsqn_sdk.dynamics` (the reset flag detached, as in snnTorch), with the ATan surrogate ``dS/dU = (alpha/2) / (1 + (pi alpha U / 2)^2)``, alpha = 2.
+The recurrence is snnTorch ``Leaky`` with reset_delay True or False, the ``snntorch`` timing mode of
+:mod:`dsqn_sdk.dynamics` (the reset flag detached, as in snnTorch; without the delay the spike of the
+immediate reset carries the surrogate gradient, as in snnTorch), with the ATan surrogate
+``dS/dU = (alpha/2) / (1 + (pi alpha U / 2)^2)``, alpha = 2.
 tests/test_training_fast_path.py checks outputs and gradients against the modules.
 """
 
@@ -24,7 +26,7 @@ import torch
 import torch.nn.functional as F
 
 from ..torch_dsqn import DSQN
-from .lif_kernels import lif_backward, lif_forward
+from .lif_kernels import lif_backward, lif_backward_no_delay, lif_forward, lif_forward_no_delay
 
 ATAN_ALPHA = 2.0  # snnTorch's default surrogate (surrogate.atan(alpha=2))
 
@@ -40,29 +42,39 @@ class LinearLIF(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, T: int,
-                beta: float, threshold: float, zero_reset: bool) -> torch.Tensor:
+                beta: float, threshold: float, zero_reset: bool, reset_delay: bool = True) -> torch.Tensor:
         if x.dtype != torch.float32:
             raise TypeError("the fast path computes in float32 (as snnTorch's spikes are float32)")
         mems = F.linear(x, weight, bias).reshape(T, -1).contiguous()
         spikes = torch.empty_like(mems)
-        lif_forward(mems.numpy(), spikes.numpy(), np.float32(beta), np.float32(threshold), zero_reset)
-        ctx.save_for_backward(x, weight, mems, spikes)
+        b, thr = np.float32(beta), np.float32(threshold)
+        if reset_delay:
+            resets = spikes  # the reset flag is the previous tick's spike
+            lif_forward(mems.numpy(), spikes.numpy(), b, thr, zero_reset)
+        else:
+            resets = torch.empty_like(mems)
+            lif_forward_no_delay(mems.numpy(), spikes.numpy(), resets.numpy(), b, thr, zero_reset)
+        ctx.save_for_backward(x, weight, mems, spikes, resets)
         ctx.has_bias = bias is not None
-        ctx.beta, ctx.threshold, ctx.zero_reset = beta, threshold, zero_reset
+        ctx.beta, ctx.threshold, ctx.zero_reset, ctx.reset_delay = beta, threshold, zero_reset, reset_delay
         return spikes.reshape(T, -1, weight.shape[0])
 
     @staticmethod
     def backward(ctx, grad_spikes: torch.Tensor):
-        x, weight, mems, spikes = ctx.saved_tensors
+        x, weight, mems, spikes, resets = ctx.saved_tensors
         grad = torch.empty_like(mems)
-        lif_backward(mems.numpy(), spikes.numpy(), grad_spikes.reshape(mems.shape).contiguous().numpy(),
-                     grad.numpy(), np.float32(ctx.beta), np.float32(ctx.threshold),
-                     np.float32(math.pi / 2 * ATAN_ALPHA), np.float32(ATAN_ALPHA / 2), ctx.zero_reset)
+        grad_s = grad_spikes.reshape(mems.shape).contiguous().numpy()
+        surrogate = (np.float32(ctx.beta), np.float32(ctx.threshold), np.float32(math.pi / 2 * ATAN_ALPHA),
+                     np.float32(ATAN_ALPHA / 2), ctx.zero_reset)
+        if ctx.reset_delay:
+            lif_backward(mems.numpy(), spikes.numpy(), grad_s, grad.numpy(), *surrogate)
+        else:
+            lif_backward_no_delay(mems.numpy(), spikes.numpy(), resets.numpy(), grad_s, grad.numpy(), *surrogate)
         g = grad.reshape(-1, weight.shape[0])  # dL/dI for every (t, b)
         grad_x = g @ weight if ctx.needs_input_grad[0] else None
         grad_w = g.t() @ x if ctx.needs_input_grad[1] else None
         grad_b = g.sum(0) if ctx.has_bias and ctx.needs_input_grad[2] else None
-        return grad_x, grad_w, grad_b, None, None, None, None
+        return grad_x, grad_w, grad_b, None, None, None, None, None
 
 
 def _is_default_atan(spike_grad) -> bool:
@@ -74,8 +86,6 @@ def _is_default_atan(spike_grad) -> bool:
 
 def supports_fast_path(net: DSQN) -> tuple[bool, str]:
     """Whether :func:`fast_q_values` reproduces ``net.forward`` (else use the module loop)."""
-    if not net.cfg.reset_delay:
-        return False, "reset_delay=False is not implemented by the fast path"
     if not all(_is_default_atan(lif.spike_grad) for lif in net.lifs[:-1]):
         return False, "only snnTorch's default surrogate (ATan, alpha=2) is implemented by the fast path"
     return True, ""
@@ -90,7 +100,7 @@ def fast_q_values(net: DSQN, raster: torch.Tensor) -> torch.Tensor:
     zero_reset = cfg.reset == "zero"
     weights = net.effective_weights()
     for fc, w in zip(net.fcs[:-1], weights[:-1]):
-        spikes = LinearLIF.apply(x, w, fc.bias, T, beta, float(cfg.threshold), zero_reset)
+        spikes = LinearLIF.apply(x, w, fc.bias, T, beta, float(cfg.threshold), zero_reset, cfg.reset_delay)
         x = spikes.reshape(T * B, fc.out_features)
     out = net.fcs[-1]
     beta_out = float(min(max(cfg.beta_out, 0.0), 1.0))

@@ -1,8 +1,10 @@
 """Numba kernels for the LIF recurrence of the fast path (forward and its exact adjoint).
 
 Arrays are (T, M) float32 with M = batch x neurons contiguous; every operation is float32,
-in the same order as snnTorch ``Leaky`` (reset_delay=True): the ``snntorch`` timing mode of
-:mod:`dsqn_sdk.dynamics`, where s_{t-1} is the reset flag r.
+in the same order as snnTorch ``Leaky``: the ``snntorch`` timing mode of :mod:`dsqn_sdk.dynamics`.
+:func:`lif_forward` / :func:`lif_backward`: reset_delay=True, where s_{t-1} is the reset flag r;
+:func:`lif_forward_no_delay` / :func:`lif_backward_no_delay`: reset_delay=False (the reset in the
+tick of the spike).
 The loops are branch-free so that they vectorise.
 """
 
@@ -55,3 +57,62 @@ def lif_backward(mems, spikes, grad_spikes, out, beta, thr, k, half_alpha, zero_
             for m in range(M):
                 u = k * (mems[t, m] - thr)
                 out[t, m] = half_alpha / (one + u * u) * grad_spikes[t, m] + beta * out[t + 1, m]
+
+
+@njit(cache=True)
+def lif_forward_no_delay(mems, spikes, resets, beta, thr, zero_reset):
+    """reset_delay=False, in place: ``mems`` holds I_t on entry and u_t (before the reset) on exit.
+
+    snnTorch ``Leaky(reset_delay=False)``, the ``snntorch`` timing mode of :mod:`dsqn_sdk.dynamics`:
+    r_t = [v_{t-1} > thr] (into ``resets``); u_t = (beta v + I) - r thr  |  beta ((1 - r) v) + I;
+    s_t = [u_t > thr] (into ``spikes``); v_t = u_t - (s - r) thr  |  u_t - (s - r) u_t.
+    """
+    T, M = mems.shape
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    v = np.zeros(M, np.float32)  # v_{t-1}, the membrane after the reset
+    for t in range(T):
+        if zero_reset:
+            for m in range(M):
+                r = one if v[m] > thr else zero
+                u = beta * ((one - r) * v[m]) + mems[t, m]
+                s = one if u > thr else zero
+                mems[t, m], spikes[t, m], resets[t, m] = u, s, r
+                v[m] = u - (s - r) * u
+        else:
+            for m in range(M):
+                r = one if v[m] > thr else zero
+                u = (beta * v[m] + mems[t, m]) - r * thr
+                s = one if u > thr else zero
+                mems[t, m], spikes[t, m], resets[t, m] = u, s, r
+                v[m] = u - (s - r) * thr
+
+
+@njit(cache=True)
+def lif_backward_no_delay(mems, spikes, resets, grad_spikes, out, beta, thr, k, half_alpha, zero_reset):
+    """The exact adjoint of :func:`lif_forward_no_delay`: dL/dI_t = dL/du_t into ``out``.
+
+    dL/du_t = a_t dL/ds_t + dv_t/du_t dL/dv_t with a_t = S'(u_t - thr) (ATan, as in lif_backward). The
+    spike in snnTorch's immediate reset (v = u - (s - r) thr, resp. u - (s - r) u) carries the surrogate:
+    dv_t/du_t = 1 - thr a_t (subtract), (1 - s_t + r_t) - u_t a_t (zero). The reset flag r is detached:
+    dL/dv_{t-1} = beta dL/du_t (subtract), beta (1 - r_t) dL/du_t (zero).
+    """
+    T, M = mems.shape
+    one = np.float32(1.0)
+    grad_v = np.zeros(M, np.float32)  # dL/dv_t; v_{T-1} feeds nothing
+    for t in range(T - 1, -1, -1):
+        if zero_reset:
+            for m in range(M):
+                u, s, r = mems[t, m], spikes[t, m], resets[t, m]
+                x = k * (u - thr)
+                a = half_alpha / (one + x * x)
+                g = a * grad_spikes[t, m] + ((one - s + r) - u * a) * grad_v[m]
+                out[t, m] = g
+                grad_v[m] = beta * (one - r) * g
+        else:
+            for m in range(M):
+                x = k * (mems[t, m] - thr)
+                a = half_alpha / (one + x * x)
+                g = a * grad_spikes[t, m] + (one - thr * a) * grad_v[m]
+                out[t, m] = g
+                grad_v[m] = beta * g

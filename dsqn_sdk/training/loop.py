@@ -317,7 +317,7 @@ class _Run:
         self.gen, self.explore_rng, self.replay_rng = _seed_everything(cfg.seed, self.env)
         self.agent = DQNAgent(net_cfg, self.encoder, lr=cfg.lr, gamma=cfg.gamma, loss=cfg.loss,
                               double_dqn=cfg.double_dqn, grad_clip=cfg.grad_clip,
-                              fast_path=cfg.fast_path and cfg.reset_delay,  # the fast path has reset_delay only
+                              fast_path=cfg.fast_path,
                               init=cfg.init, init_gain=cfg.init_gain, torch_generator=self.gen)
         if init_state is not None:
             self.agent.online.load_state_dict(init_state)
