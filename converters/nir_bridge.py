@@ -591,21 +591,13 @@ def import_nir(graph, *, T_sim: int | None = None, tick_s: float | None = None, 
     rec = _bridge_record(graph)
     report = NIRImportReport(restored_from_metadata=rec is not None)
     qmeta: dict[str, Any] = rec["qsnn_metadata"] if rec else {}
-    reading: dict[str, Any] = {}
-    if writer == "rockpool":
-        from .nir_rockpool import READING, read_rockpool_graph
-
-        graph = copy.deepcopy(graph)
-        report.source["dt"] = "option" if dt is not None else "graph"
-        dt, notes = read_rockpool_graph(graph, dt)
-        report.notes.extend(notes)
-        reading = READING
+    graph, dt, reading = _read_as_writer(graph, writer, dt, report)
 
     def pick(name: str, option: Any, from_meta: Any, default: Any, required: bool = False) -> Any:
         if option is not None:
             if from_meta is not None and option != from_meta:
                 report.notes.append(f"{name}: option {option!r} overrides {from_meta!r} from metadata['qsnn']")
-            report.source[name] = report.source.get(name, "option")
+            report.source[name] = "option"
             return option
         if from_meta is not None:
             report.source[name] = "metadata"
@@ -621,7 +613,8 @@ def import_nir(graph, *, T_sim: int | None = None, tick_s: float | None = None, 
         return default
 
     tm, enc, task = qmeta.get("timing", {}), qmeta.get("encoding", {}), qmeta.get("task", {})
-    dt = pick("dt", dt, rec["convention"]["dt"] if rec else None, SNNTORCH_DT)
+    if writer is None:  # a writer's reading has set dt
+        dt = pick("dt", dt, rec["convention"]["dt"] if rec else None, SNNTORCH_DT)
     T_sim = pick("T_sim", T_sim, tm.get("T_sim"), None, required=True)
     env_id = pick("env_id", env_id, task.get("env_id"), None, required=True)
     tick_s = pick("tick_s", tick_s, tm.get("tick_s"), 1e-3)
@@ -712,6 +705,20 @@ def import_nir(graph, *, T_sim: int | None = None, tick_s: float | None = None, 
         rounding=pick("rounding", rounding, q.rounding if q else None, "nearest"), converter=f"{CONVERTER_NAME}.nir")
     report.notes.extend(warnings)
     return model, report
+
+
+def _read_as_writer(graph, writer: str | None, dt: float | None,
+                    report: NIRImportReport) -> tuple[Any, float | None, dict[str, Any]]:
+    """(graph, dt, the writer's defaults) for a file ``writer`` wrote in its own convention (a rewritten copy)."""
+    if writer is None:
+        return graph, dt, {}
+    from .nir_rockpool import READING, read_rockpool_graph
+
+    graph = copy.deepcopy(graph)
+    report.source["dt"] = "option" if dt is not None else "graph"
+    dt, notes = read_rockpool_graph(graph, dt)
+    report.notes.extend(notes)
+    return graph, dt, READING
 
 
 def _close_or(stored: Any, computed: np.ndarray, what: str, report: NIRImportReport) -> np.ndarray:
