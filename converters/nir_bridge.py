@@ -68,7 +68,7 @@ class NIRImportReport:
 
     restored_from_metadata: bool
     source: dict[str, str] = field(default_factory=dict)
-    """field -> 'metadata' | 'option' | 'assumed' | 'graph'"""
+    """field -> 'metadata' | 'option' | 'assumed' | 'graph' | 'writer LIB' (import_nir's ``writer``)"""
     notes: list[str] = field(default_factory=list)
     lost: list[str] = field(default_factory=list)
 

@@ -178,7 +178,7 @@ class ImportNirReport(_Doc):
     source: str
     output: str
     value_sources: dict[str, str] = Field(description="per setting: where its value came from (metadata, "
-                                                      "given, graph or assumed)")
+                                                      "option, graph, 'writer LIB' for --writer, or assumed)")
     restored_from_metadata: bool
     notes: list[str]
     lost: list[str] = Field(description="what the graph held that the .qsnn file cannot")
