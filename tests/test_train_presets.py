@@ -98,7 +98,7 @@ def test_the_training_guide_lists_the_recipes_as_the_registry_has_them():
 # ---- recipe against explicit options ----
 
 def test_unknown_preset_lists_the_names_and_exits_2(tmp_path):
-    with pytest.raises(TrainingInputError, match="acrobot-dqn, cartpole-paper"):
+    with pytest.raises(TrainingInputError, match="presets: acrobot-dqn, cartpole-fast, cartpole-nir, cartpole-paper, cartpole-poisson$"):
         get_recipe("cartpole")
     r = _invoke(["--preset", "cartpole", "-o", str(tmp_path / "m.pt"), "--quiet"])
     assert r.exit_code == 2

@@ -202,9 +202,11 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
 @click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
 def export_nir_cmd(source: str, output_arg: str | None, output: str | None, dt: float, weights: str,
                    readout: str | None, portable: bool, reader: str | None, as_json: bool) -> None:
-    """Export a .qsnn file to a NIR graph; lists what NIR cannot express (kept in metadata['qsnn'])."""
+    """Export a .qsnn file (or a shipped model by name) to a NIR graph; lists what NIR cannot express (kept in
+    metadata['qsnn'])."""
     from dsqn_converters.nir_bridge import export_nir, write_nir_atomic
     from dsqn_sdk.format import read_qsnn_isolated
+    from dsqn_sdk.models import model_file
 
     portable = portable or reader is not None
     if portable and (readout == "li" or weights == "integer"):
@@ -216,7 +218,7 @@ def export_nir_cmd(source: str, output_arg: str | None, output: str | None, dt: 
         refuse_overwriting_inputs([("-o/--output", output)], [("SOURCE", source)])
         if not (dt > 0 and dt < float("inf")):
             raise click.BadParameter(f"--dt must be a positive finite number (got {dt})")
-        model = read_qsnn_isolated(source)
+        model = read_qsnn_isolated(model_file(source))
         graph, report = export_nir(model, dt=dt, weights=weights, readout=readout, portable=portable,
                                    reader=reader)
         write_nir_atomic(graph, output)

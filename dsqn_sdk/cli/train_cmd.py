@@ -128,6 +128,9 @@ def _preset_fields(ctx: click.Context, preset: str, fields: dict, resume) -> dic
 @click.option("--teacher-episode-steps", type=int, default=None,
               help="With --method distill: the teacher's episode time limit (default: the task's); e.g. 500 for "
                    "CartPole-v0, so that the teacher keeps the cart in bounds well past the 200 evaluated steps.")
+@click.option("--teacher-stop-reward", type=float, default=None,
+              help="With --method distill: end the teacher's training once a greedy evaluation of it reaches "
+                   "this mean (--teacher-steps stays the cap).")
 @click.option("--lookahead", type=int, default=0, show_default=True,
               help="With --method distill: label states with a depth-d search in the task's simulator "
                    "(classic-control tasks; 3^d simulator steps per state for 3 actions); 0: the teacher's Q.")

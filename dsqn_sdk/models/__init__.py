@@ -7,8 +7,9 @@ from pathlib import Path
 
 SHIPPED = {"cartpole": "cartpole.qsnn", "acrobot": "acrobot.qsnn"}
 """the default examples (snntorch timing), run by ``qsnn run`` without a model"""
-SHIPPED_VARIANTS = {"cartpole-poisson": "cartpole-poisson.qsnn"}
-"""further examples (snntorch timing): CartPole-v0 with the paper's Poisson input"""
+SHIPPED_VARIANTS = {"cartpole-poisson": "cartpole-poisson.qsnn", "cartpole-nir": "cartpole-nir.qsnn"}
+"""further examples (snntorch timing): CartPole-v0 with the paper's Poisson input, and CartPole-v0 with
+NIR's LIF (reset to zero, no reset delay), which every NIR reader runs the same"""
 SHIPPED_SPINNAKER2 = {"cartpole-s2": "cartpole-s2.qsnn", "acrobot-s2": "acrobot-s2.qsnn",
                       "cartpole-poisson-s2": "cartpole-poisson-s2.qsnn"}
 """the same checkpoints converted for SpiNNaker2 (spinnaker2 timing, weights in [-127, 127], thresholds tuned)"""
@@ -29,3 +30,11 @@ def shipped_model_path(name: str) -> Path:
     if file is None:
         raise KeyError(f"no shipped model '{name}'; shipped: {', '.join(sorted(_all_shipped()))}")
     return Path(str(files(__name__).joinpath(file)))
+
+
+def model_file(name_or_path: str | Path) -> Path:
+    """A path as given, unless no such file exists and it is a shipped short name: then that model's file."""
+    path = Path(name_or_path)
+    if not path.exists() and is_shipped(str(name_or_path)):
+        return shipped_model_path(str(name_or_path))
+    return path

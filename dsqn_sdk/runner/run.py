@@ -27,7 +27,6 @@ import warnings
 from collections.abc import Callable, Sequence
 from contextlib import nullcontext
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -38,7 +37,7 @@ from ..backend import Backend, BatchInferResult
 from ..decoding import decode_action
 from ..encoding import Encoder
 from ..format import QSNNModel, read_qsnn_isolated
-from ..models import is_shipped, shipped_model_path
+from ..models import model_file
 from ..registry import get_backend
 from .environment import VECTOR_MODES, EnvMismatch, VectorTask, check_env_matches, make_env_factory, make_vector_task
 from .pacing import RealtimePacer
@@ -79,9 +78,7 @@ def resolve_model(model: QSNNModel | str | os.PathLike[str]) -> tuple[QSNNModel,
     """
     if isinstance(model, QSNNModel):
         return model, None
-    path = Path(model)
-    if not path.exists() and is_shipped(str(model)):
-        path = shipped_model_path(str(model))
+    path = model_file(model)
     return read_qsnn_isolated(path), str(path)
 
 

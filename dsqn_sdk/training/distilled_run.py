@@ -59,7 +59,7 @@ def train_distilled(cfg, output: str | Path, *, safetensors: bool = False, progr
     report = _progress_printer(progress)
     torch.manual_seed(cfg.seed)
     teacher_cfg = TeacherConfig(steps=cfg.teacher_steps, episode_steps=cfg.teacher_episode_steps,
-                                eval_every=max(500, cfg.teacher_steps // 15),
+                                eval_every=max(500, cfg.teacher_steps // 30),
                                 eval_episodes=min(cfg.eval_episodes, 30))
     if cfg.teacher is not None:
         try:
@@ -69,7 +69,7 @@ def train_distilled(cfg, output: str | Path, *, safetensors: bool = False, progr
         teacher_summary: dict[str, Any] = {"file": str(cfg.teacher), "reused": True}
     else:
         teacher = train_teacher(cfg.env_id, teacher_cfg, cfg.seed, deadline=_deadline(cfg, t0, 0.5),
-                                on_event=_chain(on_event, report))
+                                stop_reward=cfg.teacher_stop_reward, on_event=_chain(on_event, report))
         teacher_net = teacher.net
         save_teacher(teacher_path(output), teacher, cfg.env_id, teacher_cfg)
         teacher_summary = {"file": str(teacher_path(output)), "reused": False, "steps": teacher.steps,

@@ -126,6 +126,8 @@ class TrainConfig(BaseModel):
     teacher_steps: Annotated[int, Field(ge=1, le=100_000_000)] = 150_000
     teacher_episode_steps: Annotated[int, Field(ge=1, le=1_000_000)] | None = None
     """the teacher's episode time limit (None: the task's own)"""
+    teacher_stop_reward: _Finite | None = None
+    """end the teacher's training once one of its greedy evaluations reaches this mean"""
     lookahead: Annotated[int, Field(ge=0, le=MAX_LOOKAHEAD_DEPTH)] = 0
     """label states with a depth-d search in the task's simulator (0: the teacher's own Q-values)"""
     distill_rounds: Annotated[int, Field(ge=1, le=10_000)] = 12
@@ -141,7 +143,7 @@ class TrainConfig(BaseModel):
     @model_validator(mode="after")
     def _method_options(self) -> "TrainConfig":
         if self.method == "dqn":
-            given = [name for name in ("teacher", "lookahead", "teacher_episode_steps") if name in self.model_fields_set
+            given = [name for name in ("teacher", "lookahead", "teacher_episode_steps", "teacher_stop_reward") if name in self.model_fields_set
                      and getattr(self, name) not in (None, 0)]
             if given:
                 raise ValueError(f"{', '.join(given)} only apply to method 'distill'")

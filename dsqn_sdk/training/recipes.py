@@ -103,12 +103,19 @@ RECIPES: dict[str, Recipe] = {r.name: r for r in (
            {"layer_sizes": [8, 64, 64, 2], "T_sim": 10, **PAPER_NETWORK, "generator": "poisson",
             "feature_scale": [1.2, 1.0, 0.1, 1.0], "method": "distill", "teacher_steps": 20_000,
             "teacher_episode_steps": 500, "distill_rounds": 8, "eval_episodes": 50}),
+    Recipe("cartpole-nir", "CartPole-v0",
+           "The paper's CartPole-v0 network with NIR's LIF (reset to zero, no reset delay), which every NIR "
+           "reader runs the same, distilled from a float DQN teacher (the shipped cartpole-nir.pt)",
+           {"layer_sizes": [8, 64, 64, 2], "T_sim": 10, "beta": 0.8, "threshold": 0.5, "reset": "zero",
+            "reset_delay": False, "generator": "regular", "feature_scale": [2.4, 3.0, 0.21, 3.0],
+            "method": "distill", "teacher_steps": 20_000, "teacher_episode_steps": 500, "distill_rounds": 10,
+            "eval_episodes": 50}),
     Recipe("cartpole-fast", "CartPole-v0",
-           "The paper's CartPole-v0 network with regular input, distilled from a short float DQN run; "
-           "stops at a greedy 200",
+           "The paper's CartPole-v0 network with regular input and finer input scales, distilled from a "
+           "float DQN teacher trained until it plays 200; stops at a greedy 200 (about a minute)",
            {"layer_sizes": [8, 64, 64, 2], "T_sim": 10, **PAPER_NETWORK, "generator": "regular",
-            "feature_scale": [2.4, 3.0, 0.21, 3.0], "method": "distill", "teacher_steps": 10_000,
-            "teacher_episode_steps": 500, "distill_rounds": 6, "eval_episodes": 20, "stop_reward": 200.0}),
+            "feature_scale": [1.2, 1.0, 0.1, 1.0], "method": "distill", "teacher_steps": 30_000,
+            "teacher_stop_reward": 200.0, "distill_rounds": 6, "eval_episodes": 20, "stop_reward": 200.0}),
 )}
 """every named recipe, by name"""
 

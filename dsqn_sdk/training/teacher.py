@@ -192,10 +192,12 @@ def _teacher_env(env_id: str, episode_steps: int | None):
 
 
 def train_teacher(env_id: str, cfg: TeacherConfig, seed: int, *, deadline: float | None = None,
+                  stop_reward: float | None = None,
                   on_event: Callable[[str, dict], None] | None = None) -> TeacherResult:
     """Train the float teacher; keeps the weights of its best greedy evaluation.
 
-    ``deadline`` (a ``time.perf_counter()`` value) ends training early, after an evaluation.
+    ``deadline`` (a ``time.perf_counter()`` value) ends training early, after an evaluation; so
+    does an evaluation whose mean reaches ``stop_reward``.
     """
     env, eval_env = _teacher_env(env_id, cfg.episode_steps), _teacher_env(env_id, cfg.episode_steps)
     n_obs, n_act = int(env.observation_space.shape[0]), int(env.action_space.n)
@@ -231,6 +233,7 @@ def train_teacher(env_id: str, cfg: TeacherConfig, seed: int, *, deadline: float
                     best, best_step, best_state = mean, step, copy.deepcopy(online.state_dict())
                 if on_event:
                     on_event("teacher_eval", evals[-1])
+                last = last or (stop_reward is not None and mean >= stop_reward)
             if last:
                 break
     finally:

@@ -10,7 +10,6 @@ import h5py
 import numpy as np
 import pytest
 
-from dsqn_sdk.format import read_qsnn
 from dsqn_sdk.spikes import SpikeInputError
 
 from hostile import CHECKPOINT, PEAK_RSS_LIMIT_MB, VALID, qsnn, qsnn_inprocess
