@@ -59,7 +59,7 @@ def train_distilled(cfg, output: str | Path, *, safetensors: bool = False, progr
     report = _progress_printer(progress)
     torch.manual_seed(cfg.seed)
     teacher_cfg = TeacherConfig(steps=cfg.teacher_steps, episode_steps=cfg.teacher_episode_steps,
-                                eval_every=max(500, cfg.teacher_steps // 30),
+                                eval_every=max(500, cfg.teacher_steps // 15),
                                 eval_episodes=min(cfg.eval_episodes, 30))
     if cfg.teacher is not None:
         try:
