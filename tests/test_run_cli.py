@@ -172,12 +172,10 @@ def test_the_readme_command_runs_the_shipped_cartpole_model():
 
 def test_no_model_runs_every_built_shipped_model(tmp_path, monkeypatch):
     import dsqn_sdk.models as models
-    import dsqn_sdk.runner.run as run_module
     built = tmp_path / "cartpole.qsnn"
     write_qsnn(random_model(seed=2), built)
     fake = {"cartpole": built, "acrobot": tmp_path / "acrobot.qsnn"}   # acrobot not built
-    monkeypatch.setattr(models, "shipped_model_path", lambda name: fake[name])
-    monkeypatch.setattr(run_module, "shipped_model_path", lambda name: fake[name])
+    monkeypatch.setattr(models, "shipped_model_path", lambda name: fake[name])  # the runner resolves names here
     r = run("--episodes", "2", "--json")
     assert r.exit_code == 0, r.output
     runs = json.loads(r.stdout)["runs"]
