@@ -90,7 +90,7 @@ def _per_neuron(value: np.ndarray, n: int) -> np.ndarray:
 
 READERS = ("snntorch", "spikingjelly", "norse", "spyx", "rockpool")
 """libraries with a reader-specific correction (export_nir's ``reader``); see docs/nir.md"""
-WRITERS = ("rockpool",)
+WRITERS = ("rockpool", "spyx")
 """libraries whose own NIR files import_nir reads in their own convention (``writer``); see docs/nir.md"""
 
 
@@ -580,7 +580,9 @@ def import_nir(graph, *, T_sim: int | None = None, tick_s: float | None = None, 
     ``writer='rockpool'`` reads a file from rockpool's ``to_nir`` as rockpool computes it
     (:mod:`dsqn_converters.nir_rockpool`): its exact decay at the dt its ``r`` implies (or
     ``dt``, which must match), and unless given otherwise reset 'subtract', fires on ``>=``,
-    timing 'spinnaker2'.
+    timing 'spinnaker2'. ``writer='spyx'`` reads a file from spyx's ``to_nir``
+    (:mod:`dsqn_converters.nir_spyx`): decay ``r`` at the dt ``tau (1 - r)`` gives, input unscaled,
+    and unless given otherwise reset 'subtract' with the reset delay.
     Every failure is one line with a code (NIRReadError, or QSNNFormatError when the
     result breaks a .qsnn rule).
     """
@@ -712,13 +714,15 @@ def _read_as_writer(graph, writer: str | None, dt: float | None,
     """(graph, dt, the writer's defaults) for a file ``writer`` wrote in its own convention (a rewritten copy)."""
     if writer is None:
         return graph, dt, {}
-    from .nir_rockpool import READING, read_rockpool_graph
+    from . import nir_rockpool, nir_spyx
 
+    read_graph, reading = {"rockpool": (nir_rockpool.read_rockpool_graph, nir_rockpool.READING),
+                           "spyx": (nir_spyx.read_spyx_graph, nir_spyx.READING)}[writer]
     graph = copy.deepcopy(graph)
     report.source["dt"] = "option" if dt is not None else "graph"
-    dt, notes = read_rockpool_graph(graph, dt)
+    dt, notes = read_graph(graph, dt)
     report.notes.extend(notes)
-    return graph, dt, READING
+    return graph, dt, reading
 
 
 def _close_or(stored: Any, computed: np.ndarray, what: str, report: NIRImportReport) -> np.ndarray:

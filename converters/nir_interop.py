@@ -3,7 +3,7 @@
 This is the library side of the interop matrix (``scripts/nir_interop_matrix.py`` and
 ``tests/test_nir_interop.py``). Each library is driven through its own public NIR API
 (snnTorch ``import_from_nir``/``export_to_nir``, spikingjelly ``nir_exchange``,
-norse ``from_nir``/``to_nir``, spyx ``from_nir``, rockpool ``from_nir``/``to_nir``), on the
+norse ``from_nir``/``to_nir``, spyx ``from_nir``/``to_nir``, rockpool ``from_nir``/``to_nir``), on the
 same input spike rasters, and the readout's final membrane is taken from that library's own
 state or record. A library that is not
 installed is reported as such (:func:`library_status`), never faked.
@@ -17,6 +17,9 @@ at ``dt``), and the correction that makes it agree with NIR (export_nir's ``read
   where NIR says ``>``: thresholds one float32 step up.
 * norse: ignores ``r`` (input gain ``dt/tau``); default ``dt = 1e-3``: ``r`` folded
   into the weights, and ``from_nir(graph, dt=<export dt>)``.
+* spyx: ignores ``v_reset`` and ``r``; subtracts the threshold, tested on the previous step's
+  membrane (the reset delay), one step late per layer; its ``to_nir`` writes ``r = beta``: import
+  ``writer='spyx'`` (:mod:`dsqn_converters.nir_spyx`).
 * rockpool: fails on LIF nodes; runs CubaLIF as the spinnaker2 timing's subtract-reset
   neuron with ``>=`` and up to 2**16 spikes per step: CubaLIF nodes with an instantaneous
   synapse, and ``max_spikes_per_dt = 1`` (:mod:`dsqn_converters.nir_rockpool`).
@@ -38,7 +41,7 @@ from .nir_bridge import SNNTORCH_DT
 LIBRARIES = ("snntorch", "spikingjelly", "norse", "spyx", "rockpool")
 """libraries that run exported graphs (rockpool: the CubaLIF graph of --reader rockpool; its from_nir fails on
 every LIF node)"""
-IMPORT_LIBRARIES = ("snntorch", "spikingjelly", "norse", "rockpool")
+IMPORT_LIBRARIES = ("snntorch", "spikingjelly", "norse", "rockpool", "spyx")
 """libraries whose own NIR export is imported and compared"""
 _MODULE = {"snntorch": "snntorch", "spikingjelly": "spikingjelly", "norse": "norse", "rockpool": "rockpool",
            "spyx": "spyx"}
@@ -168,11 +171,18 @@ def _spyx_readout(path: str, rasters: np.ndarray, dt: float) -> np.ndarray:
     return np.asarray(states[-1][-1], dtype=np.float64)
 
 
-def _run_spyx(graph, rasters: np.ndarray, dt: float) -> np.ndarray:
-    """spyx runs in a spawned process: jax starts threads, and a later os.fork() of this process could deadlock."""
+def _in_spawned_process(fn: Callable, *args):
+    """``fn(*args)`` in a spawned process (jax starts threads; a later os.fork() of this process could deadlock)."""
     import multiprocessing
-    import tempfile
     from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return pool.submit(fn, *args).result()
+
+
+def _run_spyx(graph, rasters: np.ndarray, dt: float) -> np.ndarray:
+    """spyx runs in a spawned process (:func:`_in_spawned_process`)."""
+    import tempfile
     from pathlib import Path
 
     import nir
@@ -180,8 +190,7 @@ def _run_spyx(graph, rasters: np.ndarray, dt: float) -> np.ndarray:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "graph.nir"
         nir.write(str(path), graph)
-        with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
-            return pool.submit(_spyx_readout, str(path), rasters, dt).result()
+        return _in_spawned_process(_spyx_readout, str(path), rasters, dt)
 
 
 def _chain_keys(graph) -> list[str]:
@@ -372,8 +381,51 @@ def build_rockpool(weights: list[np.ndarray], beta: float, threshold: float, bet
     return LibraryNet("rockpool", graph, run)
 
 
+SPYX_DT = 1.0
+"""the dt the spyx DSQN is exported with (spyx's to_nir default)"""
+
+
+def _spyx_dsqn(weights: list[np.ndarray], beta: float, threshold: float, beta_out: float,
+               rasters: np.ndarray | None):
+    """In a spawned process: a spyx LIF chain; its to_nir graph (``rasters`` None) or its final readout on rasters
+    (B, T, n_in) followed by one empty tick per spiking layer (spyx's spikes leave each layer one tick late)."""
+    import jax.numpy as jnp
+    import spyx.nn as snn
+    from flax import nnx
+    from spyx.nir import to_nir
+
+    rngs = nnx.Rngs(0)
+    mods = []
+    for k, w in enumerate(weights):
+        last = k == len(weights) - 1
+        lin = nnx.Linear(w.shape[1], w.shape[0], use_bias=False, rngs=rngs)
+        lin.kernel[...] = jnp.asarray(np.ascontiguousarray(w.T))
+        mods += [lin, snn.LIF((w.shape[0],), beta=beta_out if last else beta, threshold=1e6 if last else threshold,
+                              rngs=rngs)]
+    net = snn.Sequential(*mods)
+    if rasters is None:
+        return _quiet(to_nir, net, {"input": np.array([weights[0].shape[1]])}, {"output": np.array([weights[-1].shape[0]])},
+                      dt=SPYX_DT)
+    lag = len(weights) - 1
+    padded = np.concatenate([rasters, np.zeros((rasters.shape[0], lag, rasters.shape[2]), np.float32)], axis=1)
+    _, state = snn.run(net, jnp.asarray(padded), batch_major=True)
+    return np.asarray(state[-1], dtype=np.float64)
+
+
+def build_spyx(weights: list[np.ndarray], beta: float, threshold: float, beta_out: float) -> LibraryNet:
+    """nnx.Linear + spyx.nn.LIF chain (subtract reset from the previous step's membrane), exported at dt = 1;
+    readout a LIF that never fires (to_nir leaves spyx.nn.LI out). Run in spawned processes."""
+    graph = _in_spawned_process(_spyx_dsqn, weights, beta, threshold, beta_out, None)
+
+    def run(rasters: np.ndarray) -> np.ndarray:
+        return _in_spawned_process(_spyx_dsqn, weights, beta, threshold, beta_out,
+                                   np.ascontiguousarray(rasters, dtype=np.float32))
+
+    return LibraryNet("spyx", graph, run)
+
+
 BUILDERS = {"snntorch": build_snntorch, "spikingjelly": build_spikingjelly, "norse": build_norse,
-            "rockpool": build_rockpool}
+            "rockpool": build_rockpool, "spyx": build_spyx}
 
 
 # ----------------------------------------------------------------------------- the matrix
@@ -455,6 +507,8 @@ IMPORT_CORRECTIONS = {
     "norse": ImportCorrection(dt=SNNTORCH_DT * 1e-3),
     # rockpool's LIFNeuronTorch: exact decay (dt from its r), v >= threshold, subtract reset in the same step
     "rockpool": ImportCorrection(dt=None, reset_delay=None, writer="rockpool"),
+    # spyx's LIF: decay r (to_nir writes r = beta), input unscaled, subtract reset with the reset delay
+    "spyx": ImportCorrection(dt=None, reset_delay=None, writer="spyx"),
 }
 
 

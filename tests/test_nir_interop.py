@@ -274,3 +274,37 @@ def test_spyx_refuses_a_zero_reset_model_and_cannot_run_one(shipped):
         export_nir(model, reader="spyx")
     a = interop.export_agreement("spyx", model, rasters, portable=False)
     assert a.action_agreement < 0.9  # the deviation the refusal prevents
+
+
+def test_spyx_import_without_its_reading_is_wrong(cartpole_rasters):
+    """spyx's to_nir writes r = beta (NIR reads an input gain beta (1 - beta)) and its LIF subtracts with the delay:
+    read as NIR says (at the right dt), or without the reset delay, the import is not what spyx computes."""
+    _need("spyx")
+    plain = interop.import_agreement("spyx", cartpole_rasters, correction=interop.ImportCorrection(dt=interop.SPYX_DT))
+    assert plain.action_agreement < 0.9 and plain.max_readout_error > 0.5, plain.row()
+    no_delay = interop.import_agreement("spyx", cartpole_rasters, correction=interop.ImportCorrection(
+        dt=None, reset_delay=False, writer="spyx"))
+    assert no_delay.max_readout_error > 1e-2, no_delay.row()
+
+
+def test_spyx_file_imports_with_its_writer_through_the_cli(tmp_path, cartpole_rasters):
+    """qsnn import-nir --writer spyx on a file spyx's to_nir wrote: the emulator reproduces spyx's readout."""
+    import nir
+
+    _need("spyx")
+    net = interop.build_spyx(interop.dsqn_weights((8, 64, 64, 2)), 0.8, 0.5, 0.875)
+    path = tmp_path / "s.nir"
+    nir.write(str(path), net.graph)
+    r = CliRunner().invoke(cli, ["import-nir", str(path), "-o", str(tmp_path / "s.qsnn"), "--T",
+                                 str(cartpole_rasters.shape[1]), "--env", "CartPole-v0", "--writer", "spyx"])
+    assert r.exit_code == 0, r.output
+    model = read_qsnn(tmp_path / "s.qsnn")
+    assert [layer.meta.reset for layer in model.layers[:2]] == ["subtract", "subtract"]
+    assert model.metadata.timing.reset_delay
+    a = interop.compare("spyx", "import", interop.emulator_readout(model, cartpole_rasters), net.run(cartpole_rasters))
+    assert a.action_agreement >= ACTION_TARGET and a.max_readout_error <= READOUT_TARGET, a.row()
+    bad = CliRunner().invoke(cli, ["import-nir", str(path), "-o", str(tmp_path / "t.qsnn"), "--T", "16",
+                                   "--env", "CartPole-v0", "--writer", "spyx", "--dt", "1e-4"])
+    assert bad.exit_code == 1 and len(bad.output.strip().splitlines()) == 1, bad.output
+    assert "NIR-E106" in bad.output and "dt = 1" in bad.output
+    assert not (tmp_path / "t.qsnn").exists()

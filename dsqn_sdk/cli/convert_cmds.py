@@ -259,9 +259,10 @@ def export_nir_cmd(source: str, output_arg: str | None, output: str | None, dt: 
 @click.option("--fires-on", type=click.Choice([">", ">="]),
               help="spike test of the library that wrote the file: > (NIR, snnTorch, norse; the default) or >= "
                    "(spikingjelly)")
-@click.option("--writer", type=click.Choice(["rockpool"]),
+@click.option("--writer", type=click.Choice(["rockpool", "spyx"]),
               help="read the file in this library's own convention (rockpool: exact decay at the dt its r implies, "
-                   "subtract reset, >=, spinnaker2 timing; options given override these)")
+                   "subtract reset, >=, spinnaker2 timing; spyx: decay r at dt = tau (1 - r), input unscaled, "
+                   "subtract reset with delay; options given override these)")
 @click.option("--timeout", "timeout_s", type=click.FloatRange(min=0), default=30.0, show_default=True,
               help="seconds the reading child process may take (0: read in this process)")
 @click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
