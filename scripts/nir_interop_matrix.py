@@ -5,7 +5,8 @@ every LIF as subtract reset with a delay: the shipped model; for rockpool, which
 timing's neuron: the shipped spinnaker2 model), exported with qsnn export-nir --portable --reader LIB, run
 in LIB on the task's observations; compared with the emulator. Import: a DSQN-shaped network built in LIB,
 exported with LIB's own exporter, written to a file, read back with the safe reader and imported; the
-emulator compared with LIB's own forward pass.
+emulator compared with LIB's own forward pass (spyx: on the rasters and one empty tick per spiking layer,
+as its spikes leave each layer one tick late).
 
     python scripts/nir_interop_matrix.py [--observations 300] [--uncorrected]
 """
@@ -25,7 +26,11 @@ from dsqn_converters import nir_interop as interop
 TASKS = ("cartpole", "acrobot")
 NOT_TESTED = {
     "sinabs": "sinabs 3.1.3 requires nir<=1.0.4; the bridge needs nir>=1.0.6",
-    "spyx (import)": "building a DSQN in spyx and importing its export is not part of this matrix",
+}
+
+SPYX_UNCORRECTED = {
+    "uncorrected": interop.ImportCorrection(dt=interop.SPYX_DT),
+    "no reset delay": interop.ImportCorrection(dt=None, reset_delay=False, writer="spyx"),
 }
 
 
@@ -84,6 +89,10 @@ def main() -> int:
     with TemporaryDirectory() as tmp:
         for lib in importers:
             rows.append(interop.import_agreement(lib, rasters, path=Path(tmp) / f"{lib}.nir").row())
+            if lib == "spyx" and args.uncorrected:  # read as NIR says (at spyx's dt), or without the reset delay
+                for what, fix in SPYX_UNCORRECTED.items():
+                    a = interop.import_agreement(lib, rasters, path=Path(tmp) / f"{lib}.nir", correction=fix)
+                    rows.append(a.row().replace("| import |", f"| import, {what} |"))
     print(interop.MATRIX_HEADER)
     print("\n".join(rows))
     for lib in interop.IMPORT_LIBRARIES:
