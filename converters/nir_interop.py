@@ -157,6 +157,11 @@ def _run_norse(graph, rasters: np.ndarray, dt: float) -> np.ndarray:
     return state.state[key][0].v.double().numpy()
 
 
+def _with_empty_ticks(rasters: np.ndarray, n: int) -> np.ndarray:
+    """rasters (B, T, n_in) followed by ``n`` empty ticks (spyx's spikes leave each spiking layer one tick late)."""
+    return np.concatenate([rasters, np.zeros((rasters.shape[0], n, rasters.shape[2]), np.float32)], axis=1)
+
+
 def _spyx_readout(path: str, rasters: np.ndarray, dt: float) -> np.ndarray:
     """In a spawned process: run the NIR file ``path`` in spyx (jax) and return the final readout."""
     import jax.numpy as jnp
@@ -166,7 +171,7 @@ def _spyx_readout(path: str, rasters: np.ndarray, dt: float) -> np.ndarray:
     graph = nir.read(path)
     # spikes leave each spiking layer one tick late: one empty tick per spiking layer, then read the readout
     lag = sum(isinstance(v, nir.LIF) for v in graph.nodes.values()) - 1
-    padded = np.concatenate([rasters, np.zeros((rasters.shape[0], lag, rasters.shape[2]), np.float32)], axis=1)
+    padded = _with_empty_ticks(rasters, lag)
     _, (_, states) = _quiet(from_nir, graph, jnp.asarray(padded.transpose(1, 0, 2)), dt=dt, return_all_states=True)
     return np.asarray(states[-1][-1], dtype=np.float64)
 
@@ -406,9 +411,7 @@ def _spyx_dsqn(weights: list[np.ndarray], beta: float, threshold: float, beta_ou
     if rasters is None:
         return _quiet(to_nir, net, {"input": np.array([weights[0].shape[1]])}, {"output": np.array([weights[-1].shape[0]])},
                       dt=SPYX_DT)
-    lag = len(weights) - 1
-    padded = np.concatenate([rasters, np.zeros((rasters.shape[0], lag, rasters.shape[2]), np.float32)], axis=1)
-    _, state = snn.run(net, jnp.asarray(padded), batch_major=True)
+    _, state = snn.run(net, jnp.asarray(_with_empty_ticks(rasters, len(weights) - 1)), batch_major=True)
     return np.asarray(state[-1], dtype=np.float64)
 
 
