@@ -409,8 +409,8 @@ def _spyx_dsqn(weights: list[np.ndarray], beta: float, threshold: float, beta_ou
                               rngs=rngs)]
     net = snn.Sequential(*mods)
     if rasters is None:
-        return _quiet(to_nir, net, {"input": np.array([weights[0].shape[1]])}, {"output": np.array([weights[-1].shape[0]])},
-                      dt=SPYX_DT)
+        shapes = ({"input": np.array([weights[0].shape[1]])}, {"output": np.array([weights[-1].shape[0]])})
+        return _quiet(to_nir, net, *shapes, dt=SPYX_DT)
     _, state = snn.run(net, jnp.asarray(_with_empty_ticks(rasters, len(weights) - 1)), batch_major=True)
     return np.asarray(state[-1], dtype=np.float64)
 
