@@ -2,46 +2,188 @@
 
 One compiled kernel serves both timing modes, every reset kind, single and
 batched calls (cache=True keeps the compile cost to the first run on a
-machine). Spike input adds the weight row of each active input (event
+machine). Spike input adds the int8 weight row of each active input (event
 driven); analog input accumulates x_i * w_i over the nonzero inputs i in
 increasing order, which the NumPy engine reproduces operation for operation.
 
-Indices are uint64 throughout: numba then skips negative-index wraparound,
-which lets LLVM vectorise the row additions and neuron updates (slicing
-views instead costs a reference-count update per view, per layer and tick).
+Memory: a prepared model is one blob of uint64 words (:func:`pack_model`): a
+header (run configuration, one row per layer, section offsets) and the model
+arrays. Each thread's working memory is a second blob (:func:`new_scratch`):
+membrane potentials, summation buffers, spike flags and active lists, and the
+output and counts of a single call. The kernels see the sections as typed
+arrays made from raw pointers (:func:`_section`), which costs nothing per call
+(slicing and ``.view`` cost a reference count and checks each).
 
-Layer k reads the active-input list ``act[k]``: the input raster for k = 0,
-hidden layer k-1's spikes otherwise. In ``snntorch`` mode the layers run in
-order, so layer k+1 sees layer k's spikes of the same tick; in ``spinnaker2``
-mode they run in reverse order, so layer k+1 reads the list before layer k
-overwrites it — its spikes of the previous tick (one tick per projection).
+Indices are uint64 throughout: numba then skips negative-index wraparound,
+which lets LLVM vectorise the row additions and neuron updates.
+
+Layer k reads its input from region k of the spike flags (uint8) and of the
+active lists: the input raster for k = 0, hidden layer k-1's spikes
+otherwise. In ``snntorch`` mode the layers run in order, so layer k+1 sees
+layer k's spikes of the same tick; in ``spinnaker2`` mode they run in reverse
+order, so layer k+1 reads its region before layer k overwrites it — its
+spikes of the previous tick (one tick per projection).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange, uint64
+from numba import njit, prange, types, uint64
+from numba.cpython.unsafe.numbers import trailing_zeros
+from numba.extending import intrinsic
 
 INPUT_OK = 0
 INPUT_NOT_FINITE = 1
 INPUT_NOT_BINARY = 2
 
-# run_cfg entries
-CFG_MODE, CFG_RESET_DELAY, CFG_ANALOG, CFG_T_SIM, CFG_TICKS, CFG_REC_SPIKES, CFG_REC_TRACE, CFG_PATH = range(8)
-# layout columns: one row per layer, then a totals row (LAYER_N_OFF: all neurons, LAYER_REC_OFF: all
-# recorded neurons, LAYER_N_IN: the widest layer)
-LAYER_N_IN, LAYER_N_OUT, LAYER_RESET, LAYER_HAS_BIAS, LAYER_W_OFF, LAYER_N_OFF, LAYER_REC_OFF = range(7)
-# the layout's last row: byte offsets of the model arrays in the model blob (see pack_model)
-MODEL_SECTIONS = ("wt", "wint", "wt8", "thr", "beta", "bias")
-BLOB_ALIGN = 64
-# CFG_PATH: how spike-fed layers sum their input
+RECORD_SPIKES = 1
+RECORD_TRACE = 2
+"""bits of the ``record`` argument of :func:`run_batch`"""
+
+# header words of the model blob
+(H_LAYERS, H_MODE, H_RESET_DELAY, H_ANALOG, H_T_SIM, H_TICKS, H_PATH, H_N_TOTAL, H_MAXN, H_N_FLAGS,
+ H_N_COUNTS, H_SCRATCH_WORDS) = range(12)
+H_MODEL_SECTIONS = 12
+"""byte offsets of MODEL_SECTIONS in the model blob (and the end)"""
+MODEL_SECTIONS = ("wt", "wt8", "wn8", "thr", "beta", "bias")
+H_SCRATCH_SECTIONS = H_MODEL_SECTIONS + len(MODEL_SECTIONS) + 1
+"""byte offsets of SCRATCH_SECTIONS in a scratch blob (and the end)"""
+SCRATCH_SECTIONS = ("v", "cur", "acc16", "acc32", "flags", "act", "nact", "out", "counts")
+H_LAYER0 = H_SCRATCH_SECTIONS + len(SCRATCH_SECTIONS) + 1
+"""first word of the layer rows"""
+# layer row columns: inputs, neurons, reset code, has bias, weight offset (elements), neuron offset,
+# offset of its input region in the flags and active lists, offset in the recorded spikes
+LAYER_N_IN, LAYER_N_OUT, LAYER_RESET, LAYER_HAS_BIAS, LAYER_W_OFF, LAYER_N_OFF, LAYER_F_OFF, LAYER_REC_OFF = range(8)
+LAYER_WORDS = 8
+ALIGN = 64
+FLAG_BLOCK = 64
+"""flag regions are padded to whole 64-bit words (their padding stays 0)"""
+INT16_ROWS = 256
+"""rows summed in int16 before widening: 256 int8 rows lie in [-32768, 32512]"""
+
+# summation path of spike-fed layers (header word H_PATH)
 PATH_AUTO, PATH_GATHER, PATH_DENSE = (np.uint64(c) for c in range(3))
 # cost model of _use_dense, in units of one gathered weight
-GATHER_ROW = np.uint64(60)
+GATHER_ROW = np.uint64(40)
 DENSE_ROW = np.uint64(24)
-DENSE_PER_INPUT_X4 = np.uint64(5)
+DENSE_PER_INPUT_X4 = np.uint64(3)
 
 
+# ----------------------------------------------------------------------------- packing (Python)
+def _aligned(n_bytes: int) -> int:
+    return (n_bytes + ALIGN - 1) // ALIGN * ALIGN
+
+
+def _padded(n: int) -> int:
+    return (n + FLAG_BLOCK - 1) // FLAG_BLOCK * FLAG_BLOCK
+
+
+def _offsets(sizes_bytes: list[int], start: int) -> list[int]:
+    offsets = [start]
+    for n in sizes_bytes:
+        offsets.append(offsets[-1] + _aligned(n))
+    return offsets
+
+
+def pack_model(*, sizes, resets, has_bias, weights, thresholds, betas, biases, mode, reset_delay, analog, T_sim,
+               ticks, path) -> np.ndarray:
+    """The model blob (uint64 words): header, then the float32 input-major weights ``wt`` (row i: the
+    weights input i feeds), the same as int8 ``wt8``, the int8 neuron-major weights ``wn8`` (row j:
+    neuron j's weights), and per-neuron float32 thresholds, betas and biases.
+
+    ``weights``: per layer (n_out, n_in) integer-valued float32; the other per-layer arrays are (n_out,).
+    """
+    L = len(weights)
+    wt = np.concatenate([np.ascontiguousarray(w.T).ravel() for w in weights]).astype(np.float32)
+    sections = [wt, wt.astype(np.int8), np.concatenate([w.ravel() for w in weights]).astype(np.int8),
+                np.concatenate(thresholds).astype(np.float32), np.concatenate(betas).astype(np.float32),
+                np.concatenate(biases).astype(np.float32)]
+    header_words = H_LAYER0 + LAYER_WORDS * L
+    model_off = _offsets([a.nbytes for a in sections], _aligned(8 * header_words))
+    n_total = int(sum(sizes[1:]))
+    maxn = _padded(max(sizes))
+    flag_regions = [_padded(n) for n in sizes[:-1]]
+    n_flags = int(sum(flag_regions))
+    n_counts = 2 + L
+    scratch_off = _offsets([4 * n_total, 4 * maxn, 2 * maxn, 4 * maxn, n_flags, 8 * n_flags, 8 * 2 * L,
+                            4 * sizes[-1], 8 * n_counts], 0)
+    header = np.zeros(header_words, np.uint64)
+    header[:H_MODEL_SECTIONS] = [L, mode, int(reset_delay), int(analog), T_sim, ticks, path, n_total, maxn,
+                                 n_flags, n_counts, scratch_off[-1] // 8]
+    header[H_MODEL_SECTIONS:H_SCRATCH_SECTIONS] = model_off
+    header[H_SCRATCH_SECTIONS:H_LAYER0] = scratch_off
+    w_off = np.concatenate([[0], np.cumsum([w.size for w in weights])])
+    n_off = np.concatenate([[0], np.cumsum(sizes[1:])])
+    f_off = np.concatenate([[0], np.cumsum(flag_regions)])
+    rec_off = np.concatenate([[0], np.cumsum(sizes[:-1])])
+    for k in range(L):
+        row = H_LAYER0 + LAYER_WORDS * k
+        header[row:row + LAYER_WORDS] = [sizes[k], sizes[k + 1], resets[k], int(has_bias[k]), w_off[k], n_off[k],
+                                         f_off[k], rec_off[k]]
+    blob = np.zeros(model_off[-1] // 8, np.uint64)
+    raw = blob.view(np.uint8)
+    raw[:header.nbytes] = header.view(np.uint8)
+    for a, lo in zip(sections, model_off):
+        raw[lo:lo + a.nbytes] = a.view(np.uint8)
+    return blob
+
+
+def new_scratch(model: np.ndarray) -> np.ndarray:
+    """A zeroed scratch blob for ``model`` (one per thread)."""
+    return np.zeros(int(model[H_SCRATCH_WORDS]), np.uint64)
+
+
+def scratch_section(model: np.ndarray, scratch: np.ndarray, name: str, dtype, n: int) -> np.ndarray:
+    """NumPy view of a scratch section (e.g. the ``out`` and ``counts`` of :func:`run_single`)."""
+    lo = int(model[H_SCRATCH_SECTIONS + SCRATCH_SECTIONS.index(name)])
+    return scratch.view(np.uint8)[lo:lo + n * np.dtype(dtype).itemsize].view(dtype)
+
+
+# ----------------------------------------------------------------------------- raw pointers
+@intrinsic
+def _pointer(typingctx, address, dtype):
+    """A typed pointer (CPointer of ``dtype``: a number class such as np.float32, or an array's dtype) to
+    the integer ``address``."""
+    target = dtype.dtype if isinstance(dtype, types.DType) else dtype.instance_type
+    ptr_type = types.CPointer(target)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(ptr_type))
+    return ptr_type(address, dtype), codegen
+
+
+@njit(cache=True, inline="always")
+def _row(array, index):
+    """Pointer to row ``index`` of a C-contiguous array (valid while the array lives)."""
+    return _pointer(uint64(array.ctypes.data) + index * uint64(array.strides[0]), array.dtype)
+
+
+@njit(cache=True, inline="always")
+def _section(blob, h, index, first, dtype):
+    """Pointer to section ``index`` of ``blob``, whose byte offsets are the header words from ``first``."""
+    return _pointer(uint64(blob.ctypes.data) + h[first + index], dtype)
+
+
+@njit(cache=True, inline="always")
+def _model_sections(model, h):
+    """wt, wt8, wn8, thr, beta, bias (MODEL_SECTIONS)."""
+    f = uint64(H_MODEL_SECTIONS)
+    return (_section(model, h, 0, f, np.float32), _section(model, h, 1, f, np.int8),
+            _section(model, h, 2, f, np.int8), _section(model, h, 3, f, np.float32),
+            _section(model, h, 4, f, np.float32), _section(model, h, 5, f, np.float32))
+
+
+@njit(cache=True, inline="always")
+def _scratch_sections(scratch, h):
+    """v, cur, acc16, acc32, flags, act, nact (SCRATCH_SECTIONS but out and counts)."""
+    f = uint64(H_SCRATCH_SECTIONS)
+    return (_section(scratch, h, 0, f, np.float32), _section(scratch, h, 1, f, np.float32),
+            _section(scratch, h, 2, f, np.int16), _section(scratch, h, 3, f, np.int32),
+            _section(scratch, h, 4, f, np.uint8), _section(scratch, h, 5, f, np.uint64),
+            _section(scratch, h, 6, f, np.uint64))
+
+
+# ----------------------------------------------------------------------------- input check
 @njit(cache=True)
 def check_rasters(rasters, analog):
     """INPUT_OK, or why the rasters cannot be run (non-finite, or non-0/1 for spike input).
@@ -60,14 +202,15 @@ def check_rasters(rasters, analog):
     return INPUT_OK
 
 
+# ----------------------------------------------------------------------------- summation
+# The per-tick helpers take raw pointers and offsets, not arrays: arrays handed to an inlined function
+# cost a reference-count update each, per call, which would dominate a tick of a small layer.
 @njit(cache=True, inline="always")
-def _gather_rows(acc, wt8, w_lo, n_out, act, a_lo, n_rows):
-    """acc[:n_out] = sum of the int8 weight rows of the active inputs act[a_lo : a_lo + n_rows], in int32.
-
-    Rows are summed four at a time in int16 (|4 x 128| fits), then widened: fewer passes over acc.
-    """
+def _gather_int16(acc16, wt8, w_lo, n_out, act, a_lo, n_rows):
+    """acc16[:n_out] = sum of the int8 weight rows of the active inputs act[a_lo : a_lo + n_rows]
+    (n_rows <= INT16_ROWS, so every partial sum fits in int16), four rows at a time."""
     for j in range(n_out):
-        acc[j] = 0
+        acc16[j] = 0
     four = uint64(4)
     a = uint64(0)
     while a + four <= n_rows:
@@ -76,25 +219,49 @@ def _gather_rows(acc, wt8, w_lo, n_out, act, a_lo, n_rows):
         r2 = w_lo + act[a_lo + a + uint64(2)] * n_out
         r3 = w_lo + act[a_lo + a + uint64(3)] * n_out
         for j in range(n_out):
-            acc[j] += np.int32((np.int16(wt8[r0 + j]) + np.int16(wt8[r1 + j]))
-                               + (np.int16(wt8[r2 + j]) + np.int16(wt8[r3 + j])))
+            acc16[j] += (np.int16(wt8[r0 + j]) + np.int16(wt8[r1 + j])) + (np.int16(wt8[r2 + j])
+                                                                           + np.int16(wt8[r3 + j]))
         a += four
     while a < n_rows:
         row = w_lo + act[a_lo + a] * n_out
         for j in range(n_out):
-            acc[j] += np.int32(wt8[row + j])
+            acc16[j] += np.int16(wt8[row + j])
         a += uint64(1)
 
 
 @njit(cache=True, inline="always")
-def _dense_dot(acc, wint, w_lo, n_in, n_out, spk, s_lo):
-    """acc[:n_out] = W @ spike flags spk[s_lo : s_lo + n_in], one int32 dot product per neuron."""
+def _gather(cur, acc16, acc32, wt8, w_lo, n_out, act, a_lo, n_rows):
+    """cur[:n_out] = float32 of the exact integer sum of the active inputs' weight rows: in int16 blocks of
+    INT16_ROWS rows, widened to int32 when there are more (every partial sum is an integer below 2**24,
+    so the float32 value equals the float32 row sum)."""
+    block = uint64(INT16_ROWS)
+    if n_rows <= block:
+        _gather_int16(acc16, wt8, w_lo, n_out, act, a_lo, n_rows)
+        for j in range(n_out):
+            cur[j] = np.float32(acc16[j])
+        return
+    for j in range(n_out):
+        acc32[j] = 0
+    lo = uint64(0)
+    while lo < n_rows:
+        n = min(block, n_rows - lo)
+        _gather_int16(acc16, wt8, w_lo, n_out, act, a_lo + lo, n)
+        for j in range(n_out):
+            acc32[j] += np.int32(acc16[j])
+        lo += n
+    for j in range(n_out):
+        cur[j] = np.float32(acc32[j])
+
+
+@njit(cache=True, inline="always")
+def _dense_dot(cur, wn8, w_lo, n_in, n_out, flags, f_lo):
+    """cur[:n_out] = float32 of W @ flags[f_lo : f_lo + n_in], one exact int32 dot product per neuron."""
     for j in range(n_out):
         row = w_lo + j * n_in
         s = np.int32(0)
-        for i in range(n_in):
-            s += spk[s_lo + i] * wint[row + i]
-        acc[j] = s
+        for i in range(n_in):   # truncating to int32 at each step lets LLVM add in 32-bit lanes
+            s = np.int32(s + np.int16(wn8[row + i]) * np.int16(flags[f_lo + i]))
+        cur[j] = np.float32(s)
 
 
 @njit(cache=True, inline="always")
@@ -112,11 +279,13 @@ def _use_dense(n_active, n_in, n_out, path):
 
 
 @njit(cache=True, inline="always")
-def _add_analog(cur, wt, w_lo, n_out, rasters, b, t):
-    """cur[:n_out] += x_i times the float32 weight row of each nonzero analog input x_i = rasters[b, t, i],
-    in increasing i."""
-    for i in range(uint64(rasters.shape[2])):
-        xi = rasters[b, t, i]
+def _add_analog(cur, wt, w_lo, n_out, x, x_lo, n_in):
+    """cur[:n_out] = sum of x_i times the float32 weight row of each nonzero analog input
+    x_i = x[x_lo + i], in increasing i."""
+    for j in range(n_out):
+        cur[j] = np.float32(0.0)
+    for i in range(n_in):
+        xi = x[x_lo + i]
         if xi != 0:
             row = w_lo + i * n_out
             for j in range(n_out):
@@ -124,11 +293,32 @@ def _add_analog(cur, wt, w_lo, n_out, rasters, b, t):
 
 
 @njit(cache=True, inline="always")
-def _step_snntorch(v, cur, thr, beta, lo, n, reset, reset_delay, spk, s_lo):
+def _active_list(flags, f_lo, n, act):
+    """Write the indices of the set flags[f_lo : f_lo + n] to act[f_lo:], in increasing order; their
+    count. The flags are read 64 at a time as a bit word (the region's padding is 0), so the work is
+    per word and per set flag, not per flag."""
+    count = uint64(0)
+    bits = uint64(FLAG_BLOCK)
+    for w in range((n + bits - uint64(1)) // bits):
+        base = f_lo + w * bits
+        word = uint64(0)
+        for bit in range(bits):
+            word |= uint64(flags[base + bit]) << uint64(bit)
+        while word != 0:
+            act[f_lo + count] = w * bits + trailing_zeros(word)
+            word &= word - uint64(1)
+            count += uint64(1)
+    return count
+
+
+# ----------------------------------------------------------------------------- neuron updates
+@njit(cache=True, inline="always")
+def _fire_snntorch(v, cur, thr, beta, lo, n, reset, reset_delay, flags, f_lo):
     """One tick of snnTorch's Leaky on neurons lo..lo+n (same operations as the NumPy engine); spike
-    flags into spk[s_lo:]."""
+    flags into flags[f_lo:]; returns the spike count."""
     one = np.float32(1.0)
     zero = np.float32(0.0)
+    count = np.int32(0)
     if reset == 0:
         for j in range(n):
             g = lo + j
@@ -140,7 +330,8 @@ def _step_snntorch(v, cur, thr, beta, lo, n, reset, reset_delay, spk, s_lo):
             if not reset_delay:
                 u = u - ((one if s else zero) - r) * th
             v[g] = u
-            spk[s_lo + j] = s
+            flags[f_lo + j] = s
+            count = np.int32(count + s)
     elif reset == 1:
         for j in range(n):
             g = lo + j
@@ -152,20 +343,25 @@ def _step_snntorch(v, cur, thr, beta, lo, n, reset, reset_delay, spk, s_lo):
             if not reset_delay:
                 u = u - ((one if s else zero) - r) * u
             v[g] = u
-            spk[s_lo + j] = s
+            flags[f_lo + j] = s
+            count = np.int32(count + s)
     else:
         for j in range(n):
             g = lo + j
             u = beta[g] * v[g] + cur[j]
             v[g] = u
-            spk[s_lo + j] = u > thr[g]
+            s = u > thr[g]
+            flags[f_lo + j] = s
+            count = np.int32(count + s)
+    return uint64(count)
 
 
 @njit(cache=True, inline="always")
-def _step_spinnaker2(v, cur, thr, beta, lo, n, reset, spk, s_lo):
+def _fire_spinnaker2(v, cur, thr, beta, lo, n, reset, flags, f_lo):
     """One tick of lif_no_delay on neurons lo..lo+n: decay, integrate, strict threshold, immediate reset;
-    spike flags into spk[s_lo:]."""
+    spike flags into flags[f_lo:]; returns the spike count."""
     zero = np.float32(0.0)
+    count = np.int32(0)
     for j in range(n):
         g = lo + j
         u = beta[g] * v[g] + cur[j]
@@ -176,246 +372,211 @@ def _step_spinnaker2(v, cur, thr, beta, lo, n, reset, spk, s_lo):
         elif reset == 1:
             u = zero if s else u
         v[g] = u
-        spk[s_lo + j] = s
+        flags[f_lo + j] = s
+        count = np.int32(count + s)
+    return uint64(count)
+
+
+# ----------------------------------------------------------------------------- one sample
+@njit(cache=True, inline="always")
+def _read_input(x, x_lo, n_in0, flags, act):
+    """Flags and active list (region 0) of one input tick x[x_lo : x_lo + n_in0]; the count of nonzero
+    inputs."""
+    n_active = uint64(0)
+    for i in range(n_in0):
+        act[n_active] = i
+        on = x[x_lo + i] != 0
+        flags[i] = on
+        n_active += uint64(1) if on else uint64(0)
+    return n_active
 
 
 @njit(cache=True)
-def _simulate_sample(b, rasters, wt, wt8, wint, thr, beta, bias, layout, run_cfg, out, counts, spk_rec, trace,
-                     v, cur, acc, spk, act, nact):
-    """Simulate sample b from rest; v, cur, acc, spk, act, nact are scratch arrays (see run_batch).
+def _simulate(h, m, s, raster, out, counts, spk_rec, trace, record):
+    """Simulate one raster (T_sim x n_in floats at ``raster``) from rest into out (n_actions) and counts
+    (n_counts); spk_rec (ticks x recorded neurons) and trace (ticks x n_actions) are written when
+    ``record`` asks. Every argument but ``record`` is a raw pointer: ``h`` the model blob's header, ``m``
+    _model_sections, ``s`` _scratch_sections.
 
     Layer k's summation (gather or dense) is chosen when its input spikes are counted: for k = 0 from the
     input tick, for k > 0 by layer k-1 right after it fires (kept in nact[L + k], which matters in
     spinnaker2 mode where layer k runs before layer k-1 and reads last tick's spikes).
-
-    Spike-fed layers sum exact integers in int32 (row gather or dense dot, whichever the layer's spike
-    count makes cheaper) and convert once to float32: the same value as the float32 row sums, since
-    every partial sum is an integer below 2**24. Analog input keeps float32 x*w in input order.
     """
-    mode = run_cfg[CFG_MODE]
-    reset_delay = run_cfg[CFG_RESET_DELAY] != 0
-    analog = run_cfg[CFG_ANALOG] != 0
-    T = run_cfg[CFG_T_SIM]
-    ticks = run_cfg[CFG_TICKS]
-    rec_spikes = run_cfg[CFG_REC_SPIKES] != 0
-    rec_trace = run_cfg[CFG_REC_TRACE] != 0
-    path = run_cfg[CFG_PATH]
-    zero = np.float32(0.0)
-    one_u = uint64(1)
-    L = uint64(layout.shape[0] - 2)
-    maxn = uint64(cur.shape[0])
-    n_total = layout[L, LAYER_N_OFF]
-    n_in0 = layout[0, LAYER_N_IN]
-    out_lo = layout[L - one_u, LAYER_N_OFF]
-    n_act = layout[L - one_u, LAYER_N_OUT]
+    wt, wt8, wn8, thr, beta, bias = m
+    v, cur, acc16, acc32, flags, act, nact = s
+    one = uint64(1)
+    lw = uint64(LAYER_WORDS)
+    L = h[H_LAYERS]
+    mode = h[H_MODE]
+    reset_delay = h[H_RESET_DELAY] != 0
+    analog = h[H_ANALOG] != 0
+    T = h[H_T_SIM]
+    ticks = h[H_TICKS]
+    path = h[H_PATH]
+    n_total = h[H_N_TOTAL]
+    rec_spikes = (record & RECORD_SPIKES) != 0
+    rec_trace = (record & RECORD_TRACE) != 0
+    n_in0 = h[H_LAYER0 + LAYER_N_IN]
+    last = H_LAYER0 + (L - one) * lw
+    n_rec = h[last + LAYER_REC_OFF] + h[last + LAYER_N_IN]   # recorded neurons: the input and hidden layers
+    out_lo = h[last + LAYER_N_OFF]
+    n_act = h[last + LAYER_N_OUT]
 
     for g in range(n_total):
-        v[g] = zero
-    for k in range(uint64(nact.shape[0])):
+        v[g] = np.float32(0.0)
+    for i in range(h[H_N_FLAGS]):
+        flags[i] = 0
+    for k in range(uint64(2) * L):
         nact[k] = 0
-    for g in range(uint64(spk.shape[0])):
-        spk[g] = 0
-    for c in range(uint64(counts.shape[1])):
-        counts[b, c] = 0
+    for c in range(h[H_N_COUNTS]):
+        counts[c] = 0
     events = uint64(0)
     for t in range(ticks):
         for step in range(L):
-            k = step if mode == 0 else L - one_u - step
-            n_in = layout[k, LAYER_N_IN]
-            n_out = layout[k, LAYER_N_OUT]
-            w_lo = layout[k, LAYER_W_OFF]
-            a_in = k * maxn
+            k = step if mode == 0 else L - one - step
+            row = H_LAYER0 + k * lw
+            n_in = h[row + LAYER_N_IN]
+            n_out = h[row + LAYER_N_OUT]
+            w_lo = h[row + LAYER_W_OFF]
+            lo = h[row + LAYER_N_OFF]
+            f_in = h[row + LAYER_F_OFF]
             if k == 0:
                 # snntorch: input tick t; spinnaker2: tick t-1 (one tick per projection). Either way
                 # every input tick is read exactly once, so the input spikes are counted here.
-                t_in = t if mode == 0 else t - one_u
+                t_in = t if mode == 0 else t - one
                 n_active = uint64(0)
-                if (mode == 0 or t >= one_u) and t_in < T:
-                    for i in range(n_in0):  # active list and flags of this input tick
-                        act[n_active] = i
-                        on = rasters[b, t_in, i] != 0
-                        spk[i] = on
-                        n_active += one_u if on else uint64(0)
-                    counts[b, 2] += n_active
+                if (mode == 0 or t >= one) and t_in < T:
+                    x_lo = t_in * n_in0
+                    n_active = _read_input(raster, x_lo, n_in0, flags, act)
+                    counts[2] += n_active
                     if rec_spikes:
-                        for a in range(n_active):
-                            spk_rec[b, t_in, act[a]] = 1
+                        for i in range(n_in0):
+                            spk_rec[t_in * n_rec + i] = flags[i]
                     if analog:
-                        for j in range(n_out):
-                            cur[j] = zero
-                        _add_analog(cur, wt, w_lo, n_out, rasters, b, t_in)
+                        _add_analog(cur, wt, w_lo, n_out, raster, x_lo, n_in0)
                 else:
                     for i in range(n_in0):
-                        spk[i] = 0
-                spike_fed = not analog
-                dense = _use_dense(n_active, n_in, n_out, path)
+                        flags[i] = 0
+                if analog:
+                    if n_active == 0:
+                        for j in range(n_out):
+                            cur[j] = np.float32(0.0)
+                elif _use_dense(n_active, n_in, n_out, path):
+                    _dense_dot(cur, wn8, w_lo, n_in, n_out, flags, f_in)
+                else:
+                    _gather(cur, acc16, acc32, wt8, w_lo, n_out, act, f_in, n_active)
             else:
                 n_active = nact[k]
-                dense = nact[L + k] != 0
-                spike_fed = True
-            if spike_fed:
-                if dense:
-                    _dense_dot(acc, wint, w_lo, n_in, n_out, spk, a_in)
+                if nact[L + k] != 0:
+                    _dense_dot(cur, wn8, w_lo, n_in, n_out, flags, f_in)
                 else:
-                    _gather_rows(acc, wt8, w_lo, n_out, act, a_in, n_active)
-                for j in range(n_out):
-                    cur[j] = np.float32(acc[j])
-            elif n_active == 0:
-                for j in range(n_out):
-                    cur[j] = zero
+                    _gather(cur, acc16, acc32, wt8, w_lo, n_out, act, f_in, n_active)
             events += n_active * n_out
-            lo = layout[k, LAYER_N_OFF]
-            if layout[k, LAYER_HAS_BIAS] != 0:
+            if h[row + LAYER_HAS_BIAS] != 0:
                 for j in range(n_out):
                     cur[j] += bias[lo + j]
-            if k == L - one_u:  # non-spiking readout: decay and integrate, no reset
+            if k == L - one:  # non-spiking readout: decay and integrate, no reset
                 for j in range(n_out):
                     v[lo + j] = beta[lo + j] * v[lo + j] + cur[j]
                 continue
-            a_lo = (k + one_u) * maxn
+            nxt = row + lw   # the next layer's row: its input region takes this layer's spikes
+            f_out = h[nxt + LAYER_F_OFF]
+            reset = h[row + LAYER_RESET]
             if mode == 0:
-                _step_snntorch(v, cur, thr, beta, lo, n_out, layout[k, LAYER_RESET], reset_delay, spk, a_lo)
+                n_spk = _fire_snntorch(v, cur, thr, beta, lo, n_out, reset, reset_delay, flags, f_out)
             else:
-                _step_spinnaker2(v, cur, thr, beta, lo, n_out, layout[k, LAYER_RESET], spk, a_lo)
-            n_flags = np.int32(0)
-            for j in range(n_out):
-                n_flags += spk[a_lo + j]
-            n_spk = uint64(n_flags)
+                n_spk = _fire_spinnaker2(v, cur, thr, beta, lo, n_out, reset, flags, f_out)
+            counts[uint64(3) + k] += n_spk
             # the next layer's summation, chosen now from this spike count; only a gather needs the list
-            dense_next = _use_dense(n_spk, n_out, layout[k + one_u, LAYER_N_OUT], path)
-            nact[L + k + one_u] = dense_next
+            dense_next = _use_dense(n_spk, n_out, h[nxt + LAYER_N_OUT], path)
+            nact[L + k + one] = dense_next
+            nact[k + one] = n_spk
             if not dense_next:
-                n_spk = uint64(0)
-                for j in range(n_out):  # compact the spike flags into the next layer's active list
-                    act[a_lo + n_spk] = j
-                    n_spk += one_u if spk[a_lo + j] != 0 else uint64(0)
+                _active_list(flags, f_out, n_out, act)
             if rec_spikes:
-                r_lo = layout[k + one_u, LAYER_REC_OFF]
+                r_lo = t * n_rec + h[nxt + LAYER_REC_OFF]
                 for j in range(n_out):
-                    if spk[a_lo + j] != 0:
-                        spk_rec[b, t, r_lo + j] = 1
-            nact[k + one_u] = n_spk
-            counts[b, uint64(3) + k] += n_spk
+                    spk_rec[r_lo + j] = flags[f_out + j]
         if rec_trace:
             for j in range(n_act):
-                trace[b, t, j] = v[out_lo + j]
+                trace[t * n_act + j] = v[out_lo + j]
     for j in range(n_act):
-        out[b, j] = v[out_lo + j]
-    counts[b, 0] = events
-    counts[b, 1] = n_total * ticks
-
-
-def _aligned(n_bytes):
-    return (n_bytes + BLOB_ALIGN - 1) // BLOB_ALIGN * BLOB_ALIGN
-
-
-def pack_model(sections):
-    """One uint8 blob holding the arrays of ``sections`` (MODEL_SECTIONS order), each 64-byte aligned,
-    and the row of their byte offsets (plus the end) for the layout. One array crosses into the kernel
-    instead of six: every array argument costs time at each call."""
-    offsets = [0]
-    for a in sections:
-        offsets.append(offsets[-1] + _aligned(a.nbytes))
-    blob = np.zeros(offsets[-1], np.uint8)
-    for a, lo in zip(sections, offsets):
-        blob[lo:lo + a.nbytes] = np.ascontiguousarray(a).view(np.uint8).ravel()
-    return blob, offsets
-
-
-def scratch_bytes(layout):
-    """Bytes of a sample's scratch blob (see _scratch_views)."""
-    f32, i32, u64 = _scratch_lengths(layout)
-    return _aligned(4 * f32) + _aligned(4 * i32) + 8 * u64
+        out[j] = v[out_lo + j]
+    counts[0] = events
+    counts[1] = n_total * ticks
 
 
 @njit(cache=True, inline="always")
-def _scratch_lengths(layout):
-    """float32 (v, cur), int32 (acc, spk), uint64 (act, nact) lengths."""
-    L = layout.shape[0] - 2
-    maxn = layout[L, LAYER_N_IN]
-    n_total = layout[L, LAYER_N_OFF]
-    return n_total + maxn, maxn + L * maxn, L * maxn + 2 * L
-
-
-@njit(cache=True, inline="always")
-def _model_views(model, layout):
-    """wt, wint, wt8, thr, beta, bias: typed views of the model blob."""
-    o = layout[layout.shape[0] - 1]
-    return (model[o[0]:o[1]].view(np.float32), model[o[1]:o[2]].view(np.int32), model[o[2]:o[3]].view(np.int8),
-            model[o[3]:o[4]].view(np.float32), model[o[4]:o[5]].view(np.float32), model[o[5]:o[6]].view(np.float32))
-
-
-@njit(cache=True, inline="always")
-def _run_samples(lo, hi, rasters, model, layout, run_cfg, out, counts, spk_rec, trace, scratch):
-    """Samples lo..hi-1 on one scratch blob (scratch_bytes(layout) bytes)."""
-    wt, wint, wt8, thr, beta, bias = _model_views(model, layout)
-    L = uint64(layout.shape[0] - 2)
-    maxn = layout[L, LAYER_N_IN]
-    n_total = layout[L, LAYER_N_OFF]
-    n_f32, n_i32, n_u64 = _scratch_lengths(layout)
-    align = uint64(BLOB_ALIGN)
-    b_i32 = (uint64(4) * n_f32 + align - uint64(1)) // align * align
-    b_u64 = b_i32 + (uint64(4) * n_i32 + align - uint64(1)) // align * align
-    f32s = scratch[:uint64(4) * n_f32].view(np.float32)
-    i32s = scratch[b_i32:b_i32 + uint64(4) * n_i32].view(np.int32)
-    u64s = scratch[b_u64:b_u64 + uint64(8) * n_u64].view(np.uint64)
-    v = f32s[:n_total]
-    cur = f32s[n_total:n_total + maxn]
-    acc = i32s[:maxn]
-    spk = i32s[maxn:maxn + L * maxn]  # spk[k*maxn:] = spike flags feeding layer k
-    act = u64s[:L * maxn]  # act[k*maxn:] = active inputs of layer k
-    nact = u64s[L * maxn:L * maxn + uint64(2) * L]  # spike count feeding layer k, then 1 if it sums densely
+def _run_samples(lo, hi, rasters, model, scratch, out, counts, spk_rec, trace, record):
+    """Samples lo..hi-1 on one scratch blob (spk_rec and trace: row b when recorded, else row 0)."""
+    h = _pointer(uint64(model.ctypes.data), np.uint64)
+    m = _model_sections(model, h)
+    s = _scratch_sections(scratch, h)
+    rec_spikes = (record & RECORD_SPIKES) != 0
+    rec_trace = (record & RECORD_TRACE) != 0
+    zero = uint64(0)
     for b in range(lo, hi):
-        _simulate_sample(b, rasters, wt, wt8, wint, thr, beta, bias, layout, run_cfg, out, counts, spk_rec, trace,
-                         v, cur, acc, spk, act, nact)
+        _simulate(h, m, s, _row(rasters, b), _row(out, b), _row(counts, b), _row(spk_rec, b if rec_spikes else zero),
+                  _row(trace, b if rec_trace else zero), record)
 
 
+# ----------------------------------------------------------------------------- entry points
 @njit(cache=True)
-def run_batch(rasters, model, layout, run_cfg, out, counts, spk_rec, trace, scratch):
-    """Simulate every raster of ``rasters`` (B, T_sim, n_in) in turn; fills out, counts and the records.
+def run_batch(rasters, model, scratch, out, counts, spk_rec, trace, record):
+    """Simulate every raster of ``rasters`` (B, T_sim, n_in) in turn into out (B, n_actions) and counts
+    (B, n_counts); spk_rec (B, ticks, recorded neurons) and trace (B, ticks, n_actions) when ``record``
+    has RECORD_SPIKES / RECORD_TRACE (otherwise any (1, 1, 1) arrays). Every array is C-contiguous.
 
-    ``model``: the blob of pack_model; integer arrays are uint64; ``scratch``: uint8, scratch_bytes(layout)
-    long. Returns an INPUT_* code; nothing is simulated unless it is INPUT_OK.
+    ``model``: the blob of pack_model; ``scratch``: new_scratch(model). Returns an INPUT_* code; nothing
+    is simulated unless it is INPUT_OK.
     """
-    code = check_rasters(rasters, run_cfg[CFG_ANALOG] != 0)
+    code = check_rasters(rasters, model[H_ANALOG] != 0)
     if code != INPUT_OK:
         return code
-    _run_samples(uint64(0), uint64(rasters.shape[0]), rasters, model, layout, run_cfg, out, counts, spk_rec, trace,
-                 scratch)
+    _run_samples(uint64(0), uint64(rasters.shape[0]), rasters, model, scratch, out, counts, spk_rec, trace,
+                 record)
     return INPUT_OK
 
 
 @njit(cache=True)
-def run_single(rasters, model, layout, run_cfg, out, counts, spk_rec, trace, scratch):
-    """As :func:`run_batch` for one sample (B = 1), returning its action (the first largest output,
-    as numpy.argmax: a NaN counts as largest) or minus the INPUT_* code."""
-    code = run_batch(rasters, model, layout, run_cfg, out, counts, spk_rec, trace, scratch)
+def run_single(raster, model, scratch):
+    """One C-contiguous raster (T_sim, n_in), nothing recorded, its readout and counts into the scratch
+    sections ``out`` and ``counts``; returns its action (the first largest output, as numpy.argmax: a NaN
+    counts as largest) or minus the INPUT_* code (nothing simulated then)."""
+    code = check_rasters(raster, model[H_ANALOG] != 0)
     if code != INPUT_OK:
-        return -code
-    best = 0
-    for j in range(out.shape[1]):
-        x = out[0, j]
+        return np.int64(-code)
+    h = _pointer(uint64(model.ctypes.data), np.uint64)
+    f = uint64(H_SCRATCH_SECTIONS)
+    out = _section(scratch, h, 7, f, np.float32)
+    none = _section(scratch, h, 0, f, np.uint8)   # nothing is recorded
+    _simulate(h, _model_sections(model, h), _scratch_sections(scratch, h), _pointer(uint64(raster.ctypes.data),
+              np.float32), out, _section(scratch, h, 8, f, np.uint64), none, _section(scratch, h, 0, f, np.float32),
+              0)
+    best = uint64(0)
+    for j in range(h[H_LAYER0 + (h[H_LAYERS] - uint64(1)) * uint64(LAYER_WORDS) + LAYER_N_OUT]):
+        x = out[j]
         if x != x:
-            return j
-        if x > out[0, best]:
+            return np.int64(j)
+        if x > out[best]:
             best = j
-    return best
+    return np.int64(best)
 
 
 @njit(cache=True, parallel=True)
-def run_batch_parallel(rasters, model, layout, run_cfg, out, counts, spk_rec, trace, n_chunks, n_scratch):
+def run_batch_parallel(rasters, model, out, counts, spk_rec, trace, record, n_chunks):
     """As :func:`run_batch`, with the samples split into ``n_chunks`` contiguous chunks run on numba's
-    threads, each with its own scratch of ``n_scratch`` bytes (each sample is independent and computed by
-    the same code, so results are identical)."""
-    code = check_rasters(rasters, run_cfg[CFG_ANALOG] != 0)
+    threads, each with its own scratch (each sample is independent and computed by the same code, so
+    results are identical)."""
+    code = check_rasters(rasters, model[H_ANALOG] != 0)
     if code != INPUT_OK:
         return code
     B = rasters.shape[0]
     n_chunks = max(1, min(B, n_chunks))
     for c in prange(n_chunks):
-        scratch = np.zeros(n_scratch, np.uint8)
-        _run_samples(uint64(c * B // n_chunks), uint64((c + 1) * B // n_chunks), rasters, model, layout, run_cfg,
-                     out, counts, spk_rec, trace, scratch)
+        scratch = np.zeros(model[H_SCRATCH_WORDS], np.uint64)
+        _run_samples(uint64(c * B // n_chunks), uint64((c + 1) * B // n_chunks), rasters, model, scratch, out,
+                     counts, spk_rec, trace, record)
     return INPUT_OK
 
 

@@ -320,12 +320,13 @@ class NumpyEngine:
     def __init__(self, plan: EmulatorPlan):
         self.plan = plan
 
-    def run(self, rasters: np.ndarray, record: frozenset[str]) -> RawRun:
-        """``rasters``: C-contiguous float32 (B, T_sim, n_in), shape already checked."""
+    def run(self, rasters: np.ndarray, record: frozenset[str], what: str = "raster") -> RawRun:
+        """``rasters``: C-contiguous float32 (B, T_sim, n_in), shape already checked; their values are
+        checked here, before anything runs (``what`` names them in the error)."""
         if not np.all(np.isfinite(rasters)):
-            raise SpikeInputError(INPUT_ERRORS[1])
+            raise SpikeInputError(input_error(1, what))
         if not self.plan.analog_input and not np.all((rasters == 0) | (rasters == 1)):
-            raise SpikeInputError(INPUT_ERRORS[2])
+            raise SpikeInputError(input_error(2, what))
         t0 = time.perf_counter_ns()
         raw = run_numpy(self.plan, rasters, record)
         raw.latency_s = (time.perf_counter_ns() - t0) * 1e-9
@@ -334,7 +335,7 @@ class NumpyEngine:
 
 # ----------------------------------------------------------------------------- numba engine
 class NumbaEngine:
-    """Packs a plan into flat arrays once and runs the compiled kernel on them."""
+    """Packs a plan into one model blob once and runs the compiled kernels on it."""
 
     def __init__(self, plan: EmulatorPlan, batch_threads: int = 1, summation: str = "auto"):
         import numba
@@ -347,64 +348,46 @@ class NumbaEngine:
         self.kernels = kernels
         self.plan = plan
         self.batch_threads = max(1, min(int(batch_threads), numba.config.NUMBA_NUM_THREADS))
-        L = plan.n_layers
-        sizes = plan.sizes
-        wt = np.concatenate([w.ravel() for w in plan.weights_t]).astype(np.float32)
-        sections = dict(
-            wt=wt,   # row i of layer k: the weights input i feeds
-            wint=np.concatenate([w.ravel() for w in plan.weights]).astype(np.int32),   # row j: neuron j's weights
-            wt8=wt.astype(np.int8),   # wt's integers (int8 by the format), a quarter of the bytes
-            thr=np.concatenate(plan.thresholds), beta=np.concatenate(plan.betas), bias=np.concatenate(plan.biases))
-        self.model, model_offsets = kernels.pack_model([sections[name] for name in kernels.MODEL_SECTIONS])
-        w_off = np.concatenate([[0], np.cumsum([w.size for w in plan.weights_t])])
-        n_off = np.concatenate([[0], np.cumsum(sizes[1:])])
-        rec_off = np.concatenate([[0], np.cumsum(sizes[:-1])])
-        rows = [[sizes[k], sizes[k + 1], plan.resets[k], int(plan.has_bias[k]), w_off[k], n_off[k], rec_off[k]]
-                for k in range(L)]
-        rows.append([max(sizes), 0, 0, 0, w_off[L], n_off[L], rec_off[L]])   # totals; N_IN: the widest layer
-        rows.append(model_offsets)
-        self.layout = np.array(rows, dtype=np.uint64)
-        self.rec_off = rec_off
-        self.n_rec = int(rec_off[L])
-        self.n_scratch = kernels.scratch_bytes(self.layout)
-        self.scratch = np.zeros(self.n_scratch, np.uint8)   # for calls on this thread (the kernels hold the GIL)
-        path = SUMMATION_PATHS.index(summation)
-        self.run_cfg = {}
-        for rs in (False, True):
-            for rt in (False, True):
-                self.run_cfg[rs, rt] = np.array(
-                    [plan.mode, int(plan.reset_delay), int(plan.analog_input), plan.T_sim, plan.ticks, int(rs),
-                     int(rt), path], dtype=np.uint64)
+        self.model = kernels.pack_model(
+            sizes=plan.sizes, resets=plan.resets, has_bias=plan.has_bias, weights=plan.weights,
+            thresholds=plan.thresholds, betas=plan.betas, biases=plan.biases, mode=plan.mode,
+            reset_delay=plan.reset_delay, analog=plan.analog_input, T_sim=plan.T_sim, ticks=plan.ticks,
+            path=SUMMATION_PATHS.index(summation))
+        self.rec_off = np.concatenate([[0], np.cumsum(plan.sizes[:-1])])
+        self.n_rec = int(self.rec_off[-1])
+        self.scratch = kernels.new_scratch(self.model)   # for calls on this thread (the kernels hold the GIL)
         self.no_spikes = np.zeros((1, 1, 1), np.uint8)
         self.no_trace = np.zeros((1, 1, 1), np.float32)
-        self._plain_cfg = self.run_cfg[False, False]
-        self._counts = np.empty((1, plan.n_counts), np.uint64)   # read out at once by run_plain_single
+        # run_single leaves its readout and counts in the scratch
+        self._out = kernels.scratch_section(self.model, self.scratch, "out", np.float32, plan.sizes[-1])
+        self._counts = kernels.scratch_section(self.model, self.scratch, "counts", np.uint64, plan.n_counts)
         self._chip_time_s = plan.ticks * plan.tick_s
         self._sim_time_s = plan.T_sim * plan.tick_s
 
     def run_plain_single(self, raster: np.ndarray) -> InferResult:
-        """One raster (1, T_sim, n_in), nothing recorded, straight to its :class:`InferResult`."""
-        out = np.empty((1, self.plan.sizes[-1]), np.float32)
+        """One C-contiguous float32 raster (T_sim, n_in), nothing recorded, straight to its
+        :class:`InferResult` (the values are checked in the kernel, before it simulates)."""
         t0 = time.perf_counter_ns()
-        action = self.kernels.run_single(raster, self.model, self.layout, self._plain_cfg, out, self._counts,
-                                         self.no_spikes, self.no_trace, self.scratch)
+        action = self.kernels.run_single(raster, self.model, self.scratch)
         latency_s = (time.perf_counter_ns() - t0) * 1e-9
         if action < 0:
-            raise SpikeInputError(INPUT_ERRORS[-action])
-        c = self._counts[0].tolist()
-        return InferResult(out[0], action, OpCounts(c[0], c[1], c[2:]), latency_s,
+            raise SpikeInputError(input_error(-action))
+        c = self._counts.tolist()
+        return InferResult(self._out.copy(), action, OpCounts(c[0], c[1], c[2:]), latency_s,
                            EmulatorEnergy(c[0], c[1], self._chip_time_s, self._sim_time_s, 1))
 
-    def run(self, rasters: np.ndarray, record: frozenset[str]) -> RawRun:
-        """``rasters``: C-contiguous float32 (B, T_sim, n_in), shape already checked."""
+    def run(self, rasters: np.ndarray, record: frozenset[str], what: str = "raster") -> RawRun:
+        """``rasters``: C-contiguous float32 (B, T_sim, n_in), shape already checked; their values are
+        checked in the kernel, before it simulates (``what`` names them in the error)."""
         plan = self.plan
+        k = self.kernels
         B = rasters.shape[0]
         rs, rt = "spikes" in record, "output_trace" in record
         out = np.empty((B, plan.sizes[-1]), np.float32)
         counts = np.empty((B, plan.n_counts), np.uint64)
         spk = np.zeros((B, plan.ticks, self.n_rec), np.uint8) if rs else self.no_spikes
         trace = np.empty((B, plan.ticks, plan.sizes[-1]), np.float32) if rt else self.no_trace
-        args = (rasters, self.model, self.layout, self.run_cfg[rs, rt], out, counts, spk, trace)
+        record_bits = (k.RECORD_SPIKES if rs else 0) | (k.RECORD_TRACE if rt else 0)
         t0 = time.perf_counter_ns()
         if B >= PARALLEL_MIN_BATCH and self.batch_threads > 1:
             # numba's thread count is process-wide state (with the OpenMP layer, torch's too): touched
@@ -412,24 +395,31 @@ class NumbaEngine:
             previous = self.numba.get_num_threads()
             self.numba.set_num_threads(self.batch_threads)
             try:
-                code = self.kernels.run_batch_parallel(*args, 4 * self.batch_threads, self.n_scratch)
+                code = k.run_batch_parallel(rasters, self.model, out, counts, spk, trace, record_bits,
+                                            4 * self.batch_threads)
             finally:
                 self.numba.set_num_threads(previous)
         else:
-            code = self.kernels.run_batch(*args, self.scratch)
+            code = k.run_batch(rasters, self.model, self.scratch, out, counts, spk, trace, record_bits)
         latency_s = (time.perf_counter_ns() - t0) * 1e-9
-        if code != self.kernels.INPUT_OK:
-            raise SpikeInputError(INPUT_ERRORS[code])
-        spikes = [spk[:, :, self.rec_off[k]:self.rec_off[k + 1]] for k in range(plan.n_layers)] if rs else None
+        if code != k.INPUT_OK:
+            raise SpikeInputError(input_error(code, what))
+        spikes = [spk[:, :, self.rec_off[i]:self.rec_off[i + 1]] for i in range(plan.n_layers)] if rs else None
         return RawRun(output=out, counts=counts, spikes=spikes, output_trace=trace if rt else None,
                       latency_s=latency_s)
 
 
 INPUT_ERRORS = {
-    1: "raster holds NaN or infinite values",
-    2: "raster holds values other than 0 and 1, but the model's encoding is a spike generator "
+    1: "{what} holds NaN or infinite values",
+    2: "{what} holds values other than 0 and 1, but the model's encoding is a spike generator "
        "(only 'current' models take analog input)",
 }
+"""the engines' input codes, worded as dsqn_sdk.spikes.check_raster_values words them"""
+
+
+def input_error(code: int, what: str = "raster") -> str:
+    """The message of an engine's input code, naming the input ``what``."""
+    return INPUT_ERRORS[code].format(what=what)
 
 
 # ----------------------------------------------------------------------------- backend
@@ -564,7 +554,7 @@ class EmulatorBackend(Backend):
         raster = self._raster(spikes)
         plan = self.plan
         if not record and self._run_plain_single is not None:   # the closed loop's case, kept lean
-            return self._run_plain_single(raster[None])
+            return self._run_plain_single(raster)
         rec = check_record(record) if record else frozenset()
         raw = self._run(raster[None], rec)
         out = raw.output[0]
@@ -588,8 +578,11 @@ class EmulatorBackend(Backend):
         if not isinstance(rasters, np.ndarray) or rasters.ndim != 3 or rasters.shape[1:] != expected:
             raise SpikeInputError(f"batched rasters have shape {np.shape(rasters)}, expected (B, {expected[0]}, "
                                   f"{expected[1]})")
-        arr = check_raster_values(rasters, analog=plan.analog_input, what="batched rasters")
-        raw = self._run(arr, rec)
+        if rasters.dtype == np.float32 and rasters.flags.c_contiguous and type(rasters) is np.ndarray:
+            arr = rasters   # the encoder's own form: the engine checks the values before it runs
+        else:
+            arr = check_raster_values(rasters, analog=plan.analog_input, what="batched rasters")
+        raw = self._run(arr, rec, "batched rasters")
         counts = BatchOpCounts(raw.counts)
         total = raw.counts[:, :2].sum(axis=0)
         return BatchInferResult(
