@@ -9,13 +9,16 @@ increasing order, which the NumPy engine reproduces operation for operation.
 Memory: a prepared model is one blob of uint64 words (:func:`pack_model`): a
 header (run configuration, one row per layer, section offsets) and the model
 arrays. Each thread's working memory is a second blob (:func:`new_scratch`):
-membrane potentials, summation buffers, spike flags and active lists, and the
-output and counts of a single call. The kernels see the sections as typed
-arrays made from raw pointers (:func:`_section`), which costs nothing per call
-(slicing and ``.view`` cost a reference count and checks each).
+membrane potentials, spike flags and active lists, and the output and counts
+of a single call; the summation buffers of a layer live on the stack of the
+simulating function.
 
-Indices are uint64 throughout: numba then skips negative-index wraparound,
-which lets LLVM vectorise the row additions and neuron updates.
+The per-tick code works on raw pointers (:func:`_pointer`) and uint64
+offsets, not on arrays: every array handed to a helper costs a reference-count
+update, which would dominate a tick of a small layer, and uint64 indices let
+numba skip negative-index wraparound, so that LLVM vectorises the loops. The
+stack buffers let LLVM see that the sums do not overlap the weights, so the
+row additions run without run-time overlap checks.
 
 Layer k reads its input from region k of the spike flags (uint8) and of the
 active lists: the input raster for k = 0, hidden layer k-1's spikes
@@ -29,6 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit, prange, types, uint64
+from numba.core import cgutils
 from numba.cpython.unsafe.numbers import trailing_zeros
 from numba.extending import intrinsic
 
@@ -40,15 +44,18 @@ RECORD_SPIKES = 1
 RECORD_TRACE = 2
 """bits of the ``record`` argument of :func:`run_batch`"""
 
+MAX_LAYER_WIDTH = 4096
+"""the widest layer (inputs included) the stack buffers hold: the emulator's per-layer limit"""
+
 # header words of the model blob
 (H_LAYERS, H_MODE, H_RESET_DELAY, H_ANALOG, H_T_SIM, H_TICKS, H_PATH, H_N_TOTAL, H_MAXN, H_N_FLAGS,
- H_N_COUNTS, H_SCRATCH_WORDS) = range(12)
-H_MODEL_SECTIONS = 12
+ H_N_COUNTS, H_SCRATCH_WORDS, H_ZERO) = range(13)
+H_MODEL_SECTIONS = 13
 """byte offsets of MODEL_SECTIONS in the model blob (and the end)"""
 MODEL_SECTIONS = ("wt", "wt8", "wn8", "thr", "beta", "bias")
 H_SCRATCH_SECTIONS = H_MODEL_SECTIONS + len(MODEL_SECTIONS) + 1
 """byte offsets of SCRATCH_SECTIONS in a scratch blob (and the end)"""
-SCRATCH_SECTIONS = ("v", "cur", "acc16", "acc32", "flags", "act", "nact", "out", "counts")
+SCRATCH_SECTIONS = ("v", "flags", "act", "nact", "out", "counts")
 H_LAYER0 = H_SCRATCH_SECTIONS + len(SCRATCH_SECTIONS) + 1
 """first word of the layer rows"""
 # layer row columns: inputs, neurons, reset code, has bias, weight offset (elements), neuron offset,
@@ -60,6 +67,8 @@ FLAG_BLOCK = 64
 """flag regions are padded to whole 64-bit words (their padding stays 0)"""
 INT16_ROWS = 256
 """rows summed in int16 before widening: 256 int8 rows lie in [-32768, 32512]"""
+PACK_BYTES = np.uint64(0x0102040810204080)
+"""(x * PACK_BYTES) >> 56 packs the low bits of x's eight bytes (each 0 or 1) into one byte, byte k to bit k"""
 
 # summation path of spike-fed layers (header word H_PATH)
 PATH_AUTO, PATH_GATHER, PATH_DENSE = (np.uint64(c) for c in range(3))
@@ -89,11 +98,13 @@ def pack_model(*, sizes, resets, has_bias, weights, thresholds, betas, biases, m
                ticks, path) -> np.ndarray:
     """The model blob (uint64 words): header, then the float32 input-major weights ``wt`` (row i: the
     weights input i feeds), the same as int8 ``wt8``, the int8 neuron-major weights ``wn8`` (row j:
-    neuron j's weights), and per-neuron float32 thresholds, betas and biases.
+    neuron j's weights), and per-neuron float32 thresholds, betas and biases (zeros for a layer without).
 
     ``weights``: per layer (n_out, n_in) integer-valued float32; the other per-layer arrays are (n_out,).
     """
     L = len(weights)
+    if max(sizes) > MAX_LAYER_WIDTH:
+        raise ValueError(f"a layer of {max(sizes)} neurons exceeds the kernel's {MAX_LAYER_WIDTH}")
     wt = np.concatenate([np.ascontiguousarray(w.T).ravel() for w in weights]).astype(np.float32)
     sections = [wt, wt.astype(np.int8), np.concatenate([w.ravel() for w in weights]).astype(np.int8),
                 np.concatenate(thresholds).astype(np.float32), np.concatenate(betas).astype(np.float32),
@@ -101,15 +112,13 @@ def pack_model(*, sizes, resets, has_bias, weights, thresholds, betas, biases, m
     header_words = H_LAYER0 + LAYER_WORDS * L
     model_off = _offsets([a.nbytes for a in sections], _aligned(8 * header_words))
     n_total = int(sum(sizes[1:]))
-    maxn = _padded(max(sizes))
     flag_regions = [_padded(n) for n in sizes[:-1]]
     n_flags = int(sum(flag_regions))
     n_counts = 2 + L
-    scratch_off = _offsets([4 * n_total, 4 * maxn, 2 * maxn, 4 * maxn, n_flags, 8 * n_flags, 8 * 2 * L,
-                            4 * sizes[-1], 8 * n_counts], 0)
+    scratch_off = _offsets([4 * n_total, n_flags, 8 * n_flags, 8 * 2 * L, 4 * sizes[-1], 8 * n_counts], 0)
     header = np.zeros(header_words, np.uint64)
-    header[:H_MODEL_SECTIONS] = [L, mode, int(reset_delay), int(analog), T_sim, ticks, path, n_total, maxn,
-                                 n_flags, n_counts, scratch_off[-1] // 8]
+    header[:H_MODEL_SECTIONS] = [L, mode, int(reset_delay), int(analog), T_sim, ticks, path, n_total,
+                                 _padded(max(sizes)), n_flags, n_counts, scratch_off[-1] // 8, 0]
     header[H_MODEL_SECTIONS:H_SCRATCH_SECTIONS] = model_off
     header[H_SCRATCH_SECTIONS:H_LAYER0] = scratch_off
     w_off = np.concatenate([[0], np.cumsum([w.size for w in weights])])
@@ -152,6 +161,19 @@ def _pointer(typingctx, address, dtype):
     return ptr_type(address, dtype), codegen
 
 
+@intrinsic
+def _stack(typingctx, dtype):
+    """Pointer to MAX_LAYER_WIDTH items of ``dtype`` (a number class) on the stack of the calling function,
+    allocated once on entry."""
+    target = dtype.instance_type
+    ptr_type = types.CPointer(target)
+
+    def codegen(context, builder, signature, args):
+        return cgutils.alloca_once(builder, context.get_value_type(target),
+                                   size=context.get_constant(types.intp, MAX_LAYER_WIDTH))
+    return ptr_type(dtype), codegen
+
+
 @njit(cache=True, inline="always")
 def _row(array, index):
     """Pointer to row ``index`` of a C-contiguous array (valid while the array lives)."""
@@ -175,12 +197,11 @@ def _model_sections(model, h):
 
 @njit(cache=True, inline="always")
 def _scratch_sections(scratch, h):
-    """v, cur, acc16, acc32, flags, act, nact (SCRATCH_SECTIONS but out and counts)."""
+    """v, flags, the flags as uint64 words, act, nact."""
     f = uint64(H_SCRATCH_SECTIONS)
-    return (_section(scratch, h, 0, f, np.float32), _section(scratch, h, 1, f, np.float32),
-            _section(scratch, h, 2, f, np.int16), _section(scratch, h, 3, f, np.int32),
-            _section(scratch, h, 4, f, np.uint8), _section(scratch, h, 5, f, np.uint64),
-            _section(scratch, h, 6, f, np.uint64))
+    return (_section(scratch, h, 0, f, np.float32), _section(scratch, h, 1, f, np.uint8),
+            _section(scratch, h, 1, f, np.uint64), _section(scratch, h, 2, f, np.uint64),
+            _section(scratch, h, 3, f, np.uint64))
 
 
 # ----------------------------------------------------------------------------- input check
@@ -203,54 +224,69 @@ def check_rasters(rasters, analog):
 
 
 # ----------------------------------------------------------------------------- summation
-# The per-tick helpers take raw pointers and offsets, not arrays: arrays handed to an inlined function
-# cost a reference-count update each, per call, which would dominate a tick of a small layer.
+# Spike-fed layers sum exact integers (|sum| <= 128 x 4096 < 2**24) and convert once to float32: the same
+# value as the float32 row sums of the NumPy engine. ``zero`` (see _simulate) fills a layer's currents
+# when it has no input.
 @njit(cache=True, inline="always")
 def _gather_int16(acc16, wt8, w_lo, n_out, act, a_lo, n_rows):
     """acc16[:n_out] = sum of the int8 weight rows of the active inputs act[a_lo : a_lo + n_rows]
-    (n_rows <= INT16_ROWS, so every partial sum fits in int16), four rows at a time."""
+    (1 <= n_rows <= INT16_ROWS, so every partial sum fits in int16): the first row initialises the sums
+    (no zeroing pass), the others are added eight, then four, then one at a time (fewer passes over
+    acc16)."""
+    row = w_lo + act[a_lo] * n_out
     for j in range(n_out):
-        acc16[j] = 0
-    four = uint64(4)
-    a = uint64(0)
-    while a + four <= n_rows:
-        r0 = w_lo + act[a_lo + a] * n_out
-        r1 = w_lo + act[a_lo + a + uint64(1)] * n_out
-        r2 = w_lo + act[a_lo + a + uint64(2)] * n_out
-        r3 = w_lo + act[a_lo + a + uint64(3)] * n_out
+        acc16[j] = np.int16(wt8[row + j])
+    a = a_lo + uint64(1)
+    end = a_lo + n_rows
+    while a + uint64(8) <= end:
+        r0, r1, r2, r3 = (w_lo + act[a] * n_out, w_lo + act[a + uint64(1)] * n_out,
+                          w_lo + act[a + uint64(2)] * n_out, w_lo + act[a + uint64(3)] * n_out)
+        r4, r5, r6, r7 = (w_lo + act[a + uint64(4)] * n_out, w_lo + act[a + uint64(5)] * n_out,
+                          w_lo + act[a + uint64(6)] * n_out, w_lo + act[a + uint64(7)] * n_out)
         for j in range(n_out):
-            acc16[j] += (np.int16(wt8[r0 + j]) + np.int16(wt8[r1 + j])) + (np.int16(wt8[r2 + j])
-                                                                           + np.int16(wt8[r3 + j]))
-        a += four
-    while a < n_rows:
-        row = w_lo + act[a_lo + a] * n_out
+            acc16[j] += (((np.int16(wt8[r0 + j]) + np.int16(wt8[r1 + j]))
+                          + (np.int16(wt8[r2 + j]) + np.int16(wt8[r3 + j])))
+                         + ((np.int16(wt8[r4 + j]) + np.int16(wt8[r5 + j]))
+                            + (np.int16(wt8[r6 + j]) + np.int16(wt8[r7 + j]))))
+        a += uint64(8)
+    while a + uint64(4) <= end:
+        r0, r1, r2, r3 = (w_lo + act[a] * n_out, w_lo + act[a + uint64(1)] * n_out,
+                          w_lo + act[a + uint64(2)] * n_out, w_lo + act[a + uint64(3)] * n_out)
+        for j in range(n_out):
+            acc16[j] += ((np.int16(wt8[r0 + j]) + np.int16(wt8[r1 + j]))
+                         + (np.int16(wt8[r2 + j]) + np.int16(wt8[r3 + j])))
+        a += uint64(4)
+    while a < end:
+        row = w_lo + act[a] * n_out
         for j in range(n_out):
             acc16[j] += np.int16(wt8[row + j])
         a += uint64(1)
 
 
 @njit(cache=True, inline="always")
-def _gather(cur, acc16, acc32, wt8, w_lo, n_out, act, a_lo, n_rows):
-    """cur[:n_out] = float32 of the exact integer sum of the active inputs' weight rows: in int16 blocks of
-    INT16_ROWS rows, widened to int32 when there are more (every partial sum is an integer below 2**24,
-    so the float32 value equals the float32 row sum)."""
+def _gather(cur, acc16, acc32, wt8, w_lo, n_out, act, a_lo, n_rows, zero):
+    """cur[:n_out] = float32 of the sum of the weight rows of the active inputs act[a_lo : a_lo + n_rows]:
+    in int16 blocks of INT16_ROWS rows, added up in int32 when there are more."""
     block = uint64(INT16_ROWS)
-    if n_rows <= block:
+    if n_rows == 0:
+        for j in range(n_out):
+            cur[j] = zero
+    elif n_rows <= block:
         _gather_int16(acc16, wt8, w_lo, n_out, act, a_lo, n_rows)
         for j in range(n_out):
             cur[j] = np.float32(acc16[j])
-        return
-    for j in range(n_out):
-        acc32[j] = 0
-    lo = uint64(0)
-    while lo < n_rows:
-        n = min(block, n_rows - lo)
-        _gather_int16(acc16, wt8, w_lo, n_out, act, a_lo + lo, n)
+    else:
         for j in range(n_out):
-            acc32[j] += np.int32(acc16[j])
-        lo += n
-    for j in range(n_out):
-        cur[j] = np.float32(acc32[j])
+            acc32[j] = 0
+        lo = uint64(0)
+        while lo < n_rows:
+            n = min(block, n_rows - lo)
+            _gather_int16(acc16, wt8, w_lo, n_out, act, a_lo + lo, n)
+            for j in range(n_out):
+                acc32[j] += np.int32(acc16[j])
+            lo += n
+        for j in range(n_out):
+            cur[j] = np.float32(acc32[j])
 
 
 @njit(cache=True, inline="always")
@@ -279,11 +315,11 @@ def _use_dense(n_active, n_in, n_out, path):
 
 
 @njit(cache=True, inline="always")
-def _add_analog(cur, wt, w_lo, n_out, x, x_lo, n_in):
+def _add_analog(cur, wt, w_lo, n_out, x, x_lo, n_in, zero):
     """cur[:n_out] = sum of x_i times the float32 weight row of each nonzero analog input
     x_i = x[x_lo + i], in increasing i."""
     for j in range(n_out):
-        cur[j] = np.float32(0.0)
+        cur[j] = zero
     for i in range(n_in):
         xi = x[x_lo + i]
         if xi != 0:
@@ -293,17 +329,19 @@ def _add_analog(cur, wt, w_lo, n_out, x, x_lo, n_in):
 
 
 @njit(cache=True, inline="always")
-def _active_list(flags, f_lo, n, act):
+def _active_list(flags, flags64, f_lo, n, act):
     """Write the indices of the set flags[f_lo : f_lo + n] to act[f_lo:], in increasing order; their
-    count. The flags are read 64 at a time as a bit word (the region's padding is 0), so the work is
-    per word and per set flag, not per flag."""
+    count. The flags are read eight at a time (flags64: the same memory as uint64) and packed into 64-bit
+    words (the region's padding is 0), whose set bits are then visited: the work is per word and per
+    set flag, not per flag."""
     count = uint64(0)
     bits = uint64(FLAG_BLOCK)
+    eight = uint64(8)
     for w in range((n + bits - uint64(1)) // bits):
-        base = f_lo + w * bits
+        base = (f_lo + w * bits) // eight
         word = uint64(0)
-        for bit in range(bits):
-            word |= uint64(flags[base + bit]) << uint64(bit)
+        for g in range(eight):
+            word |= ((flags64[base + g] * PACK_BYTES) >> uint64(56)) << (eight * g)
         while word != 0:
             act[f_lo + count] = w * bits + trailing_zeros(word)
             word &= word - uint64(1)
@@ -314,8 +352,8 @@ def _active_list(flags, f_lo, n, act):
 # ----------------------------------------------------------------------------- neuron updates
 @njit(cache=True, inline="always")
 def _fire_snntorch(v, cur, thr, beta, lo, n, reset, reset_delay, flags, f_lo):
-    """One tick of snnTorch's Leaky on neurons lo..lo+n (same operations as the NumPy engine); spike
-    flags into flags[f_lo:]; returns the spike count."""
+    """One tick of snnTorch's Leaky on neurons lo..lo+n with currents cur[:n] (same operations as the NumPy
+    engine); spike flags into flags[f_lo:]; returns the spike count."""
     one = np.float32(1.0)
     zero = np.float32(0.0)
     count = np.int32(0)
@@ -403,7 +441,13 @@ def _simulate(h, m, s, raster, out, counts, spk_rec, trace, record):
     spinnaker2 mode where layer k runs before layer k-1 and reads last tick's spikes).
     """
     wt, wt8, wn8, thr, beta, bias = m
-    v, cur, acc16, acc32, flags, act, nact = s
+    v, flags, flags64, act, nact = s
+    cur = _stack(np.float32)   # the layer's input currents
+    acc16 = _stack(np.int16)
+    acc32 = _stack(np.int32)
+    # 0.0 read from the header: a zero the compiler cannot see, so that the zero-filling of a layer's
+    # currents stays a few vector stores instead of becoming a memset call
+    zero = np.float32(h[H_ZERO])
     one = uint64(1)
     lw = uint64(LAYER_WORDS)
     L = h[H_LAYERS]
@@ -453,24 +497,24 @@ def _simulate(h, m, s, raster, out, counts, spk_rec, trace, record):
                         for i in range(n_in0):
                             spk_rec[t_in * n_rec + i] = flags[i]
                     if analog:
-                        _add_analog(cur, wt, w_lo, n_out, raster, x_lo, n_in0)
+                        _add_analog(cur, wt, w_lo, n_out, raster, x_lo, n_in0, zero)
                 else:
                     for i in range(n_in0):
                         flags[i] = 0
                 if analog:
                     if n_active == 0:
                         for j in range(n_out):
-                            cur[j] = np.float32(0.0)
+                            cur[j] = zero
                 elif _use_dense(n_active, n_in, n_out, path):
                     _dense_dot(cur, wn8, w_lo, n_in, n_out, flags, f_in)
                 else:
-                    _gather(cur, acc16, acc32, wt8, w_lo, n_out, act, f_in, n_active)
+                    _gather(cur, acc16, acc32, wt8, w_lo, n_out, act, f_in, n_active, zero)
             else:
                 n_active = nact[k]
                 if nact[L + k] != 0:
                     _dense_dot(cur, wn8, w_lo, n_in, n_out, flags, f_in)
                 else:
-                    _gather(cur, acc16, acc32, wt8, w_lo, n_out, act, f_in, n_active)
+                    _gather(cur, acc16, acc32, wt8, w_lo, n_out, act, f_in, n_active, zero)
             events += n_active * n_out
             if h[row + LAYER_HAS_BIAS] != 0:
                 for j in range(n_out):
@@ -492,7 +536,7 @@ def _simulate(h, m, s, raster, out, counts, spk_rec, trace, record):
             nact[L + k + one] = dense_next
             nact[k + one] = n_spk
             if not dense_next:
-                _active_list(flags, f_out, n_out, act)
+                _active_list(flags, flags64, f_out, n_out, act)
             if rec_spikes:
                 r_lo = t * n_rec + h[nxt + LAYER_REC_OFF]
                 for j in range(n_out):
@@ -548,11 +592,11 @@ def run_single(raster, model, scratch):
         return np.int64(-code)
     h = _pointer(uint64(model.ctypes.data), np.uint64)
     f = uint64(H_SCRATCH_SECTIONS)
-    out = _section(scratch, h, 7, f, np.float32)
-    none = _section(scratch, h, 0, f, np.uint8)   # nothing is recorded
+    out = _section(scratch, h, 4, f, np.float32)
+    unused = _section(scratch, h, 0, f, np.uint8)   # nothing is recorded
     _simulate(h, _model_sections(model, h), _scratch_sections(scratch, h), _pointer(uint64(raster.ctypes.data),
-              np.float32), out, _section(scratch, h, 8, f, np.uint64), none, _section(scratch, h, 0, f, np.float32),
-              0)
+              np.float32), out, _section(scratch, h, 5, f, np.uint64), unused,
+              _section(scratch, h, 0, f, np.float32), 0)
     best = uint64(0)
     for j in range(h[H_LAYER0 + (h[H_LAYERS] - uint64(1)) * uint64(LAYER_WORDS) + LAYER_N_OUT]):
         x = out[j]

@@ -161,3 +161,38 @@ def test_a_large_batch_on_one_thread_leaves_the_thread_settings_alone():
         assert numba.get_num_threads() == numba_before
     finally:
         torch.set_num_threads(torch_before)
+
+
+def wide_case(mode):
+    """[600, 300, 5]: about 540 of 600 inputs and 290 of 300 hidden neurons active per tick, so both spike-fed
+    layers sum more rows than int16 holds (256 rows of int8), with weights at the int8 extremes."""
+    rng = np.random.default_rng(11)
+    w_hidden = rng.integers(-128, 128, size=(300, 600)).astype(np.int8)
+    w_hidden[:, :300] = -128   # the first 300 rows alone sum to -38,400 per neuron
+    w_out = rng.integers(-128, 128, size=(5, 300)).astype(np.int8)
+    w_out[0] = -128
+    w_out[1] = 127
+    thresholds = np.where(np.arange(300) < 290, -1e6, rng.uniform(-500, 500, 300)).astype(np.float32)
+    model = build_model([w_hidden, w_out], [thresholds], env_id="CartPole-v0", feature_scale=[1.0] * 300, T_sim=4,
+                        timing_mode=mode, generator="poisson")
+    rasters = (rng.random((3, 4, 600)) < 0.9).astype(np.float32)
+    return model, rasters
+
+
+@pytest.mark.parametrize("summation", ["auto", "gather", "dense"])
+@pytest.mark.parametrize("mode", ["snntorch", "spinnaker2"])
+def test_layers_summing_more_rows_than_int16_holds_equal_the_numpy_engine(summation, mode):
+    model, rasters = wide_case(mode)
+    fast = EmulatorBackend(engine="numba", summation=summation)
+    fast.prepare(model)
+    ref = EmulatorBackend(engine="numpy")
+    ref.prepare(model)
+    a = fast.infer_batch(rasters, record=RECORD)
+    b = ref.infer_batch(rasters, record=RECORD)
+    assert min(int(s.sum(axis=-1).max()) for s in b.spikes) > 256   # the case does reach the wide sums
+    np.testing.assert_array_equal(a.output_trace, b.output_trace)
+    np.testing.assert_array_equal(a.output, b.output)
+    for x, y in zip(a.spikes, b.spikes):
+        np.testing.assert_array_equal(x, y)
+    assert list(a.counts) == list(b.counts)
+    np.testing.assert_array_equal(fast.infer(rasters[1]).output, b.output[1])
