@@ -16,6 +16,7 @@ The generator of a key (seed, episode, step) is
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
@@ -32,6 +33,19 @@ def signed_split(obs: np.ndarray) -> np.ndarray:
     return out
 
 
+_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
+
+
+@cache
+def _compiled_regular():
+    """The compiled regular encoding (dsqn_sdk._encoding_kernels), or None without numba."""
+    try:
+        from ._encoding_kernels import regular_rasters
+    except ImportError:
+        return None
+    return regular_rasters
+
+
 def key_rng(seed: int, episode: int, step: int) -> np.random.Generator:
     """The documented generator for one (seed, episode, step)."""
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(seed), int(episode), int(step)])))
@@ -45,6 +59,13 @@ class Encoder:
     feature_scale: np.ndarray
     clip_max: float
     T_sim: int
+
+    def __post_init__(self) -> None:
+        # whether the compiled regular encoding applies (see _regular_compiled), decided once
+        scale = self.feature_scale
+        fast = (self.generator == "regular" and _compiled_regular() is not None and type(scale) is np.ndarray
+                and scale.dtype == np.float64 and scale.ndim == 1 and 0.0 < self.clip_max <= 1.0)
+        object.__setattr__(self, "_fast_regular", fast)
 
     @classmethod
     def for_model(cls, model: QSNNModel) -> "Encoder":
@@ -67,6 +88,10 @@ class Encoder:
 
     def raster(self, obs: np.ndarray, seed: int = 0, episode: int = 0, step: int = 0) -> np.ndarray:
         """float32 raster (T_sim, 2n) for one observation and key."""
+        if self._fast_regular:
+            fast = self._regular_compiled(obs, 1)
+            if fast is not None:
+                return fast[0]
         p = self.rates(obs)
         T = self.T_sim
         if self.generator == "poisson":
@@ -82,6 +107,10 @@ class Encoder:
     def rasters(self, obs: np.ndarray, seed: int, episodes: np.ndarray, steps: np.ndarray) -> np.ndarray:
         """float32 rasters (B, T_sim, 2n) for B observations; row b equals
         ``raster(obs[b], seed, episodes[b], steps[b])`` (rates computed once for the batch)."""
+        if self._fast_regular:
+            fast = self._regular_compiled(obs, 2)
+            if fast is not None:
+                return fast
         p = self.rates(obs)
         T = self.T_sim
         if p.ndim != 2:
@@ -97,6 +126,18 @@ class Encoder:
         if self.generator == "current":
             return np.ascontiguousarray(np.broadcast_to(p.astype(np.float32)[:, None, :], (p.shape[0], T, p.shape[1])))
         raise ValueError(f"unknown generator {self.generator!r}")
+
+    def _regular_compiled(self, obs: np.ndarray, ndim: int) -> np.ndarray | None:
+        """The regular rasters (B, T_sim, 2n) of ``obs`` ((n,) for ndim 1, (B, n) for 2) from the compiled
+        encoding, equal to the NumPy formula's; None for another input form (the NumPy code then runs,
+        with its checks)."""
+        scale = self.feature_scale
+        if type(obs) is not np.ndarray or obs.ndim != ndim or obs.dtype not in _FLOATS or obs.shape[-1] != scale.shape[0]:
+            return None
+        batch = obs.reshape(-1, scale.shape[0])
+        out = np.empty((batch.shape[0], self.T_sim, 2 * scale.shape[0]), dtype=np.float32)
+        _compiled_regular()(batch, scale, float(self.clip_max), out)
+        return out
 
     def spike_lists(self, obs: np.ndarray, seed: int = 0, episode: int = 0, step: int = 0) -> dict[int, list[int]]:
         """py-spinnaker2 style spike lists for one observation and key (not for ``current``)."""

@@ -34,6 +34,40 @@ def test_regular_code_is_evenly_spaced():
     assert raster[:, 3].tolist() == [1.0] * 10
 
 
+def regular_by_the_spec(obs, scale, clip_max, T):
+    """The spec's regular code in plain NumPy: p = clip(signed split of obs / scale, 0, clip_max); a spike at
+    tick t iff floor((t + 1) p) > floor(t p)."""
+    x = np.asarray(obs, dtype=np.float64) / scale
+    p = np.clip(np.stack([np.maximum(x, 0.0), np.maximum(-x, 0.0)], axis=-1).reshape(*x.shape[:-1], -1), 0.0,
+                clip_max)
+    t = np.arange(T, dtype=np.float64)[:, None]
+    return (np.floor((t + 1) * p[..., None, :]) > np.floor(t * p[..., None, :])).astype(np.float32)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_regular_rasters_follow_the_spec_bit_for_bit_at_awkward_values(dtype):
+    """Rates on tick boundaries, zeros of both signs, NaN, infinities, a zero scale, a saturated clip."""
+    rng = np.random.default_rng(4)
+    scale = np.array([0.21, 1.0, 2.4, 0.0, 3.0, 1e-3])
+    awkward = np.array([0.0, -0.0, np.nan, np.inf, -np.inf, 1e-300, 0.5, 0.25, 0.1, 1 / 3, 0.7, -0.6, 5.0])
+    obs = rng.normal(0, 1.5, size=(64, 6))
+    some = rng.random(obs.shape) < 0.4
+    obs[some] = rng.choice(awkward, size=int(some.sum()))
+    with np.errstate(all="ignore"):
+        obs[:8] = scale * rng.choice(awkward, size=(8, 6))   # rates exactly on tick boundaries
+        obs = obs.astype(dtype)
+    for clip_max, T in ((1.0, 10), (0.3, 23)):
+        enc = Encoder(generator="regular", feature_scale=scale, clip_max=clip_max, T_sim=T)
+        with np.errstate(all="ignore"):
+            expected = regular_by_the_spec(obs, scale, clip_max, T)
+            batch = enc.rasters(obs, 0, np.arange(64), np.zeros(64, dtype=np.int64))
+            single = np.stack([enc.raster(o) for o in obs])
+        assert batch.dtype == single.dtype == np.float32
+        np.testing.assert_array_equal(batch, expected)
+        np.testing.assert_array_equal(single, expected)
+    assert expected.any() and not expected.all()
+
+
 def test_current_generator_injects_the_rate_every_tick_and_has_no_spike_list_form():
     enc = encoder("current", T=4)
     raster = enc.raster(np.array([0.25, -1.0]))
