@@ -11,7 +11,7 @@ def decode_action(output_potentials: np.ndarray) -> int | np.ndarray:
     Works on shape (n_actions,) -> int, or (batch, n_actions) -> int array.
     ``numpy.argmax`` returns the first maximum, which is the spec's tie rule.
     """
-    v = np.asarray(output_potentials)
+    v = output_potentials if type(output_potentials) is np.ndarray else np.asarray(output_potentials)
     if v.ndim == 1:
-        return int(np.argmax(v))
-    return np.argmax(v, axis=-1)
+        return int(v.argmax())
+    return v.argmax(axis=-1)

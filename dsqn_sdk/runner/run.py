@@ -352,6 +352,7 @@ class _Loop:
         rewards_sum = np.zeros(k, dtype=np.float64)
         episode_of = np.arange(first, first + k, dtype=np.int64)
         live = np.ones(k, dtype=bool)
+        n_live = k
         spike_sum: np.ndarray | None = None
         step_latency: list[float] = []      # per control step: batch latency / live envs
         step_energy: list = []              # per control step: the batch's energy figures
@@ -361,8 +362,9 @@ class _Loop:
         try:
             obs = envs.start([self.seed + first + j for j in range(k)])
             n_step = 0
-            while live.any():
-                active = np.flatnonzero(live)
+            while n_live:
+                # while every slot is live (most steps), a slice: views instead of index copies
+                active = slice(None) if n_live == k else np.flatnonzero(live)
                 if pacer:
                     pacer.start()
                 rasters = self.encoder.rasters(obs[active], self.seed, episode_of[active], steps[active])
@@ -370,17 +372,20 @@ class _Loop:
                 chosen = decode_action(result.output)
                 if pacer:
                     pacer.wait()
-                actions = np.zeros(k, dtype=np.int64)
-                actions[active] = chosen
-                step_latency.append(result.latency_s / len(active))
+                if n_live == k:
+                    actions = chosen
+                else:
+                    actions = np.zeros(k, dtype=np.int64)
+                    actions[active] = chosen
+                step_latency.append(result.latency_s / n_live)
                 step_energy.append(result.energy)
-                step_share.append(1.0 / len(active))
+                step_share.append(1.0 / n_live)
                 per_item = _spikes_per_layer(result)
                 if spike_sum is None:
                     spike_sum = np.zeros((k, per_item.shape[1]), dtype=np.int64)
                 spike_sum[active] += per_item
                 if record:
-                    for b, j in enumerate(active):
+                    for b, j in enumerate(np.flatnonzero(live)):
                         slots[j].trace.add_step(
                             obs[j], int(chosen[b]), result.output[b],
                             result.output_trace[b] if result.output_trace is not None else None,
@@ -390,7 +395,7 @@ class _Loop:
                 rewards_sum[active] += rewards[active]
                 steps[active] += 1
                 if record:
-                    for j in active:
+                    for j in np.flatnonzero(live):
                         slots[j].trace.add_reward(rewards[j])
                 done = (terminated | truncated) & live
                 if not done.any():
@@ -410,6 +415,7 @@ class _Loop:
                     else:
                         slots[j] = None
                         live[j] = False
+                        n_live -= 1
                     first_step[j] = n_step
                     steps[j] = 0
                     rewards_sum[j] = 0.0
