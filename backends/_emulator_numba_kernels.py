@@ -49,8 +49,8 @@ MAX_LAYER_WIDTH = 4096
 
 # header words of the model blob
 (H_LAYERS, H_MODE, H_RESET_DELAY, H_ANALOG, H_T_SIM, H_TICKS, H_PATH, H_N_TOTAL, H_MAXN, H_N_FLAGS,
- H_N_COUNTS, H_SCRATCH_WORDS, H_ZERO) = range(13)
-H_MODEL_SECTIONS = 13
+ H_N_COUNTS, H_SCRATCH_WORDS, H_ZERO, H_COMMON) = range(14)
+H_MODEL_SECTIONS = 14
 """byte offsets of MODEL_SECTIONS in the model blob (and the end)"""
 MODEL_SECTIONS = ("wt", "wt8", "wn8", "thr", "beta", "bias")
 H_SCRATCH_SECTIONS = H_MODEL_SECTIONS + len(MODEL_SECTIONS) + 1
@@ -118,7 +118,8 @@ def pack_model(*, sizes, resets, has_bias, weights, thresholds, betas, biases, m
     scratch_off = _offsets([4 * n_total, n_flags, 8 * n_flags, 8 * 2 * L, 4 * sizes[-1], 8 * n_counts], 0)
     header = np.zeros(header_words, np.uint64)
     header[:H_MODEL_SECTIONS] = [L, mode, int(reset_delay), int(analog), T_sim, ticks, path, n_total,
-                                 _padded(max(sizes)), n_flags, n_counts, scratch_off[-1] // 8, 0]
+                                 _padded(max(sizes)), n_flags, n_counts, scratch_off[-1] // 8, 0,
+                                 int(mode == 0 and reset_delay and not analog and all(r == 0 for r in resets[:-1]))]
     header[H_MODEL_SECTIONS:H_SCRATCH_SECTIONS] = model_off
     header[H_SCRATCH_SECTIONS:H_LAYER0] = scratch_off
     w_off = np.concatenate([[0], np.cumsum([w.size for w in weights])])
@@ -429,8 +430,8 @@ def _read_input(x, x_lo, n_in0, flags, act):
     return n_active
 
 
-@njit(cache=True)
-def _simulate(h, m, s, raster, out, counts, spk_rec, trace, record):
+@njit(cache=True, inline="always")
+def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common):
     """Simulate one raster (T_sim x n_in floats at ``raster``) from rest into out (n_actions) and counts
     (n_counts); spk_rec (ticks x recorded neurons) and trace (ticks x n_actions) are written when
     ``record`` asks. Every argument but ``record`` is a raw pointer: ``h`` the model blob's header, ``m``
@@ -439,6 +440,9 @@ def _simulate(h, m, s, raster, out, counts, spk_rec, trace, record):
     Layer k's summation (gather or dense) is chosen when its input spikes are counted: for k = 0 from the
     input tick, for k > 0 by layer k-1 right after it fires (kept in nact[L + k], which matters in
     spinnaker2 mode where layer k runs before layer k-1 and reads last tick's spikes).
+
+    ``common`` (a constant at each call site): the model is of the common kind (see _simulate) and nothing
+    is recorded, so that the compiler drops every branch that kind never takes.
     """
     wt, wt8, wn8, thr, beta, bias = m
     v, flags, flags64, act, nact = s
@@ -451,15 +455,15 @@ def _simulate(h, m, s, raster, out, counts, spk_rec, trace, record):
     one = uint64(1)
     lw = uint64(LAYER_WORDS)
     L = h[H_LAYERS]
-    mode = h[H_MODE]
-    reset_delay = h[H_RESET_DELAY] != 0
-    analog = h[H_ANALOG] != 0
+    mode = h[H_MODE] if not common else uint64(0)
+    reset_delay = h[H_RESET_DELAY] != 0 if not common else True
+    analog = h[H_ANALOG] != 0 if not common else False
     T = h[H_T_SIM]
     ticks = h[H_TICKS]
     path = h[H_PATH]
     n_total = h[H_N_TOTAL]
-    rec_spikes = (record & RECORD_SPIKES) != 0
-    rec_trace = (record & RECORD_TRACE) != 0
+    rec_spikes = (record & RECORD_SPIKES) != 0 if not common else False
+    rec_trace = (record & RECORD_TRACE) != 0 if not common else False
     n_in0 = h[H_LAYER0 + LAYER_N_IN]
     last = H_LAYER0 + (L - one) * lw
     n_rec = h[last + LAYER_REC_OFF] + h[last + LAYER_N_IN]   # recorded neurons: the input and hidden layers
@@ -525,7 +529,7 @@ def _simulate(h, m, s, raster, out, counts, spk_rec, trace, record):
                 continue
             nxt = row + lw   # the next layer's row: its input region takes this layer's spikes
             f_out = h[nxt + LAYER_F_OFF]
-            reset = h[row + LAYER_RESET]
+            reset = h[row + LAYER_RESET] if not common else uint64(0)
             if mode == 0:
                 n_spk = _fire_snntorch(v, cur, thr, beta, lo, n_out, reset, reset_delay, flags, f_out)
             else:
@@ -548,6 +552,23 @@ def _simulate(h, m, s, raster, out, counts, spk_rec, trace, record):
         out[j] = v[out_lo + j]
     counts[0] = events
     counts[1] = n_total * ticks
+
+
+@njit(cache=True)
+def _simulate_common(h, m, s, raster, out, counts, spk_rec, trace, record):
+    """_simulate_body compiled for the common kind of model."""
+    _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, True)
+
+
+@njit(cache=True)
+def _simulate(h, m, s, raster, out, counts, spk_rec, trace, record):
+    """Simulate one raster (see _simulate_body). Models of the common kind (header word H_COMMON: snntorch
+    timing with reset delay, spike input, subtract reset in every hidden layer), when nothing is recorded,
+    run through a copy of the code compiled for exactly that case, which is faster."""
+    if h[H_COMMON] != 0 and record == 0:
+        _simulate_common(h, m, s, raster, out, counts, spk_rec, trace, record)
+    else:
+        _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, False)
 
 
 @njit(cache=True, inline="always")
