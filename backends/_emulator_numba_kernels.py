@@ -7,11 +7,12 @@ driven); analog input accumulates x_i * w_i over the nonzero inputs i in
 increasing order, which the NumPy engine reproduces operation for operation.
 
 Memory: a prepared model is one blob of uint64 words (:func:`pack_model`): a
-header (run configuration, one row per layer, section offsets) and the model
-arrays. Each thread's working memory is a second blob (:func:`new_scratch`):
-membrane potentials, spike flags and active lists, and the output and counts
-of a single call; the summation buffers of a layer live on the stack of the
-simulating function.
+header (run configuration, one row per layer, section offsets), the model
+arrays and the working memory of calls on the caller's thread (membrane
+potentials, spike flags and active lists, and the output and counts of a
+single call), so that a single call passes two arrays; the threads of
+:func:`run_batch_parallel` get their own working memory. The summation
+buffers of a layer live on the stack of the simulating function.
 
 The per-tick code works on raw pointers (:func:`_pointer`) and uint64
 offsets, not on arrays: every array handed to a helper costs a reference-count
@@ -49,12 +50,13 @@ MAX_LAYER_WIDTH = 4096
 
 # header words of the model blob
 (H_LAYERS, H_MODE, H_RESET_DELAY, H_ANALOG, H_T_SIM, H_TICKS, H_PATH, H_N_TOTAL, H_MAXN, H_N_FLAGS,
- H_N_COUNTS, H_SCRATCH_WORDS, H_ZERO, H_COMMON) = range(14)
-H_MODEL_SECTIONS = 14
+ H_N_COUNTS, H_SCRATCH_WORDS, H_ZERO, H_COMMON, H_SCRATCH) = range(15)
+H_MODEL_SECTIONS = 15
 """byte offsets of MODEL_SECTIONS in the model blob (and the end)"""
 MODEL_SECTIONS = ("wt", "wt8", "wn8", "thr", "beta", "bias")
 H_SCRATCH_SECTIONS = H_MODEL_SECTIONS + len(MODEL_SECTIONS) + 1
-"""byte offsets of SCRATCH_SECTIONS in a scratch blob (and the end)"""
+"""byte offsets of SCRATCH_SECTIONS in working memory (and the end); H_SCRATCH: byte offset of the
+blob's own working memory"""
 SCRATCH_SECTIONS = ("v", "flags", "act", "nact", "out", "counts")
 H_LAYER0 = H_SCRATCH_SECTIONS + len(SCRATCH_SECTIONS) + 1
 """first word of the layer rows"""
@@ -119,7 +121,8 @@ def pack_model(*, sizes, resets, has_bias, weights, thresholds, betas, biases, m
     header = np.zeros(header_words, np.uint64)
     header[:H_MODEL_SECTIONS] = [L, mode, int(reset_delay), int(analog), T_sim, ticks, path, n_total,
                                  _padded(max(sizes)), n_flags, n_counts, scratch_off[-1] // 8, 0,
-                                 int(mode == 0 and reset_delay and not analog and all(r == 0 for r in resets[:-1]))]
+                                 int(mode == 0 and reset_delay and not analog and all(r == 0 for r in resets[:-1])),
+                                 model_off[-1]]
     header[H_MODEL_SECTIONS:H_SCRATCH_SECTIONS] = model_off
     header[H_SCRATCH_SECTIONS:H_LAYER0] = scratch_off
     w_off = np.concatenate([[0], np.cumsum([w.size for w in weights])])
@@ -130,7 +133,7 @@ def pack_model(*, sizes, resets, has_bias, weights, thresholds, betas, biases, m
         row = H_LAYER0 + LAYER_WORDS * k
         header[row:row + LAYER_WORDS] = [sizes[k], sizes[k + 1], resets[k], int(has_bias[k]), w_off[k], n_off[k],
                                          f_off[k], rec_off[k]]
-    blob = np.zeros(model_off[-1] // 8, np.uint64)
+    blob = np.zeros((model_off[-1] + scratch_off[-1]) // 8, np.uint64)
     raw = blob.view(np.uint8)
     raw[:header.nbytes] = header.view(np.uint8)
     for a, lo in zip(sections, model_off):
@@ -138,15 +141,11 @@ def pack_model(*, sizes, resets, has_bias, weights, thresholds, betas, biases, m
     return blob
 
 
-def new_scratch(model: np.ndarray) -> np.ndarray:
-    """A zeroed scratch blob for ``model`` (one per thread)."""
-    return np.zeros(int(model[H_SCRATCH_WORDS]), np.uint64)
-
-
-def scratch_section(model: np.ndarray, scratch: np.ndarray, name: str, dtype, n: int) -> np.ndarray:
-    """NumPy view of a scratch section (e.g. the ``out`` and ``counts`` of :func:`run_single`)."""
-    lo = int(model[H_SCRATCH_SECTIONS + SCRATCH_SECTIONS.index(name)])
-    return scratch.view(np.uint8)[lo:lo + n * np.dtype(dtype).itemsize].view(dtype)
+def scratch_section(model: np.ndarray, name: str, dtype, n: int) -> np.ndarray:
+    """NumPy view of a section of the model blob's working memory (e.g. the ``out`` and ``counts`` that
+    :func:`run_single` fills)."""
+    lo = int(model[H_SCRATCH]) + int(model[H_SCRATCH_SECTIONS + SCRATCH_SECTIONS.index(name)])
+    return model.view(np.uint8)[lo:lo + n * np.dtype(dtype).itemsize].view(dtype)
 
 
 # ----------------------------------------------------------------------------- raw pointers
@@ -182,27 +181,29 @@ def _row(array, index):
 
 
 @njit(cache=True, inline="always")
-def _section(blob, h, index, first, dtype):
-    """Pointer to section ``index`` of ``blob``, whose byte offsets are the header words from ``first``."""
-    return _pointer(uint64(blob.ctypes.data) + h[first + index], dtype)
+def _section(blob, base, h, index, first, dtype):
+    """Pointer to section ``index`` of the memory at byte ``base`` of ``blob``, whose byte offsets are the
+    header words from ``first``."""
+    return _pointer(uint64(blob.ctypes.data) + base + h[first + index], dtype)
 
 
 @njit(cache=True, inline="always")
 def _model_sections(model, h):
     """wt, wt8, wn8, thr, beta, bias (MODEL_SECTIONS)."""
     f = uint64(H_MODEL_SECTIONS)
-    return (_section(model, h, 0, f, np.float32), _section(model, h, 1, f, np.int8),
-            _section(model, h, 2, f, np.int8), _section(model, h, 3, f, np.float32),
-            _section(model, h, 4, f, np.float32), _section(model, h, 5, f, np.float32))
+    z = uint64(0)
+    return (_section(model, z, h, 0, f, np.float32), _section(model, z, h, 1, f, np.int8),
+            _section(model, z, h, 2, f, np.int8), _section(model, z, h, 3, f, np.float32),
+            _section(model, z, h, 4, f, np.float32), _section(model, z, h, 5, f, np.float32))
 
 
 @njit(cache=True, inline="always")
-def _scratch_sections(scratch, h):
-    """v, flags, the flags as uint64 words, act, nact."""
+def _scratch_sections(scratch, base, h):
+    """v, flags, the flags as uint64 words, act, nact: the working memory at byte ``base`` of ``scratch``."""
     f = uint64(H_SCRATCH_SECTIONS)
-    return (_section(scratch, h, 0, f, np.float32), _section(scratch, h, 1, f, np.uint8),
-            _section(scratch, h, 1, f, np.uint64), _section(scratch, h, 2, f, np.uint64),
-            _section(scratch, h, 3, f, np.uint64))
+    return (_section(scratch, base, h, 0, f, np.float32), _section(scratch, base, h, 1, f, np.uint8),
+            _section(scratch, base, h, 1, f, np.uint64), _section(scratch, base, h, 2, f, np.uint64),
+            _section(scratch, base, h, 3, f, np.uint64))
 
 
 # ----------------------------------------------------------------------------- input check
@@ -572,11 +573,12 @@ def _simulate(h, m, s, raster, out, counts, spk_rec, trace, record):
 
 
 @njit(cache=True, inline="always")
-def _run_samples(lo, hi, rasters, model, scratch, out, counts, spk_rec, trace, record):
-    """Samples lo..hi-1 on one scratch blob (spk_rec and trace: row b when recorded, else row 0)."""
+def _run_samples(lo, hi, rasters, model, scratch, base, out, counts, spk_rec, trace, record):
+    """Samples lo..hi-1 on the working memory at byte ``base`` of ``scratch`` (spk_rec and trace: row b when
+    recorded, else row 0)."""
     h = _pointer(uint64(model.ctypes.data), np.uint64)
     m = _model_sections(model, h)
-    s = _scratch_sections(scratch, h)
+    s = _scratch_sections(scratch, base, h)
     rec_spikes = (record & RECORD_SPIKES) != 0
     rec_trace = (record & RECORD_TRACE) != 0
     zero = uint64(0)
@@ -587,37 +589,38 @@ def _run_samples(lo, hi, rasters, model, scratch, out, counts, spk_rec, trace, r
 
 # ----------------------------------------------------------------------------- entry points
 @njit(cache=True)
-def run_batch(rasters, model, scratch, out, counts, spk_rec, trace, record):
+def run_batch(rasters, model, out, counts, spk_rec, trace, record):
     """Simulate every raster of ``rasters`` (B, T_sim, n_in) in turn into out (B, n_actions) and counts
     (B, n_counts); spk_rec (B, ticks, recorded neurons) and trace (B, ticks, n_actions) when ``record``
     has RECORD_SPIKES / RECORD_TRACE (otherwise any (1, 1, 1) arrays). Every array is C-contiguous.
 
-    ``model``: the blob of pack_model; ``scratch``: new_scratch(model). Returns an INPUT_* code; nothing
-    is simulated unless it is INPUT_OK.
+    ``model``: the blob of pack_model (its working memory is used). Returns an INPUT_* code; nothing is
+    simulated unless it is INPUT_OK.
     """
     code = check_rasters(rasters, model[H_ANALOG] != 0)
     if code != INPUT_OK:
         return code
-    _run_samples(uint64(0), uint64(rasters.shape[0]), rasters, model, scratch, out, counts, spk_rec, trace,
-                 record)
+    _run_samples(uint64(0), uint64(rasters.shape[0]), rasters, model, model, model[H_SCRATCH], out, counts, spk_rec,
+                 trace, record)
     return INPUT_OK
 
 
 @njit(cache=True)
-def run_single(raster, model, scratch):
-    """One C-contiguous raster (T_sim, n_in), nothing recorded, its readout and counts into the scratch
-    sections ``out`` and ``counts``; returns its action (the first largest output, as numpy.argmax: a NaN
+def run_single(raster, model):
+    """One C-contiguous raster (T_sim, n_in), nothing recorded, its readout and counts into the sections
+    ``out`` and ``counts`` of the model blob's working memory; returns its action (the first largest output, as numpy.argmax: a NaN
     counts as largest) or minus the INPUT_* code (nothing simulated then)."""
     code = check_rasters(raster, model[H_ANALOG] != 0)
     if code != INPUT_OK:
         return np.int64(-code)
     h = _pointer(uint64(model.ctypes.data), np.uint64)
     f = uint64(H_SCRATCH_SECTIONS)
-    out = _section(scratch, h, 4, f, np.float32)
-    unused = _section(scratch, h, 0, f, np.uint8)   # nothing is recorded
-    _simulate(h, _model_sections(model, h), _scratch_sections(scratch, h), _pointer(uint64(raster.ctypes.data),
-              np.float32), out, _section(scratch, h, 5, f, np.uint64), unused,
-              _section(scratch, h, 0, f, np.float32), 0)
+    base = h[H_SCRATCH]
+    out = _section(model, base, h, 4, f, np.float32)
+    unused = _section(model, base, h, 0, f, np.uint8)   # nothing is recorded
+    _simulate(h, _model_sections(model, h), _scratch_sections(model, base, h),
+              _pointer(uint64(raster.ctypes.data), np.float32), out, _section(model, base, h, 5, f, np.uint64), unused,
+              _section(model, base, h, 0, f, np.float32), 0)
     best = uint64(0)
     for j in range(h[H_LAYER0 + (h[H_LAYERS] - uint64(1)) * uint64(LAYER_WORDS) + LAYER_N_OUT]):
         x = out[j]
@@ -640,8 +643,8 @@ def run_batch_parallel(rasters, model, out, counts, spk_rec, trace, record, n_ch
     n_chunks = max(1, min(B, n_chunks))
     for c in prange(n_chunks):
         scratch = np.zeros(model[H_SCRATCH_WORDS], np.uint64)
-        _run_samples(uint64(c * B // n_chunks), uint64((c + 1) * B // n_chunks), rasters, model, scratch, out,
-                     counts, spk_rec, trace, record)
+        _run_samples(uint64(c * B // n_chunks), uint64((c + 1) * B // n_chunks), rasters, model, scratch, uint64(0),
+                     out, counts, spk_rec, trace, record)
     return INPUT_OK
 
 

@@ -60,6 +60,8 @@ the spike count just measured (a row gather when spikes are sparse, a dense int3
 are dense or the layer is narrow); 'gather' and 'dense' force one (for tests and benchmarks). All give
 the same exact integer sums."""
 
+FLOAT32 = np.dtype(np.float32)
+
 RESET_CODES = {kind: code for code, kind in enumerate(RESET_KINDS)}
 """the kernels' integer codes: subtract 0, zero 1, none 2 (the order of dsqn_sdk.dynamics.RESET_KINDS)"""
 MODE_CODES = {mode: code for code, mode in enumerate(TIMING_MODES)}
@@ -355,12 +357,12 @@ class NumbaEngine:
             path=SUMMATION_PATHS.index(summation))
         self.rec_off = np.concatenate([[0], np.cumsum(plan.sizes[:-1])])
         self.n_rec = int(self.rec_off[-1])
-        self.scratch = kernels.new_scratch(self.model)   # for calls on this thread (the kernels hold the GIL)
         self.no_spikes = np.zeros((1, 1, 1), np.uint8)
         self.no_trace = np.zeros((1, 1, 1), np.float32)
-        # run_single leaves its readout and counts in the scratch
-        self._out = kernels.scratch_section(self.model, self.scratch, "out", np.float32, plan.sizes[-1])
-        self._counts = kernels.scratch_section(self.model, self.scratch, "counts", np.uint64, plan.n_counts)
+        # run_single leaves its readout and counts in the blob's working memory (for calls on this thread:
+        # the kernels hold the GIL)
+        self._out = kernels.scratch_section(self.model, "out", np.float32, plan.sizes[-1])
+        self._counts = kernels.scratch_section(self.model, "counts", np.uint64, plan.n_counts)
         self._chip_time_s = plan.ticks * plan.tick_s
         self._sim_time_s = plan.T_sim * plan.tick_s
 
@@ -368,7 +370,7 @@ class NumbaEngine:
         """One C-contiguous float32 raster (T_sim, n_in), nothing recorded, straight to its
         :class:`InferResult` (the values are checked in the kernel, before it simulates)."""
         t0 = time.perf_counter_ns()
-        action = self.kernels.run_single(raster, self.model, self.scratch)
+        action = self.kernels.run_single(raster, self.model)
         latency_s = (time.perf_counter_ns() - t0) * 1e-9
         if action < 0:
             raise SpikeInputError(input_error(-action))
@@ -400,7 +402,7 @@ class NumbaEngine:
             finally:
                 self.numba.set_num_threads(previous)
         else:
-            code = k.run_batch(rasters, self.model, self.scratch, out, counts, spk, trace, record_bits)
+            code = k.run_batch(rasters, self.model, out, counts, spk, trace, record_bits)
         latency_s = (time.perf_counter_ns() - t0) * 1e-9
         if code != k.INPUT_OK:
             raise SpikeInputError(input_error(code, what))
@@ -459,6 +461,8 @@ class EmulatorBackend(Backend):
         self.summation = summation
         self.plan: EmulatorPlan | None = None
         self._fill_raster = None
+        self._raster_shape = self._raster_strides = None
+        self._run_plain_single = None
 
     @property
     def capabilities(self) -> Capabilities:
@@ -487,6 +491,7 @@ class EmulatorBackend(Backend):
     def _prepare(self, model: QSNNModel) -> None:
         self.plan = make_plan(model)
         self._raster_shape = (self.plan.T_sim, self.plan.sizes[0])
+        self._raster_strides = (4 * self.plan.sizes[0], 4)   # a C-contiguous float32 raster's
         if self.engine == "numba":
             engine = NumbaEngine(self.plan, self.batch_threads, self.summation)
             self._run = engine.run
@@ -551,9 +556,13 @@ class EmulatorBackend(Backend):
         excluded); ``energy`` holds the two modelled SpiNNaker2 figures
         (chip time = ticks simulated x tick_s) and the unavailable host figure.
         """
+        if (not record and type(spikes) is np.ndarray and spikes.dtype is FLOAT32 and spikes.shape == self._raster_shape
+                and spikes.strides == self._raster_strides and self._run_plain_single is not None):
+            # the encoder's own form and the closed loop's case, kept lean: the kernel checks the values
+            return self._run_plain_single(spikes)
         raster = self._raster(spikes)
         plan = self.plan
-        if not record and self._run_plain_single is not None:   # the closed loop's case, kept lean
+        if not record and self._run_plain_single is not None:
             return self._run_plain_single(raster)
         rec = check_record(record) if record else frozenset()
         raw = self._run(raster[None], rec)
