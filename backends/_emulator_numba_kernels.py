@@ -174,6 +174,20 @@ def _stack(typingctx, dtype):
     return ptr_type(dtype), codegen
 
 
+@intrinsic
+def _prefer_512_bit_vectors(typingctx):
+    """Mark the calling function for 512-bit vectors (LLVM's "prefer-vector-width"): on x86-64 CPUs with
+    AVX-512, LLVM otherwise vectorises with 256-bit registers; the per-neuron loops then take half the
+    instructions. A hint only: the operations, and so the results, are the same; CPUs without AVX-512
+    ignore it. (llvmlite writes a function's attributes out as given; it is skipped if that changes.)"""
+    def codegen(context, builder, signature, args):
+        attributes = builder.function.attributes
+        if isinstance(attributes, set):
+            set.add(attributes, '"prefer-vector-width"="512"')
+        return context.get_dummy_value()
+    return types.none(), codegen
+
+
 @njit(cache=True, inline="always")
 def _row(array, index):
     """Pointer to row ``index`` of a C-contiguous array (valid while the array lives)."""
@@ -445,6 +459,7 @@ def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common)
     ``common`` (a constant at each call site): the model is of the common kind (see _simulate) and nothing
     is recorded, so that the compiler drops every branch that kind never takes.
     """
+    _prefer_512_bit_vectors()
     wt, wt8, wn8, thr, beta, bias = m
     v, flags, flags64, act, nact = s
     cur = _stack(np.float32)   # the layer's input currents
