@@ -593,10 +593,12 @@ class EmulatorBackend(Backend):
             arr = check_raster_values(rasters, analog=plan.analog_input, what="batched rasters")
         raw = self._run(arr, rec, "batched rasters")
         counts = BatchOpCounts(raw.counts)
-        total = raw.counts[:, :2].sum(axis=0)
+        B = arr.shape[0]
+        events = int(raw.counts[:, 0].sum())
+        updates = int(raw.counts[0, 1]) * B if B else 0   # the same for every item: neurons x ticks
         return BatchInferResult(
             output=raw.output, actions=np.asarray(decode_action(raw.output), dtype=np.int64), counts=counts,
-            latency_s=raw.latency_s, energy=self._energy(int(total[0]), int(total[1]), plan.ticks * arr.shape[0]),
+            latency_s=raw.latency_s, energy=self._energy(events, updates, plan.ticks * B),
             spikes=raw.spikes, output_trace=raw.output_trace)
 
     def _energy(self, events: int, updates: int, ticks: int) -> EmulatorEnergy:
