@@ -279,30 +279,36 @@ def _gather_int16(acc16, wt8, w_lo, n_out, act, a_lo, n_rows):
         a += uint64(1)
 
 
+@njit(cache=True)
+def _gather_wide(cur, acc16, acc32, wt8, w_lo, n_out, act, a_lo, n_rows):
+    """_gather for more than INT16_ROWS rows: int16 blocks of INT16_ROWS rows, added up in int32 (a rare
+    case, kept out of line)."""
+    block = uint64(INT16_ROWS)
+    for j in range(n_out):
+        acc32[j] = 0
+    lo = uint64(0)
+    while lo < n_rows:
+        n = min(block, n_rows - lo)
+        _gather_int16(acc16, wt8, w_lo, n_out, act, a_lo + lo, n)
+        for j in range(n_out):
+            acc32[j] += np.int32(acc16[j])
+        lo += n
+    for j in range(n_out):
+        cur[j] = np.float32(acc32[j])
+
+
 @njit(cache=True, inline="always")
 def _gather(cur, acc16, acc32, wt8, w_lo, n_out, act, a_lo, n_rows, zero):
-    """cur[:n_out] = float32 of the sum of the weight rows of the active inputs act[a_lo : a_lo + n_rows]:
-    in int16 blocks of INT16_ROWS rows, added up in int32 when there are more."""
-    block = uint64(INT16_ROWS)
+    """cur[:n_out] = float32 of the sum of the weight rows of the active inputs act[a_lo : a_lo + n_rows]."""
     if n_rows == 0:
         for j in range(n_out):
             cur[j] = zero
-    elif n_rows <= block:
+    elif n_rows <= uint64(INT16_ROWS):
         _gather_int16(acc16, wt8, w_lo, n_out, act, a_lo, n_rows)
         for j in range(n_out):
             cur[j] = np.float32(acc16[j])
     else:
-        for j in range(n_out):
-            acc32[j] = 0
-        lo = uint64(0)
-        while lo < n_rows:
-            n = min(block, n_rows - lo)
-            _gather_int16(acc16, wt8, w_lo, n_out, act, a_lo + lo, n)
-            for j in range(n_out):
-                acc32[j] += np.int32(acc16[j])
-            lo += n
-        for j in range(n_out):
-            cur[j] = np.float32(acc32[j])
+        _gather_wide(cur, acc16, acc32, wt8, w_lo, n_out, act, a_lo, n_rows)
 
 
 @njit(cache=True, inline="always")
@@ -495,6 +501,7 @@ def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common)
     for c in range(h[H_N_COUNTS]):
         counts[c] = 0
     events = uint64(0)
+    x_lo = uint64(0)
     for t in range(ticks):
         for step in range(L):
             k = step if mode == 0 else L - one - step
@@ -509,32 +516,29 @@ def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common)
                 # every input tick is read exactly once, so the input spikes are counted here.
                 t_in = t if mode == 0 else t - one
                 n_active = uint64(0)
+                x_lo = t_in * n_in0
+                n_active = uint64(0)
                 if (mode == 0 or t >= one) and t_in < T:
-                    x_lo = t_in * n_in0
                     n_active = _read_input(raster, x_lo, n_in0, flags, act)
                     counts[2] += n_active
                     if rec_spikes:
                         for i in range(n_in0):
                             spk_rec[t_in * n_rec + i] = flags[i]
-                    if analog:
-                        _add_analog(cur, wt, w_lo, n_out, raster, x_lo, n_in0, zero)
                 else:
                     for i in range(n_in0):
                         flags[i] = 0
-                if analog:
-                    if n_active == 0:
-                        for j in range(n_out):
-                            cur[j] = zero
-                elif _use_dense(n_active, n_in, n_out, path):
-                    _dense_dot(cur, wn8, w_lo, n_in, n_out, flags, f_in)
-                else:
-                    _gather(cur, acc16, acc32, wt8, w_lo, n_out, act, f_in, n_active, zero)
+                dense = not analog and _use_dense(n_active, n_in, n_out, path)
+                analog_sum = analog and n_active != 0
             else:
                 n_active = nact[k]
-                if nact[L + k] != 0:
-                    _dense_dot(cur, wn8, w_lo, n_in, n_out, flags, f_in)
-                else:
-                    _gather(cur, acc16, acc32, wt8, w_lo, n_out, act, f_in, n_active, zero)
+                dense = nact[L + k] != 0
+                analog_sum = False
+            if analog_sum:
+                _add_analog(cur, wt, w_lo, n_out, raster, x_lo, n_in0, zero)
+            elif dense:
+                _dense_dot(cur, wn8, w_lo, n_in, n_out, flags, f_in)
+            else:   # a gather (of no rows for analog input that is all zero)
+                _gather(cur, acc16, acc32, wt8, w_lo, n_out, act, f_in, n_active, zero)
             events += n_active * n_out
             if h[row + LAYER_HAS_BIAS] != 0:
                 for j in range(n_out):
@@ -635,7 +639,8 @@ def run_single(raster, model):
     unused = _section(model, base, h, 0, f, np.uint8)   # nothing is recorded
     _simulate(h, _model_sections(model, h), _scratch_sections(model, base, h),
               _pointer(uint64(raster.ctypes.data), np.float32), out, _section(model, base, h, 5, f, np.uint64), unused,
-              _section(model, base, h, 0, f, np.float32), 0)
+              _section(model, base, h, 0, f, np.float32), np.int64(0))   # int64, not a literal: the same
+    # compiled _simulate as run_batch's
     best = uint64(0)
     for j in range(h[H_LAYER0 + (h[H_LAYERS] - uint64(1)) * uint64(LAYER_WORDS) + LAYER_N_OUT]):
         x = out[j]
