@@ -223,15 +223,18 @@ def _scratch_sections(scratch, base, h):
 # ----------------------------------------------------------------------------- input check
 @njit(cache=True)
 def check_rasters(rasters, analog):
-    """INPUT_OK, or why the rasters cannot be run (non-finite, or non-0/1 for spike input).
+    """INPUT_OK, or why the C-contiguous ``rasters`` cannot be run (non-finite, or non-0/1 for spike input).
 
-    One branch-free pass (so it vectorises): x - x is 0 exactly when x is finite.
+    One branch-free pass over the values as a flat array (so it vectorises): x - x is 0 exactly when x is
+    finite.
     """
-    not_finite = 0
-    not_binary = 0
-    for x in rasters.ravel():
-        not_finite += (x - x) != 0
-        not_binary += (x != 0) & (x != 1)
+    x = _pointer(uint64(rasters.ctypes.data), rasters.dtype)
+    not_finite = np.int32(0)
+    not_binary = np.int32(0)
+    for i in range(uint64(rasters.size)):
+        v = x[i]
+        not_finite = np.int32(not_finite | ((v - v) != 0))
+        not_binary = np.int32(not_binary | ((v != 0) & (v != 1)))
     if not_finite:
         return INPUT_NOT_FINITE
     if not analog and not_binary:
