@@ -49,9 +49,9 @@ MAX_LAYER_WIDTH = 4096
 """the widest layer (inputs included) the stack buffers hold: the emulator's per-layer limit"""
 
 # header words of the model blob
-(H_LAYERS, H_MODE, H_RESET_DELAY, H_ANALOG, H_T_SIM, H_TICKS, H_PATH, H_N_TOTAL, H_MAXN, H_N_FLAGS,
- H_N_COUNTS, H_SCRATCH_WORDS, H_ZERO, H_COMMON, H_SCRATCH) = range(15)
-H_MODEL_SECTIONS = 15
+(H_LAYERS, H_MODE, H_RESET_DELAY, H_ANALOG, H_T_SIM, H_TICKS, H_PATH, H_N_TOTAL, H_N_FLAGS, H_N_COUNTS,
+ H_SCRATCH_WORDS, H_ZERO, H_COMMON, H_SCRATCH) = range(14)
+H_MODEL_SECTIONS = 14
 """byte offsets of MODEL_SECTIONS in the model blob (and the end)"""
 MODEL_SECTIONS = ("wt", "wt8", "wn8", "thr", "beta", "bias")
 H_SCRATCH_SECTIONS = H_MODEL_SECTIONS + len(MODEL_SECTIONS) + 1
@@ -119,10 +119,12 @@ def pack_model(*, sizes, resets, has_bias, weights, thresholds, betas, biases, m
     n_counts = 2 + L
     scratch_off = _offsets([4 * n_total, n_flags, 8 * n_flags, 8 * 2 * L, 4 * sizes[-1], 8 * n_counts], 0)
     header = np.zeros(header_words, np.uint64)
-    header[:H_MODEL_SECTIONS] = [L, mode, int(reset_delay), int(analog), T_sim, ticks, path, n_total,
-                                 _padded(max(sizes)), n_flags, n_counts, scratch_off[-1] // 8, 0,
-                                 int(mode == 0 and reset_delay and not analog and all(r == 0 for r in resets[:-1])),
-                                 model_off[-1]]
+    common = mode == 0 and reset_delay and not analog and all(r == 0 for r in resets[:-1])   # see _simulate
+    for word, value in ((H_LAYERS, L), (H_MODE, mode), (H_RESET_DELAY, reset_delay), (H_ANALOG, analog),
+                        (H_T_SIM, T_sim), (H_TICKS, ticks), (H_PATH, path), (H_N_TOTAL, n_total),
+                        (H_N_FLAGS, n_flags), (H_N_COUNTS, n_counts), (H_SCRATCH_WORDS, scratch_off[-1] // 8),
+                        (H_ZERO, 0), (H_COMMON, common), (H_SCRATCH, model_off[-1])):
+        header[word] = int(value)
     header[H_MODEL_SECTIONS:H_SCRATCH_SECTIONS] = model_off
     header[H_SCRATCH_SECTIONS:H_LAYER0] = scratch_off
     w_off = np.concatenate([[0], np.cumsum([w.size for w in weights])])
@@ -244,7 +246,7 @@ def check_rasters(rasters, analog):
 
 # ----------------------------------------------------------------------------- summation
 # Spike-fed layers sum exact integers (|sum| <= 128 x 4096 < 2**24) and convert once to float32: the same
-# value as the float32 row sums of the NumPy engine. ``zero`` (see _simulate) fills a layer's currents
+# value as the float32 row sums of the NumPy engine. ``zero`` (see _simulate_body) fills a layer's currents
 # when it has no input.
 @njit(cache=True, inline="always")
 def _gather_int16(acc16, wt8, w_lo, n_out, act, a_lo, n_rows):
