@@ -99,6 +99,31 @@ def _path_problem(path: Path) -> tuple[str, str] | None:
     return None
 
 
+WRITER_DT_RTOL = 1e-4
+"""how closely the dt a library's nodes imply must agree across neurons, nodes and a given --dt"""
+
+
+def node_dt(dts: np.ndarray, key: str, implied_by: str, rule: str) -> float:
+    """The one dt a node's per-neuron implied ``dts`` agree on; NIR-E106 ("``implied_by`` dt from a to b
+    across neurons; ``rule``") if they do not."""
+    if not np.allclose(dts, dts[0], rtol=WRITER_DT_RTOL):
+        raise nir_error("NIR-E106", f"{implied_by} dt from {dts.min():.6g} to {dts.max():.6g} across neurons; "
+                        f"{rule}", layer=key)
+    return float(np.median(dts))
+
+
+def agreed_dt(node_dts: dict[str, float], dt: float | None, convention: str) -> float:
+    """The graph's dt: ``dt`` if given, else the nodes' median; every node must fit it (NIR-E106 naming
+    the node, with ``convention`` saying how the writer encodes dt)."""
+    found = float(np.median(list(node_dts.values())))
+    want = found if dt is None else dt
+    for key, value in node_dts.items():
+        if not np.isclose(value, want, rtol=WRITER_DT_RTOL):
+            raise nir_error("NIR-E106", f"{convention} dt = {value:.6g}, not {want:.6g} (give --dt {value:.6g}, or "
+                            "omit --dt)", layer=key)
+    return want
+
+
 def _string_dataset_ok(f, issue) -> bool:
     """True when a QSNN-E009 issue is one of NIR's own small string datasets, which NIR files may hold."""
     import h5py

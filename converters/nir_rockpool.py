@@ -35,14 +35,12 @@ from typing import Any
 import numpy as np
 
 from .float_network import ConversionError
-from .nir_reading import nir_error
+from .nir_reading import agreed_dt, nir_error, node_dt
 
 READING = {"reset": "subtract", "reset_delay": False, "fires_on": ">=", "timing_mode": "spinnaker2"}
 """how ``import_nir(writer='rockpool')`` reads a rockpool file, where an option does not say otherwise"""
 SYNAPSE_DECAY_EXPONENT = 32
 """export: the CubaLIF synapse decays by e**-32 per step (dt / tau_syn = 32: instantaneous, weights scaled back)"""
-DT_RTOL = 1e-4
-"""how closely a given dt must match the dt that rockpool's r implies"""
 _INTEGRATOR_TAU_FACTOR = 1e12  # as nir_bridge.INTEGRATOR_TAU_FACTOR: tau >= dt x 1e12 is beta = 1
 _NEVER_FIRES = 1e29  # thresholds at or above this are a readout that never fires (nir_bridge: 1e30)
 
@@ -63,11 +61,7 @@ def _node_dt(node: Any, key: str) -> float:
     r = np.asarray(node.r, np.float64).reshape(-1)
     if not (np.all(np.isfinite(tau)) and np.all(tau > 0) and np.all(np.isfinite(r)) and np.all(r > 0)):
         raise nir_error("NIR-E106", "rockpool writes tau > 0 and r > 0, both finite", layer=key)
-    dts = implied_dt(*np.broadcast_arrays(tau, r))
-    if not np.allclose(dts, dts[0], rtol=DT_RTOL):
-        raise nir_error("NIR-E106", f"r implies dt from {dts.min():.6g} to {dts.max():.6g} across neurons; a "
-                        "rockpool module has one dt", layer=key)
-    return float(np.median(dts))
+    return node_dt(implied_dt(*np.broadcast_arrays(tau, r)), key, "r implies", "a rockpool module has one dt")
 
 
 def read_rockpool_graph(graph, dt: float | None) -> tuple[float, list[str]]:
@@ -82,14 +76,8 @@ def read_rockpool_graph(graph, dt: float | None) -> tuple[float, list[str]]:
     neurons = {k: v for k, v in graph.nodes.items() if isinstance(v, (nir.LIF, nir.LI))}
     if not neurons:
         raise nir_error("NIR-E103", "no LIF or LI node: not a graph of rockpool's LIFNeuronTorch / ExpSynTorch")
-    dts = {k: _node_dt(v, k) for k, v in neurons.items()}
-    found = float(np.median(list(dts.values())))
-    for key, value in dts.items():
-        if not np.isclose(value, dt if dt is not None else found, rtol=DT_RTOL):
-            raise nir_error("NIR-E106", f"rockpool's to_nir writes r = tau exp(-dt/tau) / dt; this node's r fits "
-                            f"dt = {value:.6g}, not {dt if dt is not None else found:.6g} (give --dt "
-                            f"{value:.6g}, or omit --dt)", layer=key)
-    dt = found if dt is None else dt
+    dt = agreed_dt({k: _node_dt(v, k) for k, v in neurons.items()}, dt,
+                   "rockpool's to_nir writes r = tau exp(-dt/tau) / dt; this node's r fits")
     for node in neurons.values():
         tau = np.asarray(node.tau, np.float64)
         b = np.exp(-dt / tau)

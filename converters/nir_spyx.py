@@ -24,12 +24,10 @@ from typing import Any
 
 import numpy as np
 
-from .nir_reading import nir_error
+from .nir_reading import agreed_dt, nir_error, node_dt
 
 READING = {"reset": "subtract", "reset_delay": True, "fires_on": ">", "timing_mode": "snntorch"}
 """how ``import_nir(writer='spyx')`` reads a spyx file, where an option does not say otherwise"""
-DT_RTOL = 1e-4
-"""how closely the nodes' implied dt (and a given dt) must agree"""
 
 
 def _node_dt(node: Any, key: str) -> float:
@@ -37,11 +35,7 @@ def _node_dt(node: Any, key: str) -> float:
     r = np.asarray(node.r, np.float64).reshape(-1)
     if not (np.all(np.isfinite(tau)) and np.all(tau > 0) and np.all(np.isfinite(r)) and np.all((r >= 0) & (r < 1))):
         raise nir_error("NIR-E106", "spyx writes tau = dt/(1 - beta) > 0 and r = beta in [0, 1)", layer=key)
-    dts = tau * (1.0 - r)
-    if not np.allclose(dts, dts[0], rtol=DT_RTOL):
-        raise nir_error("NIR-E106", f"tau (1 - r) gives dt from {dts.min():.6g} to {dts.max():.6g} across neurons; "
-                        "spyx's to_nir writes one dt", layer=key)
-    return float(np.median(dts))
+    return node_dt(tau * (1.0 - r), key, "tau (1 - r) gives", "spyx's to_nir writes one dt")
 
 
 def read_spyx_graph(graph, dt: float | None) -> tuple[float, list[str]]:
@@ -55,14 +49,8 @@ def read_spyx_graph(graph, dt: float | None) -> tuple[float, list[str]]:
     lifs = {k: v for k, v in graph.nodes.items() if isinstance(v, nir.LIF)}
     if not lifs:
         raise nir_error("NIR-E103", "no LIF node: not a graph of spyx's LIF")
-    dts = {k: _node_dt(v, k) for k, v in lifs.items()}
-    found = float(np.median(list(dts.values())))
-    for key, value in dts.items():
-        if not np.isclose(value, dt if dt is not None else found, rtol=DT_RTOL):
-            raise nir_error("NIR-E106", f"spyx's to_nir writes tau = dt/(1 - beta), r = beta; this node fits dt = "
-                            f"{value:.6g}, not {dt if dt is not None else found:.6g} (give --dt {value:.6g}, or omit "
-                            "--dt)", layer=key)
-    dt = found if dt is None else dt
+    dt = agreed_dt({k: _node_dt(v, k) for k, v in lifs.items()}, dt,
+                   "spyx's to_nir writes tau = dt/(1 - beta), r = beta; this node fits")
     for node in lifs.values():
         beta = np.asarray(node.r, np.float64)
         node.tau = dt / (1.0 - beta)
