@@ -183,16 +183,12 @@ def wide_case(mode):
 @pytest.mark.parametrize("mode", ["snntorch", "spinnaker2"])
 def test_layers_summing_more_rows_than_int16_holds_equal_the_numpy_engine(summation, mode):
     model, rasters = wide_case(mode)
-    fast = EmulatorBackend(engine="numba", summation=summation)
-    fast.prepare(model)
-    ref = EmulatorBackend(engine="numpy")
-    ref.prepare(model)
-    a = fast.infer_batch(rasters, record=RECORD)
-    b = ref.infer_batch(rasters, record=RECORD)
-    assert min(int(s.sum(axis=-1).max()) for s in b.spikes) > 256   # the case does reach the wide sums
-    np.testing.assert_array_equal(a.output_trace, b.output_trace)
-    np.testing.assert_array_equal(a.output, b.output)
-    for x, y in zip(a.spikes, b.spikes):
+    fast, ref = EmulatorBackend(engine="numba", summation=summation), EmulatorBackend(engine="numpy")
+    for backend in (fast, ref):
+        backend.prepare(model)
+    got, want = (backend.infer_batch(rasters, record=RECORD) for backend in (fast, ref))
+    assert min(int(s.sum(axis=-1).max()) for s in want.spikes) > 256   # the case does reach the wide sums
+    for x, y in [(got.output, want.output), (got.output_trace, want.output_trace), *zip(got.spikes, want.spikes),
+                 (fast.infer(rasters[1]).output, want.output[1])]:
         np.testing.assert_array_equal(x, y)
-    assert list(a.counts) == list(b.counts)
-    np.testing.assert_array_equal(fast.infer(rasters[1]).output, b.output[1])
+    assert list(got.counts) == list(want.counts)
