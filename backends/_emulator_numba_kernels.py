@@ -36,6 +36,8 @@ from numba import njit, prange, types, uint64
 from numba.core import cgutils
 from numba.cpython.unsafe.numbers import trailing_zeros
 from numba.extending import intrinsic
+from llvmlite import binding as llvm_binding
+from llvmlite import ir
 
 INPUT_OK = 0
 INPUT_NOT_FINITE = 1
@@ -44,6 +46,10 @@ INPUT_NOT_BINARY = 2
 RECORD_SPIKES = 1
 RECORD_TRACE = 2
 """bits of the ``record`` argument of :func:`run_batch`"""
+
+COMPRESS_STORE = "+avx512f" in llvm_binding.get_host_cpu_features().flatten().split(",")
+"""whether this CPU compress-stores in one instruction (AVX-512), for the active lists (numba compiles for the
+host CPU, and its cache keeps one build per CPU)"""
 
 MAX_LAYER_WIDTH = 4096
 """the widest layer (inputs included) the stack buffers hold: the emulator's per-layer limit"""
@@ -117,7 +123,7 @@ def pack_model(*, sizes, resets, has_bias, weights, thresholds, betas, biases, m
     flag_regions = [_padded(n) for n in sizes[:-1]]
     n_flags = int(sum(flag_regions))
     n_counts = 2 + L
-    scratch_off = _offsets([4 * n_total, n_flags, 8 * n_flags, 8 * 2 * L, 4 * sizes[-1], 8 * n_counts], 0)
+    scratch_off = _offsets([4 * n_total, n_flags, 4 * n_flags, 8 * 2 * L, 4 * sizes[-1], 8 * n_counts], 0)
     header = np.zeros(header_words, np.uint64)
     common = mode == 0 and reset_delay and not analog and all(r == 0 for r in resets[:-1])   # see _simulate
     for word, value in ((H_LAYERS, L), (H_MODE, mode), (H_RESET_DELAY, reset_delay), (H_ANALOG, analog),
@@ -190,6 +196,30 @@ def _prefer_512_bit_vectors(typingctx):
     return types.none(), codegen
 
 
+@intrinsic
+def _compress_sixteen(typingctx, flags, f_lo, act, a_lo, first):
+    """Write first + i for each set flag i of the sixteen bytes flags[f_lo : f_lo + 16] to act[a_lo:]
+    (uint32), in increasing order, with LLVM's compress-store (one instruction with AVX-512); their
+    count."""
+    def codegen(context, builder, signature, args):
+        flags_ptr, f_lo, act_ptr, a_lo, first = args
+        v16i8, v16i32 = ir.VectorType(ir.IntType(8), 16), ir.VectorType(ir.IntType(32), 16)
+        block = builder.load(builder.bitcast(builder.gep(flags_ptr, [f_lo]), v16i8.as_pointer()), align=1)
+        mask = builder.icmp_unsigned("!=", block, ir.Constant(v16i8, [0] * 16))
+        start = builder.insert_element(ir.Constant(v16i32, ir.Undefined), builder.trunc(first, ir.IntType(32)),
+                                       ir.Constant(ir.IntType(32), 0))
+        start = builder.shuffle_vector(start, ir.Constant(v16i32, ir.Undefined), ir.Constant(v16i32, [0] * 16))
+        indices = builder.add(start, ir.Constant(v16i32, list(range(16))))
+        target = builder.gep(act_ptr, [a_lo])
+        name = "llvm.masked.compressstore.v16i32"
+        store = builder.module.globals.get(name) or ir.Function(
+            builder.module, ir.FunctionType(ir.VoidType(), [v16i32, target.type, mask.type]), name=name)
+        builder.call(store, [indices, target, mask])
+        popcount = builder.module.declare_intrinsic("llvm.ctpop", [ir.IntType(16)])
+        return builder.zext(builder.call(popcount, [builder.bitcast(mask, ir.IntType(16))]), ir.IntType(64))
+    return types.uint64(flags, f_lo, act, a_lo, first), codegen
+
+
 @njit(cache=True, inline="always")
 def _row(array, index):
     """Pointer to row ``index`` of a C-contiguous array (valid while the array lives)."""
@@ -215,10 +245,11 @@ def _model_sections(model, h):
 
 @njit(cache=True, inline="always")
 def _scratch_sections(scratch, base, h):
-    """v, flags, the flags as uint64 words, act, nact: the working memory at byte ``base`` of ``scratch``."""
+    """v, flags, the flags as uint64 words, act (uint32), nact: the working memory at byte ``base`` of
+    ``scratch``."""
     f = uint64(H_SCRATCH_SECTIONS)
     return (_section(scratch, base, h, 0, f, np.float32), _section(scratch, base, h, 1, f, np.uint8),
-            _section(scratch, base, h, 1, f, np.uint64), _section(scratch, base, h, 2, f, np.uint64),
+            _section(scratch, base, h, 1, f, np.uint64), _section(scratch, base, h, 2, f, np.uint32),
             _section(scratch, base, h, 3, f, np.uint64))
 
 
@@ -358,10 +389,16 @@ def _add_analog(cur, wt, w_lo, n_out, x, x_lo, n_in, zero):
 @njit(cache=True, inline="always")
 def _active_list(flags, flags64, f_lo, n, act):
     """Write the indices of the set flags[f_lo : f_lo + n] to act[f_lo:], in increasing order; their
-    count. The flags are read eight at a time (flags64: the same memory as uint64) and packed into 64-bit
-    words (the region's padding is 0), whose set bits are then visited: the work is per word and per
-    set flag, not per flag."""
+    count. With COMPRESS_STORE, sixteen flags at a time go through a compress-store; otherwise the flags
+    are read eight at a time (flags64: the same memory as uint64) and packed into 64-bit words, whose set
+    bits are then visited. Either way the region's padding (0) may be read, and the work is per block of
+    flags and per set flag, not per flag."""
     count = uint64(0)
+    if COMPRESS_STORE:
+        sixteen = uint64(16)
+        for g in range(uint64(0), n, sixteen):
+            count += _compress_sixteen(flags, f_lo + g, act, f_lo + count, g)
+        return count
     bits = uint64(FLAG_BLOCK)
     eight = uint64(8)
     for w in range((n + bits - uint64(1)) // bits):
