@@ -109,11 +109,11 @@ class EmulatorEnergy(Sequence):
         """The figures of the weighted sum of many calls' work, built once: the model is linear in the
         counts, the times and the inference count, so this equals the sum of every call's figures (up to
         rounding)."""
-        totals = [0.0] * 5  # events, updates, chip time, simulated time, inferences
-        for item, w in zip(items, weights):
-            for i, value in enumerate(item._args):
-                totals[i] += w * value
-        return cls(*totals)._built()
+        if not items:
+            return cls(0.0, 0.0, 0.0, 0.0, 0.0)._built()
+        # (events, updates, chip time, simulated time, inferences) of each call, weighted and summed at once
+        totals = np.asarray(weights, dtype=np.float64) @ np.array([item._args for item in items], dtype=np.float64)
+        return cls(*totals.tolist())._built()
 
     def __eq__(self, other: object) -> bool:
         return list(self) == list(other) if isinstance(other, Sequence) else NotImplemented

@@ -71,3 +71,19 @@ def test_every_vector_mode_gives_the_single_run_rewards(mode):
 def test_an_unknown_vector_mode_is_refused_before_running():
     with pytest.raises(ValueError, match="unknown vector_mode 'threads'"):
         run_model("cartpole", "emulator", episodes=1, num_envs=2, vector_mode="threads")
+
+
+def test_vectorised_episodes_share_out_exactly_the_energy_of_their_inferences():
+    """The modelled energy is linear in the counted work, so the episodes' energies of a vectorised run
+    add up to those of the same episodes run one by one; episodes that ran side by side over the same
+    control steps get equal shares (the shipped CartPole model balances every episode for 200 steps)."""
+    single = run_model("cartpole", "emulator", episodes=8, seed=11)
+    vector = run_model("cartpole", "emulator", episodes=8, seed=11, num_envs=4)
+    assert {e.steps for e in vector.episodes} == {200}
+    modelled = [i for i, e in enumerate(single.episodes[0].energy_per_episode_all) if e.value is not None]
+    assert len(modelled) == 2
+    for i in modelled:
+        per_episode = [e.energy_per_episode_all[i].value for e in vector.episodes]
+        assert sum(per_episode) == pytest.approx(sum(e.energy_per_episode_all[i].value for e in single.episodes),
+                                                 rel=1e-9)
+        assert per_episode[:4] == [per_episode[0]] * 4 and per_episode[4:] == [per_episode[4]] * 4

@@ -266,6 +266,30 @@ def run_model(
 
 
 @dataclass
+class _StepFigures:
+    """A vectorised run's figures per control step (one batch for every live env), which the finished
+    episodes' logs take their ranges of."""
+
+    latency: list[float] = field(default_factory=list)
+    """batch latency / live envs"""
+    energy: list = field(default_factory=list)
+    """the batch's energy figures"""
+    share: list[float] = field(default_factory=list)
+    """1 / live envs: one env's share of the batch's energy"""
+    _tallies: dict[tuple[int, int], EnergyTally] = field(default_factory=dict)
+
+    def energy_over(self, span: slice) -> EnergyTally:
+        """The energy tally of one env over the control steps ``span``; episodes that ran over the same
+        steps (K episodes of equal length started together) share one, summed once."""
+        key = (span.start, span.stop)
+        tally = self._tallies.get(key)
+        if tally is None:
+            tally = self._tallies[key] = EnergyTally()
+            tally.add_many(self.energy[span], self.share[span])
+        return tally
+
+
+@dataclass
 class _Loop:
     """The control loop proper, single or vectorised; everything it needs is fixed per run."""
 
@@ -354,9 +378,8 @@ class _Loop:
         live = np.ones(k, dtype=bool)
         n_live = k
         spike_sum: np.ndarray | None = None
-        step_latency: list[float] = []      # per control step: batch latency / live envs
-        step_energy: list = []              # per control step: the batch's energy figures
-        step_share: list[float] = []        # per control step: 1 / live envs
+        per_step = _StepFigures()
+        step_latency, step_energy, step_share = per_step.latency, per_step.energy, per_step.share
         pacer, record = self.pacer, self.record
         next_episode = first + k
         try:
@@ -404,7 +427,7 @@ class _Loop:
                 for j in np.flatnonzero(done):
                     log = slots[j]
                     self._close_slot(log, int(steps[j]), float(rewards_sum[j]), spike_sum[j],
-                                     slice(int(first_step[j]), n_step), step_latency, step_energy, step_share)
+                                     slice(int(first_step[j]), n_step), per_step)
                     logs.append(log)
                     self._finish(log)
                     if next_episode < end:
@@ -426,11 +449,11 @@ class _Loop:
         return logs
 
     def _close_slot(self, log: _EpisodeLog, steps: int, reward: float, spike_total: np.ndarray, span: slice,
-                    step_latency: list[float], step_energy: list, step_share: list[float]) -> None:
-        """Fill a finished vector-run episode's log from the run's per-step lists (its steps: ``span``)."""
+                    per_step: "_StepFigures") -> None:
+        """Fill a finished vector-run episode's log from the run's per-step figures (its steps: ``span``)."""
         log.steps, log.reward, log.spike_total = steps, reward, spike_total.copy()
-        log.latencies = step_latency[span]
-        log.energy.add_many(step_energy[span], step_share[span])
+        log.latencies = per_step.latency[span]
+        log.energy = per_step.energy_over(span)
         if self.pacer:
             log.inference_times = self.pacer.inference_times[span]
             log.delays = self.pacer.delays[span]
