@@ -125,7 +125,8 @@ def pack_model(*, sizes, resets, has_bias, weights, thresholds, betas, biases, m
     n_counts = 2 + L
     scratch_off = _offsets([4 * n_total, n_flags, 4 * n_flags, 8 * 2 * L, 4 * sizes[-1], 8 * n_counts], 0)
     header = np.zeros(header_words, np.uint64)
-    common = mode == 0 and reset_delay and not analog and all(r == 0 for r in resets[:-1])   # see _simulate
+    common = (mode == 0 and reset_delay and not analog and all(r == 0 for r in resets[:-1])   # see _simulate
+              and all(np.all(a == a[0]) for a in list(thresholds) + list(betas)))
     for word, value in ((H_LAYERS, L), (H_MODE, mode), (H_RESET_DELAY, reset_delay), (H_ANALOG, analog),
                         (H_T_SIM, T_sim), (H_TICKS, ticks), (H_PATH, path), (H_N_TOTAL, n_total),
                         (H_N_FLAGS, n_flags), (H_N_COUNTS, n_counts), (H_SCRATCH_WORDS, scratch_off[-1] // 8),
@@ -415,19 +416,22 @@ def _active_list(flags, flags64, f_lo, n, act):
 
 # ----------------------------------------------------------------------------- neuron updates
 @njit(cache=True, inline="always")
-def _fire_snntorch(v, cur, thr, beta, lo, n, reset, reset_delay, flags, f_lo):
+def _fire_snntorch(v, cur, thr, beta, lo, n, reset, reset_delay, flags, f_lo, uniform):
     """One tick of snnTorch's Leaky on neurons lo..lo+n with currents cur[:n] (same operations as the NumPy
-    engine); spike flags into flags[f_lo:]; returns the spike count."""
+    engine); spike flags into flags[f_lo:]; returns the spike count. ``uniform`` (a constant): every
+    neuron of the layer has the threshold and beta of the first (for subtract reset with reset delay,
+    the common case, read once)."""
     one = np.float32(1.0)
     zero = np.float32(0.0)
     count = np.int32(0)
     if reset == 0:
         for j in range(n):
             g = lo + j
+            p = lo if uniform else g
             vp = v[g]
-            th = thr[g]
+            th = thr[p]
             r = one if vp > th else zero
-            u = beta[g] * vp + cur[j] - r * th
+            u = beta[p] * vp + cur[j] - r * th
             s = u > th
             if not reset_delay:
                 u = u - ((one if s else zero) - r) * th
@@ -587,13 +591,13 @@ def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common)
                     cur[j] += bias[lo + j]
             if k == L - one:  # non-spiking readout: decay and integrate, no reset
                 for j in range(n_out):
-                    v[lo + j] = beta[lo + j] * v[lo + j] + cur[j]
+                    v[lo + j] = beta[lo if common else lo + j] * v[lo + j] + cur[j]
                 continue
             nxt = row + lw   # the next layer's row: its input region takes this layer's spikes
             f_out = h[nxt + LAYER_F_OFF]
             reset = h[row + LAYER_RESET] if not common else uint64(0)
             if mode == 0:
-                n_spk = _fire_snntorch(v, cur, thr, beta, lo, n_out, reset, reset_delay, flags, f_out)
+                n_spk = _fire_snntorch(v, cur, thr, beta, lo, n_out, reset, reset_delay, flags, f_out, common)
             else:
                 n_spk = _fire_spinnaker2(v, cur, thr, beta, lo, n_out, reset, flags, f_out)
             counts[uint64(3) + k] += n_spk
@@ -625,8 +629,9 @@ def _simulate_common(h, m, s, raster, out, counts, spk_rec, trace, record):
 @njit(cache=True)
 def _simulate(h, m, s, raster, out, counts, spk_rec, trace, record):
     """Simulate one raster (see _simulate_body). Models of the common kind (header word H_COMMON: snntorch
-    timing with reset delay, spike input, subtract reset in every hidden layer), when nothing is recorded,
-    run through a copy of the code compiled for exactly that case, which is faster."""
+    timing with reset delay, spike input, subtract reset in every hidden layer, one threshold and one beta
+    per layer), when nothing is recorded, run through a copy of the code compiled for exactly that case,
+    which is faster."""
     if h[H_COMMON] != 0 and record == 0:
         _simulate_common(h, m, s, raster, out, counts, spk_rec, trace, record)
     else:
