@@ -100,8 +100,16 @@ class _EpisodeLog:
     inference_times: list[float] = field(default_factory=list)
     delays: list[float] = field(default_factory=list)
     trace: EpisodeTrace | None = None
+    _report: EpisodeReport | None = None
+    """the report once made (for the progress callback), reused for the run's report"""
 
     def report(self, backend: str, control_interval_s: float | None) -> EpisodeReport:
+        """The episode's report (made once: the episode's figures no longer change when it is asked for)."""
+        if self._report is None:
+            self._report = self._make_report(backend, control_interval_s)
+        return self._report
+
+    def _make_report(self, backend: str, control_interval_s: float | None) -> EpisodeReport:
         per_inf, per_episode = self.energy.figures(backend)
         deadline = (deadline_stats(control_interval_s, self.inference_times, self.delays)
                     if control_interval_s is not None else None)
