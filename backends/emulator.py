@@ -497,6 +497,11 @@ class EmulatorBackend(Backend):
             self._run = engine.run
             self._run_plain_single = engine.run_plain_single
             self._fill_raster = engine.kernels.fill_raster_from_events
+            # one silent call of each path: compiles the kernels on a machine's first use, loads them from
+            # numba's cache otherwise, so that no timed inference pays for it
+            silent = np.zeros(self._raster_shape, np.float32)
+            engine.run_plain_single(silent)
+            engine.run(silent[None], frozenset())
         else:
             self._run = NumpyEngine(self.plan).run
             self._run_plain_single = None

@@ -220,7 +220,9 @@ def run_model(
             else:
                 be.infer_batch(np.stack([idle] * min(num_envs, episodes)))
         writer = TraceWriter(record, trace_attrs) if record is not None else None
-        loop = _Loop(model=qmodel, backend=be, encoder=Encoder.for_model(qmodel), seed=seed,
+        encoder = Encoder.for_model(qmodel)
+        encoder.raster(np.zeros(qmodel.feature_scale.shape[0], np.float32))   # loads its compiled code, untimed
+        loop = _Loop(model=qmodel, backend=be, encoder=encoder, seed=seed,
                      first_episode=start_episode, pacer=pacer, record=RECORD_ITEMS if recording else (),
                      progress=progress, writer=writer, keep_traces=keep_traces)
         try:
