@@ -36,6 +36,8 @@ from numba import njit, prange, types, uint64
 from numba.core import cgutils
 from numba.cpython.unsafe.numbers import trailing_zeros
 from numba.extending import intrinsic
+from llvmlite import binding as llvm_binding
+from llvmlite import ir
 
 INPUT_OK = 0
 INPUT_NOT_FINITE = 1
@@ -44,6 +46,10 @@ INPUT_NOT_BINARY = 2
 RECORD_SPIKES = 1
 RECORD_TRACE = 2
 """bits of the ``record`` argument of :func:`run_batch`"""
+
+COMPRESS_STORE = "+avx512f" in llvm_binding.get_host_cpu_features().flatten().split(",")
+"""whether this CPU compress-stores in one instruction (AVX-512), for the active lists (numba compiles for the
+host CPU, and its cache keeps one build per CPU)"""
 
 MAX_LAYER_WIDTH = 4096
 """the widest layer (inputs included) the stack buffers hold: the emulator's per-layer limit"""
@@ -117,9 +123,10 @@ def pack_model(*, sizes, resets, has_bias, weights, thresholds, betas, biases, m
     flag_regions = [_padded(n) for n in sizes[:-1]]
     n_flags = int(sum(flag_regions))
     n_counts = 2 + L
-    scratch_off = _offsets([4 * n_total, n_flags, 8 * n_flags, 8 * 2 * L, 4 * sizes[-1], 8 * n_counts], 0)
+    scratch_off = _offsets([4 * n_total, n_flags, 4 * n_flags, 8 * 2 * L, 4 * sizes[-1], 8 * n_counts], 0)
     header = np.zeros(header_words, np.uint64)
-    common = mode == 0 and reset_delay and not analog and all(r == 0 for r in resets[:-1])   # see _simulate
+    common = (mode == 0 and reset_delay and not analog and all(r == 0 for r in resets[:-1])   # see _simulate
+              and all(np.all(a == a[0]) for a in list(thresholds) + list(betas)))
     for word, value in ((H_LAYERS, L), (H_MODE, mode), (H_RESET_DELAY, reset_delay), (H_ANALOG, analog),
                         (H_T_SIM, T_sim), (H_TICKS, ticks), (H_PATH, path), (H_N_TOTAL, n_total),
                         (H_N_FLAGS, n_flags), (H_N_COUNTS, n_counts), (H_SCRATCH_WORDS, scratch_off[-1] // 8),
@@ -190,6 +197,30 @@ def _prefer_512_bit_vectors(typingctx):
     return types.none(), codegen
 
 
+@intrinsic
+def _compress_sixteen(typingctx, flags, f_lo, act, a_lo, first):
+    """Write first + i for each set flag i of the sixteen bytes flags[f_lo : f_lo + 16] to act[a_lo:]
+    (uint32), in increasing order, with LLVM's compress-store (one instruction with AVX-512); their
+    count."""
+    def codegen(context, builder, signature, args):
+        flags_ptr, f_lo, act_ptr, a_lo, first = args
+        v16i8, v16i32 = ir.VectorType(ir.IntType(8), 16), ir.VectorType(ir.IntType(32), 16)
+        block = builder.load(builder.bitcast(builder.gep(flags_ptr, [f_lo]), v16i8.as_pointer()), align=1)
+        mask = builder.icmp_unsigned("!=", block, ir.Constant(v16i8, [0] * 16))
+        start = builder.insert_element(ir.Constant(v16i32, ir.Undefined), builder.trunc(first, ir.IntType(32)),
+                                       ir.Constant(ir.IntType(32), 0))
+        start = builder.shuffle_vector(start, ir.Constant(v16i32, ir.Undefined), ir.Constant(v16i32, [0] * 16))
+        indices = builder.add(start, ir.Constant(v16i32, list(range(16))))
+        target = builder.gep(act_ptr, [a_lo])
+        name = "llvm.masked.compressstore.v16i32"
+        store = builder.module.globals.get(name) or ir.Function(
+            builder.module, ir.FunctionType(ir.VoidType(), [v16i32, target.type, mask.type]), name=name)
+        builder.call(store, [indices, target, mask])
+        popcount = builder.module.declare_intrinsic("llvm.ctpop", [ir.IntType(16)])
+        return builder.zext(builder.call(popcount, [builder.bitcast(mask, ir.IntType(16))]), ir.IntType(64))
+    return types.uint64(flags, f_lo, act, a_lo, first), codegen
+
+
 @njit(cache=True, inline="always")
 def _row(array, index):
     """Pointer to row ``index`` of a C-contiguous array (valid while the array lives)."""
@@ -215,10 +246,11 @@ def _model_sections(model, h):
 
 @njit(cache=True, inline="always")
 def _scratch_sections(scratch, base, h):
-    """v, flags, the flags as uint64 words, act, nact: the working memory at byte ``base`` of ``scratch``."""
+    """v, flags, the flags as uint64 words, act (uint32), nact: the working memory at byte ``base`` of
+    ``scratch``."""
     f = uint64(H_SCRATCH_SECTIONS)
     return (_section(scratch, base, h, 0, f, np.float32), _section(scratch, base, h, 1, f, np.uint8),
-            _section(scratch, base, h, 1, f, np.uint64), _section(scratch, base, h, 2, f, np.uint64),
+            _section(scratch, base, h, 1, f, np.uint64), _section(scratch, base, h, 2, f, np.uint32),
             _section(scratch, base, h, 3, f, np.uint64))
 
 
@@ -358,10 +390,16 @@ def _add_analog(cur, wt, w_lo, n_out, x, x_lo, n_in, zero):
 @njit(cache=True, inline="always")
 def _active_list(flags, flags64, f_lo, n, act):
     """Write the indices of the set flags[f_lo : f_lo + n] to act[f_lo:], in increasing order; their
-    count. The flags are read eight at a time (flags64: the same memory as uint64) and packed into 64-bit
-    words (the region's padding is 0), whose set bits are then visited: the work is per word and per
-    set flag, not per flag."""
+    count. With COMPRESS_STORE, sixteen flags at a time go through a compress-store; otherwise the flags
+    are read eight at a time (flags64: the same memory as uint64) and packed into 64-bit words, whose set
+    bits are then visited. Either way the region's padding (0) may be read, and the work is per block of
+    flags and per set flag, not per flag."""
     count = uint64(0)
+    if COMPRESS_STORE:
+        sixteen = uint64(16)
+        for g in range(uint64(0), n, sixteen):
+            count += _compress_sixteen(flags, f_lo + g, act, f_lo + count, g)
+        return count
     bits = uint64(FLAG_BLOCK)
     eight = uint64(8)
     for w in range((n + bits - uint64(1)) // bits):
@@ -378,19 +416,22 @@ def _active_list(flags, flags64, f_lo, n, act):
 
 # ----------------------------------------------------------------------------- neuron updates
 @njit(cache=True, inline="always")
-def _fire_snntorch(v, cur, thr, beta, lo, n, reset, reset_delay, flags, f_lo):
+def _fire_snntorch(v, cur, thr, beta, lo, n, reset, reset_delay, flags, f_lo, uniform):
     """One tick of snnTorch's Leaky on neurons lo..lo+n with currents cur[:n] (same operations as the NumPy
-    engine); spike flags into flags[f_lo:]; returns the spike count."""
+    engine); spike flags into flags[f_lo:]; returns the spike count. ``uniform`` (a constant): every
+    neuron of the layer has the threshold and beta of the first (for subtract reset with reset delay,
+    the common case, read once)."""
     one = np.float32(1.0)
     zero = np.float32(0.0)
     count = np.int32(0)
     if reset == 0:
         for j in range(n):
             g = lo + j
+            p = lo if uniform else g
             vp = v[g]
-            th = thr[g]
+            th = thr[p]
             r = one if vp > th else zero
-            u = beta[g] * vp + cur[j] - r * th
+            u = beta[p] * vp + cur[j] - r * th
             s = u > th
             if not reset_delay:
                 u = u - ((one if s else zero) - r) * th
@@ -550,13 +591,13 @@ def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common)
                     cur[j] += bias[lo + j]
             if k == L - one:  # non-spiking readout: decay and integrate, no reset
                 for j in range(n_out):
-                    v[lo + j] = beta[lo + j] * v[lo + j] + cur[j]
+                    v[lo + j] = beta[lo if common else lo + j] * v[lo + j] + cur[j]
                 continue
             nxt = row + lw   # the next layer's row: its input region takes this layer's spikes
             f_out = h[nxt + LAYER_F_OFF]
             reset = h[row + LAYER_RESET] if not common else uint64(0)
             if mode == 0:
-                n_spk = _fire_snntorch(v, cur, thr, beta, lo, n_out, reset, reset_delay, flags, f_out)
+                n_spk = _fire_snntorch(v, cur, thr, beta, lo, n_out, reset, reset_delay, flags, f_out, common)
             else:
                 n_spk = _fire_spinnaker2(v, cur, thr, beta, lo, n_out, reset, flags, f_out)
             counts[uint64(3) + k] += n_spk
@@ -588,8 +629,9 @@ def _simulate_common(h, m, s, raster, out, counts, spk_rec, trace, record):
 @njit(cache=True)
 def _simulate(h, m, s, raster, out, counts, spk_rec, trace, record):
     """Simulate one raster (see _simulate_body). Models of the common kind (header word H_COMMON: snntorch
-    timing with reset delay, spike input, subtract reset in every hidden layer), when nothing is recorded,
-    run through a copy of the code compiled for exactly that case, which is faster."""
+    timing with reset delay, spike input, subtract reset in every hidden layer, one threshold and one beta
+    per layer), when nothing is recorded, run through a copy of the code compiled for exactly that case,
+    which is faster."""
     if h[H_COMMON] != 0 and record == 0:
         _simulate_common(h, m, s, raster, out, counts, spk_rec, trace, record)
     else:
