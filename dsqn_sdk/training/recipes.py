@@ -112,10 +112,11 @@ RECIPES: dict[str, Recipe] = {r.name: r for r in (
             "eval_episodes": 50}),
     Recipe("cartpole-fast", "CartPole-v0",
            "The paper's CartPole-v0 network with regular input and finer input scales, distilled from a "
-           "float DQN teacher trained until it plays 200; stops at a greedy 200 (about a minute)",
+           "float DQN teacher trained until it plays 200; stops at a greedy 200 or after two minutes",
            {"layer_sizes": [8, 64, 64, 2], "T_sim": 10, **PAPER_NETWORK, "generator": "regular",
             "feature_scale": [1.2, 1.0, 0.1, 1.0], "method": "distill", "teacher_steps": 30_000,
-            "teacher_stop_reward": 200.0, "distill_rounds": 6, "eval_episodes": 20, "stop_reward": 200.0}),
+            "teacher_stop_reward": 200.0, "distill_rounds": 16, "eval_episodes": 20, "stop_reward": 200.0,
+            "time_limit_s": 120.0}),
 )}
 """every named recipe, by name"""
 
