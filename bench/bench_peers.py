@@ -411,13 +411,19 @@ def bench_loop(args, have_jax: bool) -> dict:
     res = {}
     for k, episodes in ((1, args.loop_episodes_1), (256, args.loop_episodes_256)):
         rates: dict[str, list[float]] = {name: [] for name in backends}
+        inference_s: dict[str, list[float]] = {name: [] for name in backends}
         for backend in backends.values():   # warm-up: compiles, and every batch shape a run meets
             run_model("cartpole", backend, episodes=episodes, num_envs=k)
         for _ in range(args.repeats):
             for name, backend in backends.items():
                 rep = run_model("cartpole", backend, episodes=episodes, num_envs=k)
                 rates[name].append(rep.summary.env_steps_per_s)
+                # the runner's latencies are per env (a batch's time / live envs): x k = one control step's
+                inference_s[name].append(rep.summary.latency_s.mean * k)
         res[f"{k}_env"] = {name: float(np.median(r)) for name, r in rates.items()}
+        res[f"{k}_env_step_split"] = {
+            name: {"step_s": float(np.median([k / r for r in rates[name]])),
+                   "inference_s": float(np.median(inference_s[name]))} for name in backends}
         res[f"{k}_env_episodes"] = episodes
     return res
 
@@ -487,6 +493,16 @@ def table(results: dict) -> list[str]:
             own = verdict(loop[f"{k}_env"]["emulator"], TARGETS.get(("loop", f"{k}_env_per_s")))
             add(f"closed loop CartPole-v0, run_model, {k} env{'s' if k > 1 else ''} (env steps/s)",
                 loop[f"{k}_env"], "/s", True, ratio_key=("loop", f"{k}_env_vs_jax"), own=own)
+        rows.append("")
+        rows.append("| closed loop, one control step (median) | implementation | whole step | inference | "
+                    "the rest (env, encoding, runner) |")
+        rows.append("|---|---|---|---|---|")
+        for k in (1, 256):
+            for impl, split in loop.get(f"{k}_env_step_split", {}).items():
+                step, inf = split["step_s"], split["inference_s"]
+                rows.append(f"| {k} env{'s' if k > 1 else ''} | {impl} | {step * 1e6:,.1f} us | {inf * 1e6:,.1f} us | "
+                            f"{(step - inf) * 1e6:,.1f} us |")
+        rows.append("")
     width = results.get("width")
     if width:
         per_s = {k: width["batch"] / v for k, v in width["batch_s"].items()}
