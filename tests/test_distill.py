@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import gymnasium as gym
 import numpy as np
@@ -127,6 +128,25 @@ def test_distill_teaches_a_dsqn_a_working_policy_in_a_few_rounds():
     assert means[-1] > means[0]
     assert result.rounds[-1]["states"] > result.rounds[0]["states"]  # DAgger added the student's own states
     assert any(not torch.equal(a, b) for a, b in zip(untrained, result.best_state.values()))
+    # 3 epochs of 256-state batches over every state collected so far, per round
+    assert result.updates == sum(3 * -(-r["states"] // 256) for r in result.rounds)
+
+
+def test_a_distill_deadline_counts_wall_time_and_cpu_time_separately():
+    from types import SimpleNamespace
+
+    from dsqn_sdk.training.budget import Deadline
+
+    cpu_only = Deadline.share_of(SimpleNamespace(time_limit_s=None, cpu_limit_s=10.0), 100.0, 5.0, 0.5)
+    assert cpu_only == Deadline(wall=None, cpu=10.0)
+    both = Deadline.share_of(SimpleNamespace(time_limit_s=20.0, cpu_limit_s=10.0), 100.0, 5.0, 1.0)
+    assert both == Deadline(wall=120.0, cpu=15.0)
+    assert Deadline.share_of(SimpleNamespace(time_limit_s=None, cpu_limit_s=None), 0.0, 0.0, 1.0) is None
+    # a sleeping process spends wall time but no CPU time: only the wall deadline passes
+    assert not Deadline(cpu=time.process_time() + 5.0).passed()
+    assert Deadline(wall=time.perf_counter() - 1e-3).passed()
+    assert Deadline(cpu=time.process_time() - 1e-3).passed()
+    assert not Deadline().passed()
 
 
 def test_cli_distill_run_writes_a_convertible_checkpoint_and_reuses_its_teacher(tmp_path):
@@ -139,6 +159,9 @@ def test_cli_distill_run_writes_a_convertible_checkpoint_and_reuses_its_teacher(
     teacher = tmp_path / "cp.teacher.pt"
     assert report.distill["teacher"]["file"] == str(teacher) and teacher.exists()
     assert report.last_checkpoint is None and not (tmp_path / "cp.last.pt").exists()
+    # the run's updates: the teacher's TD updates (none in 600 steps: they start after 1,000) and the student's
+    assert report.distill["teacher"]["updates"] == 0 and report.distill["updates"] > 0
+    assert report.updates == report.distill["updates"]
     net, extra = load_checkpoint(str(out))
     assert net.cfg.layer_sizes == [8, 16, 16, 2]
     assert extra["training"]["train_config"]["method"] == "distill"
@@ -187,3 +210,5 @@ def test_teacher_runs_its_own_episode_time_limit_and_keeps_its_best_evaluation()
     assert [d["step"] for _, d in events] == [30, 60]
     assert all(d["mean"] <= 5 for _, d in events)  # evaluation episodes end at the teacher's limit too
     assert result.best_eval_mean == max(d["mean"] for _, d in events)
+    # one TD update per step once the replay holds learning_starts transitions (n-step returns lag by < n)
+    assert 60 - 10 - cfg.n_step <= result.updates <= 60 - 10 + 1

@@ -12,6 +12,9 @@ each limit given must cover those episodes. The lower bounds are ones no run can
 
 from __future__ import annotations
 
+import time
+from dataclasses import dataclass
+
 from .presets import TrainingInputError
 
 MIN_TICK_SECONDS = 1e-6
@@ -43,3 +46,25 @@ def check_budget(cfg) -> None:
             raise TrainingInputError(f"{option} {value:g} s ends the run before its first evaluation "
                                      f"({every} training + {cfg.eval_episodes} evaluation episodes of "
                                      f"{cfg.T_sim} ticks take at least {least:.3g} s)")
+
+
+@dataclass(frozen=True)
+class Deadline:
+    """When a phase of a run must stop: a wall-clock point (``time.perf_counter()``) and/or a CPU-time
+    point (``time.process_time()``), whichever comes first; None for no such limit."""
+
+    wall: float | None = None
+    cpu: float | None = None
+
+    def passed(self) -> bool:
+        return ((self.wall is not None and time.perf_counter() >= self.wall)
+                or (self.cpu is not None and time.process_time() >= self.cpu))
+
+    @classmethod
+    def share_of(cls, cfg, wall_start: float, cpu_start: float, share: float) -> "Deadline | None":
+        """``share`` of the run's ``time_limit_s`` (wall) and ``cpu_limit_s`` (CPU), counted from
+        ``wall_start`` / ``cpu_start``; None when the run has neither limit."""
+        if cfg.time_limit_s is None and cfg.cpu_limit_s is None:
+            return None
+        return cls(wall=None if cfg.time_limit_s is None else wall_start + share * cfg.time_limit_s,
+                   cpu=None if cfg.cpu_limit_s is None else cpu_start + share * cfg.cpu_limit_s)

@@ -20,7 +20,7 @@ from __future__ import annotations
 import copy
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 import torch
@@ -31,6 +31,9 @@ from ..encoding import Encoder
 from ..torch_dsqn import DSQN
 from .batch_encoding import batch_rasters
 from .fast_forward import fast_q_values, supports_fast_path
+
+if TYPE_CHECKING:
+    from .budget import Deadline
 
 DAGGER_SEED_OFFSET = 700_000
 
@@ -67,6 +70,8 @@ class DistillResult:
     best_round: int
     rounds: list[dict] = field(default_factory=list)
     states_labelled: int = 0
+    updates: int = 0
+    """gradient updates of the student"""
 
 
 def student_q(net: DSQN, encoder: Encoder, obs: np.ndarray, keys: list[tuple[int, int, int]] | None,
@@ -117,8 +122,10 @@ def distillation_loss(q: torch.Tensor, target: torch.Tensor, advantage_weight: f
 
 
 def _fit(student: DSQN, encoder: Encoder, opt: torch.optim.Optimizer, obs: np.ndarray, target: torch.Tensor,
-         cfg: DistillConfig, rng: np.random.Generator, generator: torch.Generator) -> float:
+         cfg: DistillConfig, rng: np.random.Generator, generator: torch.Generator) -> tuple[float, int]:
+    """(the last batch's loss, the number of gradient updates) of ``cfg.epochs`` passes over ``obs``."""
     loss = torch.tensor(float("nan"))
+    updates = 0
     for _ in range(cfg.epochs):
         order = rng.permutation(len(obs))
         for k in range(0, len(obs), cfg.batch_size):
@@ -128,18 +135,19 @@ def _fit(student: DSQN, encoder: Encoder, opt: torch.optim.Optimizer, obs: np.nd
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-    return float(loss.detach())
+            updates += 1
+    return float(loss.detach()), updates
 
 
 def distill(teacher_q: Callable[[np.ndarray], np.ndarray], student: DSQN, encoder: Encoder, env_id: str,
             cfg: DistillConfig, *, seed: int, select_seeds: Callable[[int], list[int]],
-            label_states: Callable[[np.ndarray], np.ndarray] | None = None, deadline: float | None = None,
+            label_states: Callable[[np.ndarray], np.ndarray] | None = None, deadline: Deadline | None = None,
             stop_reward: float | None = None, on_event: Callable[[str, dict], None] | None = None) -> DistillResult:
     """Fit ``student`` to the teacher (module docstring); returns the best selection round's weights.
 
     ``teacher_q(obs) -> Q``; ``label_states(simulator states) -> Q``, if given, labels instead (the
     lookahead). ``select_seeds(round)`` gives the held-out seeds of a round's greedy episodes.
-    Stops after ``cfg.rounds``, at ``deadline`` (``time.perf_counter()``) or once a round's selection
+    Stops after ``cfg.rounds``, once ``deadline`` (:class:`~dsqn_sdk.training.budget.Deadline`) has passed or once a round's selection
     mean reaches ``stop_reward``.
     """
     rng = np.random.default_rng([seed, 4])
@@ -168,8 +176,9 @@ def distill(teacher_q: Callable[[np.ndarray], np.ndarray], student: DSQN, encode
             observations.append(new.observations)
             targets.append(label(new))
         obs = np.concatenate(observations)
-        loss = _fit(student, encoder, opt, obs, torch.as_tensor(np.concatenate(targets), dtype=torch.float32),
-                    cfg, rng, generator)
+        loss, updates = _fit(student, encoder, opt, obs,
+                             torch.as_tensor(np.concatenate(targets), dtype=torch.float32), cfg, rng, generator)
+        result.updates += updates
         selection = play(env_id, select_seeds(rnd), act, 0.0, rng, seed, False)
         mean = float(selection.returns.mean())
         record = {"round": rnd, "states": int(len(obs)), "loss": loss, "select_mean": mean,
@@ -181,7 +190,7 @@ def distill(teacher_q: Callable[[np.ndarray], np.ndarray], student: DSQN, encode
             result.best_state = copy.deepcopy(student.state_dict())
         if on_event:
             on_event("distill_round", record)
-        if (deadline is not None and time.perf_counter() >= deadline) or \
+        if (deadline is not None and deadline.passed()) or \
                 (stop_reward is not None and mean >= stop_reward):
             break
     return result

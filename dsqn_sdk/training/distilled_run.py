@@ -17,7 +17,7 @@ import torch
 from ..torch_dsqn import DSQN
 from .agent import init_weights
 from .batch_encoding import encoder_for
-from .budget import check_budget
+from .budget import Deadline, check_budget
 from .checkpoints import write_checkpoint, write_safetensors
 from .distill import DistillConfig, distill
 from .presets import TrainingInputError, make_env
@@ -28,12 +28,6 @@ def teacher_path(output: str | Path) -> Path:
     """Where a distill run writing ``output`` keeps its teacher: ``<stem>.teacher.pt``."""
     output = Path(output)
     return output.with_name(output.stem + ".teacher" + (output.suffix or ".pt"))
-
-
-def _deadline(cfg, t0: float, share: float) -> float | None:
-    """``share`` of the wall-time budget from ``t0`` (the CPU budget is treated as wall time here)."""
-    limits = [x for x in (cfg.time_limit_s, cfg.cpu_limit_s) if x is not None]
-    return t0 + share * min(limits) if limits else None
 
 
 def _select_seeds(cfg) -> Callable[[int], list[int]]:
@@ -68,13 +62,14 @@ def train_distilled(cfg, output: str | Path, *, safetensors: bool = False, progr
             raise TrainingInputError(str(exc)) from None
         teacher_summary: dict[str, Any] = {"file": str(cfg.teacher), "reused": True}
     else:
-        teacher = train_teacher(cfg.env_id, teacher_cfg, cfg.seed, deadline=_deadline(cfg, t0, 0.5),
+        teacher = train_teacher(cfg.env_id, teacher_cfg, cfg.seed, deadline=Deadline.share_of(cfg, t0, c0, 0.5),
                                 stop_reward=cfg.teacher_stop_reward, on_event=_chain(on_event, report))
         teacher_net = teacher.net
         save_teacher(teacher_path(output), teacher, cfg.env_id, teacher_cfg)
         teacher_summary = {"file": str(teacher_path(output)), "reused": False, "steps": teacher.steps,
                            "episodes": teacher.episodes, "best_eval_mean": teacher.best_eval_mean,
-                           "best_eval_step": teacher.best_eval_step, "wall_s": teacher.wall_s}
+                           "best_eval_step": teacher.best_eval_step, "updates": teacher.updates,
+                           "wall_s": teacher.wall_s}
     label_states = None
     if cfg.lookahead > 0:
         from .lookahead import LookaheadUnsupported, SimulatorLookahead
@@ -91,18 +86,20 @@ def train_distilled(cfg, output: str | Path, *, safetensors: bool = False, progr
     dcfg = DistillConfig(rounds=cfg.distill_rounds, select_episodes=cfg.eval_episodes)
     result = distill(teacher_net.q_numpy, student, encoder, cfg.env_id, dcfg, seed=cfg.seed,
                      select_seeds=_select_seeds(cfg), label_states=label_states,
-                     deadline=_deadline(cfg, t0, 1.0), stop_reward=cfg.stop_reward,
+                     deadline=Deadline.share_of(cfg, t0, c0, 1.0), stop_reward=cfg.stop_reward,
                      on_event=_chain(on_event, report))
     student.load_state_dict(result.best_state)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     summary = {"env_id": cfg.env_id, "seed": cfg.seed, "episodes": teacher_summary.get("episodes", 0),
-               "steps": teacher_summary.get("steps", 0), "updates": 0, "wall_s": round(wall, 2),
+               "steps": teacher_summary.get("steps", 0),
+               "updates": teacher_summary.get("updates", 0) + result.updates, "wall_s": round(wall, 2),
                "cpu_s": round(cpu, 2), "best_eval_mean": result.best_mean, "best_eval_episode": -1,
                "best_eval_step": -1, "first_solved": _first_solved(result.rounds, threshold, t_distill),
                "reward_threshold": threshold, "last_eval": None,
                "recent_return_mean": None, "output": str(output), "last_checkpoint": None,
                "distill": {"teacher": teacher_summary, "lookahead": cfg.lookahead, "best_round": result.best_round,
-                           "states_labelled": result.states_labelled, "rounds": result.rounds}}
+                           "states_labelled": result.states_labelled, "updates": result.updates,
+                           "rounds": result.rounds}}
     extra = {"training": {"summary": summary, "train_config": cfg.model_dump(), "eval_history": [],
                           "returns": []}}
     write_checkpoint(output, student, extra)

@@ -18,13 +18,16 @@ import copy
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 from pydantic import BaseModel, ConfigDict, Field
+
+if TYPE_CHECKING:
+    from .budget import Deadline
 
 TEACHER_SEED_OFFSET = 500_000
 TEACHER_EVAL_OFFSET = 900_000
@@ -140,6 +143,8 @@ class TeacherResult:
     episodes: int
     wall_s: float
     evals: list[dict] = field(default_factory=list)
+    updates: int = 0
+    """gradient updates of the online network"""
 
 
 def _td_update(online: DuelingMLP, target: DuelingMLP, opt: torch.optim.Optimizer, batch: dict,
@@ -191,12 +196,12 @@ def _teacher_env(env_id: str, episode_steps: int | None):
         return gym.make(env_id, max_episode_steps=episode_steps)
 
 
-def train_teacher(env_id: str, cfg: TeacherConfig, seed: int, *, deadline: float | None = None,
+def train_teacher(env_id: str, cfg: TeacherConfig, seed: int, *, deadline: Deadline | None = None,
                   stop_reward: float | None = None,
                   on_event: Callable[[str, dict], None] | None = None) -> TeacherResult:
     """Train the float teacher; keeps the weights of its best greedy evaluation.
 
-    ``deadline`` (a ``time.perf_counter()`` value) ends training early, after an evaluation; so
+    ``deadline`` (:class:`~dsqn_sdk.training.budget.Deadline`) ends training early, after an evaluation; so
     does an evaluation whose mean reaches ``stop_reward``.
     """
     env, eval_env = _teacher_env(env_id, cfg.episode_steps), _teacher_env(env_id, cfg.episode_steps)
@@ -208,7 +213,7 @@ def train_teacher(env_id: str, cfg: TeacherConfig, seed: int, *, deadline: float
     opt = torch.optim.Adam(online.parameters(), lr=cfg.lr)
     memory = NStepReplay(cfg.replay_size, n_obs, cfg.n_step, cfg.gamma)
     best, best_state, best_step, evals = -np.inf, copy.deepcopy(online.state_dict()), 0, []
-    t0, episode = time.perf_counter(), 0
+    t0, episode, updates = time.perf_counter(), 0, 0
     obs, _ = env.reset(seed=seed * 1_000_000 + TEACHER_SEED_OFFSET)
     try:
         for step in range(1, cfg.steps + 1):
@@ -223,7 +228,8 @@ def train_teacher(env_id: str, cfg: TeacherConfig, seed: int, *, deadline: float
                 obs = next_obs
             if len(memory) >= max(cfg.learning_starts, cfg.batch_size):
                 _td_update(online, target, opt, memory.sample(cfg.batch_size, rng), cfg)
-            last = step == cfg.steps or (deadline is not None and time.perf_counter() >= deadline)
+                updates += 1
+            last = step == cfg.steps or (deadline is not None and deadline.passed())
             if step % cfg.eval_every == 0 or last:
                 k = len(evals)
                 base = 10**9 + seed * 1_000_000 + TEACHER_EVAL_OFFSET + k * cfg.eval_episodes
@@ -241,7 +247,7 @@ def train_teacher(env_id: str, cfg: TeacherConfig, seed: int, *, deadline: float
         eval_env.close()
     online.load_state_dict(best_state)
     return TeacherResult(net=online, best_eval_mean=best, best_eval_step=best_step, steps=step, episodes=episode,
-                         wall_s=round(time.perf_counter() - t0, 2), evals=evals)
+                         wall_s=round(time.perf_counter() - t0, 2), evals=evals, updates=updates)
 
 
 def save_teacher(path, result: TeacherResult, env_id: str, cfg: TeacherConfig) -> None:
