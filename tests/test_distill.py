@@ -15,7 +15,7 @@ from dsqn_sdk.cli.main import cli
 from dsqn_sdk.json_reports import TrainReport
 from dsqn_sdk.torch_dsqn import DSQN, DSQNConfig, load_checkpoint
 from dsqn_sdk.training.agent import init_weights
-from dsqn_sdk.training.batch_encoding import encoder_for
+from dsqn_sdk.training.batch_encoding import batch_rasters, encoder_for
 from dsqn_sdk.training.distill import DistillConfig, distill, distillation_loss
 from dsqn_sdk.training.lookahead import SimulatorLookahead
 from dsqn_sdk.training.teacher import NStepReplay
@@ -106,6 +106,42 @@ def test_distillation_loss_is_zero_on_the_target_and_weights_the_advantages():
     assert float(distillation_loss(swapped, target, 10.0)) > 10 * float(distillation_loss(shifted, target, 10.0))
 
 
+def test_policy_loss_is_least_at_centred_preferences_of_the_teachers_softmax():
+    from dsqn_sdk.training.distill import POLICY_TEMPERATURE, policy_distillation_loss
+
+    target = torch.tensor([[1.0, 1.3, 0.2], [-2.0, -2.5, -1.9]])
+    best = (target - target.mean(dim=1, keepdim=True)) / POLICY_TEMPERATURE   # the teacher's softmax, mean 0
+    at_best = float(policy_distillation_loss(best, target))
+    assert at_best == pytest.approx(0.0, abs=1e-6)
+    # the KL part ignores a common offset, the centring term does not: shifted preferences cost a little
+    assert float(policy_distillation_loss(best + 5.0, target)) > at_best + 0.01
+    # preferences of the right order but too flat or reversed cost more than the exact ones
+    assert float(policy_distillation_loss(best * 0.1, target)) > at_best + 0.1
+    assert float(policy_distillation_loss(-best, target)) > float(policy_distillation_loss(best * 0.1, target))
+
+
+def test_policy_distillation_teaches_a_dsqn_a_working_policy():
+    cfg = DSQNConfig(env_id="CartPole-v0", layer_sizes=[8, 32, 32, 2], T_sim=10, generator="regular",
+                     feature_scale=[2.4, 3.0, 0.21, 3.0])
+    student = DSQN(cfg)
+    init_weights(student, "gain", 2.0, torch.Generator().manual_seed(0))
+    encoder = encoder_for("regular", cfg.feature_scale, 1.0, 10)
+    def teacher(obs):   # the controller's Q-values around a level of 50: 'q' would fit that level
+        return _linear_cartpole_teacher(obs) + 50.0
+
+    result = distill(teacher, student, encoder, "CartPole-v0",
+                     DistillConfig(rounds=3, episodes_per_round=10, epochs=3, select_episodes=10, loss="policy"),
+                     seed=1, select_seeds=lambda rnd: list(range(10**9 + 10 * rnd, 10**9 + 10 * rnd + 10)))
+    assert result.best_mean >= 150, [r["select_mean"] for r in result.rounds]
+    student.load_state_dict(result.best_state)
+    with torch.no_grad():
+        obs = np.array([[0.0, 0.0, 0.05, 0.0], [0.0, 0.0, -0.05, 0.0]])
+        y = student(batch_rasters(encoder, obs, None)).numpy()
+    # the readout holds preferences near 0, not the teacher's Q level, in the teacher's order
+    assert np.all(np.abs(y.mean(axis=1)) < 10.0), y
+    assert list(y.argmax(axis=1)) == list(_linear_cartpole_teacher(obs).argmax(axis=1))
+
+
 def _linear_cartpole_teacher(obs: np.ndarray) -> np.ndarray:
     """A hand-written CartPole controller as Q-values (it balances 200 steps from every start)."""
     obs = np.atleast_2d(obs)
@@ -176,6 +212,8 @@ def test_cli_distill_run_writes_a_convertible_checkpoint_and_reuses_its_teacher(
 
 @pytest.mark.parametrize("extra, message", [
     (["--lookahead", "2"], "only apply to method 'distill'"),
+    (["--distill-loss", "policy"], "only apply to method 'distill'"),
+    (["--distill-epochs", "8"], "only apply to method 'distill'"),
     (["--method", "distill", "--quant-aware"], "cannot be combined"),
     (["--method", "distill", "--lookahead", "9"], "lookahead"),
 ])

@@ -136,6 +136,11 @@ def _preset_fields(ctx: click.Context, preset: str, fields: dict, resume) -> dic
                    "(classic-control tasks; 3^d simulator steps per state for 3 actions); 0: the teacher's Q.")
 @click.option("--distill-rounds", type=int, default=12, show_default=True,
               help="With --method distill: DAgger rounds (each adds the DSQN's own episodes and refits).")
+@click.option("--distill-epochs", type=int, default=4, show_default=True,
+              help="With --method distill: passes over every labelled state per round.")
+@click.option("--distill-loss", type=click.Choice(["q", "policy"]), default="q", show_default=True,
+              help="With --method distill: q fits the teacher's Q-values; policy fits its actions (KL on "
+                   "softmax(Q / 0.1)), the readout then holds action preferences centred on 0, not Q.")
 @click.option("--max-episodes", type=int, default=None,
               help="Episode budget (default 1000 when no other budget is given); at least --eval-every.")
 @click.option("--max-steps", type=int, default=None,

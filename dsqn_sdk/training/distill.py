@@ -3,11 +3,17 @@
 Round 0 collects the states the teacher visits (epsilon-greedy); each later round adds the states
 the *student* visits when it acts (so it learns to recover from its own mistakes). Every state is
 labelled with the teacher's Q-values (or the lookahead's, :mod:`.lookahead`), and the student is
-fitted to all states so far by
+fitted to all states so far by one of two losses (``DistillConfig.loss``):
 
-    loss = Huber(mean_a Q_s, mean_a Q_t) + w * Huber(Q_s - mean_a Q_s, Q_t - mean_a Q_t)
-
-(the second term, the advantages, decides the action; w = ``advantage_weight``). The student's
+* ``q`` (default): loss = Huber(mean_a Q_s, mean_a Q_t) + w * Huber(Q_s - mean_a Q_s, Q_t - mean_a Q_t);
+  the second term, the advantages, decides the action (w = ``advantage_weight``). The student's
+  readout estimates the teacher's Q-values.
+* ``policy``: policy distillation with a KL divergence (Rusu et al. 2016, their best variant),
+  loss = KL(softmax(Q_t / tau) || softmax(y_s)) + c * Huber(mean_a y_s, 0), tau = :data:`POLICY_TEMPERATURE`.
+  The readout y_s learns action preferences, (Q_t - mean_a Q_t) / tau plus noise, centred on 0 by the
+  second term (c = :data:`POLICY_CENTRING`): the decoder's argmax is all that is deployed, and
+  differences 1 / tau times the Q-values' with no common offset keep more of the readout's 8-bit range
+  for the decision. The readout is then no longer an estimate of Q. The student's
 input rasters come from its own encoder: for ``poisson`` a fresh draw per use, so the student
 learns Q-values that hold under the encoding noise it will see when deployed.
 After each round the student plays greedy episodes on held-out selection seeds with the
@@ -20,7 +26,7 @@ from __future__ import annotations
 import copy
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING, Callable, Literal
 
 import numpy as np
 import torch
@@ -36,6 +42,10 @@ if TYPE_CHECKING:
     from .budget import Deadline
 
 DAGGER_SEED_OFFSET = 700_000
+DISTILL_LOSSES = ("q", "policy")
+POLICY_TEMPERATURE = 0.1
+"""tau of the ``policy`` loss, in the teacher's Q units (Acrobot's action gaps are about 0.1 to 2)"""
+POLICY_CENTRING = 0.01
 
 
 class DistillConfig(BaseModel):
@@ -51,6 +61,7 @@ class DistillConfig(BaseModel):
     student_eps: float = Field(0.05, ge=0, le=1)
     """epsilon of the student's DAgger episodes"""
     advantage_weight: float = Field(10.0, ge=0)
+    loss: Literal["q", "policy"] = "q"
     select_episodes: int = Field(100, ge=1, le=100_000)
 
 
@@ -117,8 +128,22 @@ def play(env_id: str, seeds: list[int], policy: Callable[[np.ndarray, list[tuple
 
 
 def distillation_loss(q: torch.Tensor, target: torch.Tensor, advantage_weight: float) -> torch.Tensor:
+    """The ``q`` loss (module docstring)."""
     mean_q, mean_t = q.mean(dim=1, keepdim=True), target.mean(dim=1, keepdim=True)
     return F.smooth_l1_loss(mean_q, mean_t) + advantage_weight * F.smooth_l1_loss(q - mean_q, target - mean_t)
+
+
+def policy_distillation_loss(y: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """The ``policy`` loss (module docstring): readout ``y`` (B, A) against the teacher's Q (B, A)."""
+    kl = F.kl_div(F.log_softmax(y, dim=1), F.softmax(target / POLICY_TEMPERATURE, dim=1), reduction="batchmean")
+    mean_y = y.mean(dim=1)
+    return kl + POLICY_CENTRING * F.smooth_l1_loss(mean_y, torch.zeros_like(mean_y))
+
+
+def _loss(cfg: DistillConfig, y: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    if cfg.loss == "policy":
+        return policy_distillation_loss(y, target)
+    return distillation_loss(y, target, cfg.advantage_weight)
 
 
 def _fit(student: DSQN, encoder: Encoder, opt: torch.optim.Optimizer, obs: np.ndarray, target: torch.Tensor,
@@ -130,8 +155,7 @@ def _fit(student: DSQN, encoder: Encoder, opt: torch.optim.Optimizer, obs: np.nd
         order = rng.permutation(len(obs))
         for k in range(0, len(obs), cfg.batch_size):
             idx = order[k:k + cfg.batch_size]
-            loss = distillation_loss(student_q(student, encoder, obs[idx], None, generator), target[idx],
-                                     cfg.advantage_weight)
+            loss = _loss(cfg, student_q(student, encoder, obs[idx], None, generator), target[idx])
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

@@ -83,7 +83,8 @@ def train_distilled(cfg, output: str | Path, *, safetensors: bool = False, progr
     student = DSQN(net_cfg)
     init_weights(student, cfg.init, cfg.init_gain, torch.Generator().manual_seed(cfg.seed))
     encoder = encoder_for(cfg.generator, cfg.feature_scale, cfg.clip_max, cfg.T_sim)
-    dcfg = DistillConfig(rounds=cfg.distill_rounds, select_episodes=cfg.eval_episodes)
+    dcfg = DistillConfig(rounds=cfg.distill_rounds, epochs=cfg.distill_epochs, loss=cfg.distill_loss,
+                         select_episodes=cfg.eval_episodes)
     result = distill(teacher_net.q_numpy, student, encoder, cfg.env_id, dcfg, seed=cfg.seed,
                      select_seeds=_select_seeds(cfg), label_states=label_states,
                      deadline=Deadline.share_of(cfg, t0, c0, 1.0), stop_reward=cfg.stop_reward,

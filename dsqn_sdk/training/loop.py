@@ -131,6 +131,10 @@ class TrainConfig(BaseModel):
     lookahead: Annotated[int, Field(ge=0, le=MAX_LOOKAHEAD_DEPTH)] = 0
     """label states with a depth-d search in the task's simulator (0: the teacher's own Q-values)"""
     distill_rounds: Annotated[int, Field(ge=1, le=10_000)] = 12
+    distill_epochs: Annotated[int, Field(ge=1, le=1_000)] = 4
+    """passes over every labelled state per DAgger round"""
+    distill_loss: Literal["q", "policy"] = "q"
+    """the student's loss (dsqn_sdk.training.distill): fit the teacher's Q-values, or its policy (KL)"""
     # budget and evaluation
     max_episodes: Annotated[int, Field(ge=1)] | None = None
     max_steps: Annotated[int, Field(ge=1)] | None = None
@@ -143,8 +147,9 @@ class TrainConfig(BaseModel):
     @model_validator(mode="after")
     def _method_options(self) -> "TrainConfig":
         if self.method == "dqn":
-            given = [name for name in ("teacher", "lookahead", "teacher_episode_steps", "teacher_stop_reward") if name in self.model_fields_set
-                     and getattr(self, name) not in (None, 0)]
+            given = [name for name in ("teacher", "lookahead", "teacher_episode_steps", "teacher_stop_reward",
+                                       "distill_epochs", "distill_loss") if name in self.model_fields_set
+                     and getattr(self, name) not in (None, 0, 4, "q")]
             if given:
                 raise ValueError(f"{', '.join(given)} only apply to method 'distill'")
         elif self.quant_aware or self.init_from is not None:
