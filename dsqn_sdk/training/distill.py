@@ -10,8 +10,8 @@ fitted to all states so far by one of two losses (``DistillConfig.loss``):
   readout estimates the teacher's Q-values.
 * ``policy``: policy distillation with a KL divergence (Rusu et al. 2016, their best variant),
   loss = KL(softmax(Q_t / tau) || softmax(y_s)) + c * Huber(mean_a y_s, 0), tau = :data:`POLICY_TEMPERATURE`.
-  The readout y_s learns action preferences, (Q_t - mean_a Q_t) / tau plus noise, centred on 0 by the
-  second term (c = :data:`POLICY_CENTRING`): the decoder's argmax is all that is deployed, and
+  The loss is least at y_s = (Q_t - mean_a Q_t) / tau: action preferences, centred on 0 by the second
+  term (c = :data:`POLICY_CENTRING`). The decoder's argmax is all that is deployed, and
   differences 1 / tau times the Q-values' with no common offset keep more of the readout's 8-bit range
   for the decision. The readout is then no longer an estimate of Q. The student's
 input rasters come from its own encoder: for ``poisson`` a fresh draw per use, so the student
@@ -42,7 +42,6 @@ if TYPE_CHECKING:
     from .budget import Deadline
 
 DAGGER_SEED_OFFSET = 700_000
-DISTILL_LOSSES = ("q", "policy")
 POLICY_TEMPERATURE = 0.1
 """tau of the ``policy`` loss, in the teacher's Q units (Acrobot's action gaps are about 0.1 to 2)"""
 POLICY_CENTRING = 0.01

@@ -147,9 +147,10 @@ class TrainConfig(BaseModel):
     @model_validator(mode="after")
     def _method_options(self) -> "TrainConfig":
         if self.method == "dqn":
+            fields = type(self).model_fields
             given = [name for name in ("teacher", "lookahead", "teacher_episode_steps", "teacher_stop_reward",
-                                       "distill_epochs", "distill_loss") if name in self.model_fields_set
-                     and getattr(self, name) not in (None, 0, 4, "q")]
+                                       "distill_epochs", "distill_loss")
+                     if name in self.model_fields_set and getattr(self, name) != fields[name].default]
             if given:
                 raise ValueError(f"{', '.join(given)} only apply to method 'distill'")
         elif self.quant_aware or self.init_from is not None:
