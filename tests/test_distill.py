@@ -250,3 +250,17 @@ def test_teacher_runs_its_own_episode_time_limit_and_keeps_its_best_evaluation()
     assert result.best_eval_mean == max(d["mean"] for _, d in events)
     # one TD update per step once the replay holds learning_starts transitions (n-step returns lag by < n)
     assert 60 - 10 - cfg.n_step <= result.updates <= 60 - 10 + 1
+
+
+def test_cli_text_report_of_a_distill_run_names_its_rounds(tmp_path, monkeypatch):
+    # a threshold every student reaches, so that the report has a first round at or above it
+    monkeypatch.setattr(gym.spec("CartPole-v0"), "reward_threshold", 1.0)
+    out = tmp_path / "cp.pt"
+    res = CliRunner().invoke(cli, ["train", "--env", "CartPole-v0", "-o", str(out), "--method", "distill",
+                                   "--teacher-steps", "600", "--distill-rounds", "2", "--eval-episodes", "2",
+                                   "--layer-sizes", "8,16,16,2", "--quiet"])
+    assert res.exit_code == 0, res.output
+    line = res.stdout.strip().splitlines()[-1]
+    assert "Traceback" not in res.output
+    assert "best greedy mean" in line and "at distillation round " in line and "at episode -1" not in line
+    assert "first >= threshold at round 0 (" in line and line.endswith(f"-> {out}")

@@ -257,11 +257,20 @@ def train_cmd(ctx: click.Context, env_id, preset, output, seed, seeds, jobs, lay
         click.echo(json.dumps(summaries if seed_list else summaries[0], indent=2))
     else:
         for s in summaries:
-            solved = s["first_solved"]
-            click.echo(f"{s['env_id']} seed {s['seed']}: {s['episodes']} episodes, {s['steps']} steps, "
-                       f"{s['wall_s']:.0f} s; best greedy mean {s['best_eval_mean']} at episode "
-                       f"{s['best_eval_episode']}"
-                       + (f"; first >= threshold at episode {solved['episode']} ({solved['wall_s']:.0f} s)"
-                          if solved else "")
-                       + (f"; final greedy mean {s['final_eval']['mean']:.1f} over {final_eval} episodes"
-                          if final_eval > 0 else "") + f" -> {s['output']}")
+            click.echo(summary_line(s, final_eval))
+
+
+def summary_line(summary: dict, final_eval: int) -> str:
+    """The text report of one trained seed: what ran, where its best greedy evaluation was (a DQN episode,
+    or a distillation round) and when it first reached the task's threshold."""
+    distill = summary.get("distill")
+    best_at = f"distillation round {distill['best_round']}" if distill else f"episode {summary['best_eval_episode']}"
+    line = (f"{summary['env_id']} seed {summary['seed']}: {summary['episodes']} episodes, {summary['steps']} steps, "
+            f"{summary['wall_s']:.0f} s; best greedy mean {summary['best_eval_mean']} at {best_at}")
+    solved = summary["first_solved"]
+    if solved:
+        when = f"round {solved['round']}" if "round" in solved else f"episode {solved['episode']}"
+        line += f"; first >= threshold at {when} ({solved['wall_s']:.0f} s)"
+    if final_eval > 0:
+        line += f"; final greedy mean {summary['final_eval']['mean']:.1f} over {final_eval} episodes"
+    return line + f" -> {summary['output']}"
