@@ -135,6 +135,17 @@ def layer_scales(weights: Sequence[np.ndarray], lam: Sequence[float], max_mode: 
     return [float(l_k) * 127.0 / m for l_k, m in zip(lam, used)], used
 
 
+def _integer_units(values: np.ndarray, scale: float, lam: float, what: str, layer: str) -> np.ndarray:
+    """``values`` (float domain) times the layer's scale, as float32; a ConversionError naming lambda when the
+    product does not fit in float32."""
+    scaled = values * scale
+    if not np.all(np.abs(scaled) <= np.finfo(np.float32).max):
+        raise ConversionError(f"lambda {lam:g} makes the scale lambda*127/max|w| {scale:.3g}, so the {what} in "
+                              f"integer units ({float(np.max(np.abs(scaled))):.3g}) does not fit in float32; "
+                              "use a smaller lambda", layer=layer)
+    return scaled.astype(np.float32)
+
+
 def matches_fine_tuning(net: FloatNetwork, lams: Sequence[float], max_mode: str) -> bool:
     """Whether ``net`` was fine-tuned quantisation-aware for this lambda per layer and max mode.
 
@@ -216,11 +227,12 @@ def quantize_network(net: FloatNetwork, *, lam: str | float | Sequence[float] | 
                             "the spinnaker2 backend refuses this file; convert with --target spinnaker2 to clip "
                             "them to -127")
         thr_f = np.asarray(layer.threshold, dtype=np.float64)
-        thr_q = (thr_f * scales[k]).astype(np.float32)
+        thr_q = _integer_units(thr_f, scales[k], lams[k], "threshold", layer.name)
         if layer.spiking:
             thresholds.append(thr_q)
         biases.append(None if layer.bias is None
-                      else (np.asarray(layer.bias, dtype=np.float64) * scales[k]).astype(np.float32))
+                      else _integer_units(np.asarray(layer.bias, dtype=np.float64), scales[k], lams[k], "bias",
+                                          layer.name))
         stats.append(LayerQuantStats(
             name=layer.name, shape=(layer.n_out, layer.n_in), lam=lams[k],
             max_abs_weight=float(np.max(np.abs(weights[k]))), max_used=used[k], scale=scales[k],

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+import warnings
 
 import numpy as np
 import pytest
@@ -196,11 +197,14 @@ def test_cli_default_output_name_and_table(dsqn_pt):
     (["--lambda", "0"], "lambda must be finite and > 0"),
     (["--lambda", "-2"], "lambda must be finite and > 0"),
     (["--layer-sizes", "8,16,2"], "architecture has 2 layers"),
+    (["--lambda", "1e40"], "lambda 1e+40 makes the scale"),   # the integer threshold overflows float32
 ])
 def test_cli_bad_input_exits_1_and_keeps_the_old_file(dsqn_pt, tmp_path, args, words):
     out = tmp_path / "keep.qsnn"
     out.write_bytes(b"old contents")
-    result = CliRunner().invoke(cli, ["convert", str(dsqn_pt), "-o", str(out), *args])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")   # no NumPy warning on the way to the error
+        result = CliRunner().invoke(cli, ["convert", str(dsqn_pt), "-o", str(out), *args])
     assert result.exit_code == 1
     assert words in result.output
     assert "Traceback" not in result.output

@@ -48,7 +48,7 @@ def test_a_point_that_does_not_convert_is_failed_with_the_reason_and_the_others_
     result = run_sweep(small(lambdas=[1, 1e40]), tmp_path)
     ok, bad = result.points
     assert ok.status == "ok" and ok.reward_mean == 200
-    assert bad.status == "failed" and "QSNN-E016" in bad.error and "threshold" in bad.error
+    assert bad.status == "failed" and "lambda 1e+40" in bad.error and "threshold" in bad.error
 
 
 @pytest.mark.parametrize("lambdas, message", [([], "empty"), ([1, 0], "lambda 0 is not"), ([1, -2], "lambda -2"),
