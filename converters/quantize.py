@@ -136,10 +136,10 @@ def layer_scales(weights: Sequence[np.ndarray], lam: Sequence[float], max_mode: 
 
 
 def _integer_units(values: np.ndarray, scale: float, lam: float, what: str, layer: str) -> np.ndarray:
-    """``values`` (float domain) times the layer's scale, as float32; a ConversionError naming lambda when the
-    product does not fit in float32."""
+    """``values`` (float domain) times the layer's scale, as float32; a ConversionError naming lambda when finite
+    values do not fit in float32 once scaled (values that are not finite are left to the file check)."""
     scaled = values * scale
-    if not np.all(np.abs(scaled) <= np.finfo(np.float32).max):
+    if np.all(np.isfinite(values)) and not np.all(np.abs(scaled) <= np.finfo(np.float32).max):
         raise ConversionError(f"lambda {lam:g} makes the scale lambda*127/max|w| {scale:.3g}, so the {what} in "
                               f"integer units ({float(np.max(np.abs(scaled))):.3g}) does not fit in float32; "
                               "use a smaller lambda", layer=layer)
