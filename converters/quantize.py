@@ -140,9 +140,9 @@ def _integer_units(values: np.ndarray, scale: float, lam: float, what: str, laye
     values do not fit in float32 once scaled (values that are not finite are left to the file check)."""
     scaled = values * scale
     if np.all(np.isfinite(values)) and not np.all(np.abs(scaled) <= np.finfo(np.float32).max):
-        raise ConversionError(f"lambda {lam:g} makes the scale lambda*127/max|w| {scale:.3g}, so the {what} in "
-                              f"integer units ({float(np.max(np.abs(scaled))):.3g}) does not fit in float32; "
-                              "use a smaller lambda", layer=layer)
+        raise ConversionError(f"the {what} in integer units, {float(np.max(np.abs(values))):.3g} times the scale "
+                              f"{scale:.3g} (lambda {lam:g} x 127 / max|w|), does not fit in float32; use a smaller "
+                              f"lambda or {what}", layer=layer)
     return scaled.astype(np.float32)
 
 

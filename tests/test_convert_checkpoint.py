@@ -197,7 +197,8 @@ def test_cli_default_output_name_and_table(dsqn_pt):
     (["--lambda", "0"], "lambda must be finite and > 0"),
     (["--lambda", "-2"], "lambda must be finite and > 0"),
     (["--layer-sizes", "8,16,2"], "architecture has 2 layers"),
-    (["--lambda", "1e40"], "lambda 1e+40 makes the scale"),   # the integer threshold overflows float32
+    (["--lambda", "1e40"], "(lambda 1e+40 x 127 / max|w|), does not fit in float32"),   # the integer threshold
+    (["--threshold", "1e39"], "use a smaller lambda or threshold"),                         # overflows float32
 ])
 def test_cli_bad_input_exits_1_and_keeps_the_old_file(dsqn_pt, tmp_path, args, words):
     out = tmp_path / "keep.qsnn"
