@@ -269,7 +269,7 @@ def summary_line(summary: dict, final_eval: int) -> str:
             f"{summary['wall_s']:.0f} s; best greedy mean {summary['best_eval_mean']} at {best_at}")
     solved = summary["first_solved"]
     if solved:
-        when = f"round {solved['round']}" if "round" in solved else f"episode {solved['episode']}"
+        when = f"round {solved['round']}" if distill else f"episode {solved['episode']}"
         line += f"; first >= threshold at {when} ({solved['wall_s']:.0f} s)"
     if final_eval > 0:
         line += f"; final greedy mean {summary['final_eval']['mean']:.1f} over {final_eval} episodes"
