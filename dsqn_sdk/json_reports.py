@@ -203,6 +203,26 @@ class TuneReport(_Doc):
     validation: TuneValidation | None = Field(None, description="with --validate N")
 
 
+class FinetuneSelection(_Doc):
+    iteration: int = Field(description="evolution-strategy iteration (0: the input)")
+    mean_return: float = Field(description="mean return of that iteration's network over the selection set")
+
+
+class FinetuneReport(_Doc):
+    """``qsnn finetune --json``."""
+
+    model: str
+    output: str
+    backend: str
+    selections: list[FinetuneSelection]
+    chosen_iteration: int = Field(description="the iteration whose network was written (0: no iteration beat "
+                                              "the input)")
+    input_mean_return: float
+    chosen_mean_return: float = Field(description="on the selection set, which took part in the choice: "
+                                                  "optimistic; evaluate on fresh seeds with qsnn run")
+    record: TuningRecord = Field(description="the run, as stored in /provenance@tuning_json")
+
+
 class RunAllReport(_Doc):
     """``qsnn run --json`` without a MODEL: every shipped model."""
 
@@ -220,6 +240,7 @@ REPORTS: dict[str, type[BaseModel]] = {
     "import-nir": ImportNirReport,
     "run": RunReport,
     "tune": TuneReport,
+    "finetune": FinetuneReport,
     "bench": BenchReport,
     "sweep": SweepResult,
 }

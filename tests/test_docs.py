@@ -62,7 +62,7 @@ def test_cli_reference_lists_every_command_and_option(site):
 
 def test_api_reference_renders_the_library_entry_points(site):
     text = (site / "reference/api/index.html").read_text(encoding="utf-8")
-    for name in ("read_qsnn", "write_qsnn", "run_model", "tune_thresholds", "plot_run", "convert_checkpoint",
+    for name in ("read_qsnn", "write_qsnn", "run_model", "tune_thresholds", "finetune_weights", "plot_run", "convert_checkpoint",
                  "run_conformance", "Backend", "TrainConfig"):
         assert f"{name}" in text, name
 

@@ -63,6 +63,10 @@ def test_run_and_tune_reports(workdir):
                  "--layers", "0", "--validate", "1", "--json"])
     rep = REPORTS["tune"].model_validate(doc)
     assert [s.parameter for s in rep.sweeps] == ["threshold_scale.0"] and rep.validation.episodes == 1
+    doc = _json(["finetune", "cartpole", "-o", str(workdir / "f.qsnn"), "--layers", "2", "--iterations", "1",
+                 "--pairs", "1", "--episodes", "1", "--select-episodes", "1", "--json"])
+    rep = REPORTS["finetune"].model_validate(doc)
+    assert [s.iteration for s in rep.selections] == [0, 1] and rep.record.parameter == "weights_es.2"
 
 
 @pytest.mark.slow

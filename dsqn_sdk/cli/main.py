@@ -22,6 +22,7 @@ COMMANDS = {
     "import-nir": "dsqn_sdk.cli.convert_cmds:import_nir_cmd",
     "run": "dsqn_sdk.cli.run_cmd:run_cmd",
     "tune": "dsqn_sdk.cli.tune_cmd:tune_cmd",
+    "finetune": "dsqn_sdk.cli.finetune_cmd:finetune_cmd",
     "sweep": "dsqn_sdk.cli.sweep_cmd:sweep_cmd",
     "bench": "dsqn_sdk.cli.bench_cmd:bench_cmd",
 }
@@ -36,6 +37,7 @@ SHORT_HELP = {
     "import-nir": "Import a NIR graph into a .qsnn file.",
     "run": "Run a .qsnn model in closed loop on its gymnasium task.",
     "tune": "Tune hidden-layer thresholds on a backend (grid search).",
+    "finetune": "Fine-tune int8 weights in closed loop on a backend (evolution strategy).",
     "sweep": "Convert a checkpoint over a lambda grid and evaluate every point.",
     "bench": "Reward, latency and energy of a model per backend (platform table).",
 }

@@ -61,6 +61,9 @@ SHARED = {o.names[-1]: o for o in (
     SharedOption(("--csv",), "flag", "print the table as CSV", (False,)),
     SharedOption(("--no-reset-delay", "--reset-delay"), "flag", "snnTorch's reset one tick after the spike "
                  "(--no-reset-delay: NIR's immediate reset)"),
+    SharedOption(("--layers",), "text", "layers to tune, comma list of indices (default: the hidden layers)"),
+    SharedOption(("--lr",), "float", "Adam step size (train: of the float weights; finetune: in integer weight "
+                                     "steps)"),
     SharedOption(("--timeout",), "float", "seconds a child process may take to read the file (0: in this process)"),
 )}
 """by long name"""
