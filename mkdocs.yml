@@ -52,7 +52,7 @@ nav:
       - Training: guide/training.md
       - Converting: guide/converting.md
       - Running: guide/running.md
-      - Tuning thresholds: guide/tuning.md
+      - Tuning thresholds and weights: guide/tuning.md
       - Figures: guide/figures.md
   - How-to:
       - Write a backend: howto/backend.md

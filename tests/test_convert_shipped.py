@@ -64,3 +64,22 @@ def test_pretrained_cartpole_is_what_the_finetuning_improved_on():
     assert net.fine_tuned_for is None
     assert 0.5 < fid["action_agreement"] < 0.95
     assert fid["action_agreement_clear"] == 1.0
+
+
+@pytest.mark.parametrize("name, target", [("acrobot-ft", {}), ("acrobot-ft-s2", {"target": "spinnaker2"})])
+def test_the_fine_tuned_acrobot_models_are_the_documented_conversion_with_layer_1_fine_tuned(name, target):
+    # qsnn convert acrobot-ft.pt --rounding nearest [--target spinnaker2], then qsnn finetune --layers 1:
+    # every array but layer 1's weights is the conversion's, and the fine-tune is recorded
+    pt, qsnn = MODELS / "acrobot-ft.pt", MODELS / f"{name}.qsnn"
+    model, _, _ = convert_checkpoint(pt, lam=1, max_mode="per-layer", rounding="nearest", **target)
+    shipped = read_qsnn(qsnn)
+    for k, (a, b) in enumerate(zip(model.layers, shipped.layers)):
+        assert np.array_equal(a.threshold, b.threshold) and np.array_equal(a.beta, b.beta)
+        assert np.array_equal(a.weight, b.weight) == (k != 1), k
+    moved = shipped.layers[1].weight.astype(int) - model.layers[1].weight.astype(int)
+    assert 0 < np.abs(moved).max() <= 10
+    assert shipped.metadata.timing == model.metadata.timing
+    assert shipped.metadata.provenance.source_sha256 == model.metadata.provenance.source_sha256
+    (record,) = shipped.metadata.provenance.tuning
+    assert record.parameter == "weights_es.1" and record.backend == "emulator"
+    assert "sigma 0.3" in record.note and record.chosen > 0

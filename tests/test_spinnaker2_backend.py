@@ -260,10 +260,11 @@ def test_32_cartpole_episodes_in_lock_step_take_at_most_200_chip_runs(fake):
     assert episode_rewards(unbatched) == episode_rewards(em)[:3]
 
 
-def test_acrobot_s2_runs_the_same_on_the_double_batched_unbatched_and_on_the_emulator(fake):
-    batched = run_model("acrobot-s2", backend(), episodes=6, num_envs=6)
-    em = run_model("acrobot-s2", "emulator", episodes=6, num_envs=6)
-    one = run_model("acrobot-s2", backend(max_copies=1), episodes=1)
+@pytest.mark.parametrize("name", ["acrobot-s2", "acrobot-ft-s2"])
+def test_acrobot_s2_runs_the_same_on_the_double_batched_unbatched_and_on_the_emulator(fake, name):
+    batched = run_model(name, backend(), episodes=6, num_envs=6)
+    em = run_model(name, "emulator", episodes=6, num_envs=6)
+    one = run_model(name, backend(max_copies=1), episodes=1)
     assert episode_rewards(batched) == episode_rewards(em)
     assert episode_rewards(one) == episode_rewards(em)[:1]
 

@@ -7,12 +7,15 @@ from pathlib import Path
 
 SHIPPED = {"cartpole": "cartpole.qsnn", "acrobot": "acrobot.qsnn"}
 """the default examples (snntorch timing), run by ``qsnn run`` without a model"""
-SHIPPED_VARIANTS = {"cartpole-poisson": "cartpole-poisson.qsnn", "cartpole-nir": "cartpole-nir.qsnn"}
-"""further examples (snntorch timing): CartPole-v0 with the paper's Poisson input, and CartPole-v0 with
-NIR's LIF (reset to zero, no reset delay), which every NIR reader runs the same"""
+SHIPPED_VARIANTS = {"cartpole-poisson": "cartpole-poisson.qsnn", "cartpole-nir": "cartpole-nir.qsnn",
+                    "acrobot-ft": "acrobot-ft.qsnn"}
+"""further examples (snntorch timing): CartPole-v0 with the paper's Poisson input, CartPole-v0 with
+NIR's LIF (reset to zero, no reset delay), which every NIR reader runs the same, and the strongest
+Acrobot-v1 network (distilled with 40 ticks per step, weights fine-tuned in closed loop)"""
 SHIPPED_SPINNAKER2 = {"cartpole-s2": "cartpole-s2.qsnn", "acrobot-s2": "acrobot-s2.qsnn",
-                      "cartpole-poisson-s2": "cartpole-poisson-s2.qsnn"}
-"""the same checkpoints converted for SpiNNaker2 (spinnaker2 timing, weights in [-127, 127], thresholds tuned)"""
+                      "cartpole-poisson-s2": "cartpole-poisson-s2.qsnn", "acrobot-ft-s2": "acrobot-ft-s2.qsnn"}
+"""the same checkpoints converted for SpiNNaker2 (spinnaker2 timing, weights in [-127, 127], thresholds or
+weights tuned in that timing)"""
 
 
 def _all_shipped() -> dict[str, str]:
