@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from cli_helpers import assert_refused
 from click.testing import CliRunner
 
 from dsqn_sdk.cli.main import cli
@@ -152,15 +153,10 @@ def test_cli_writes_a_valid_file_with_its_record(tmp_path):
 ])
 def test_cli_bad_input_exits_with_one_line_and_writes_nothing(tmp_path, args, code, words):
     out = tmp_path / "tuned.qsnn"
-    r = CliRunner().invoke(cli, ["finetune", "cartpole", "-o", str(out), "--iterations", "1", *args])
-    assert r.exit_code == code, r.output
-    assert words in r.output and "Traceback" not in r.output
-    assert not out.exists()
+    assert_refused(["finetune", "cartpole", "-o", str(out), "--iterations", "1", *args], code, words, out)
 
 
 def test_cli_invalid_model_file_exits_1(tmp_path):
     bad = tmp_path / "bad.qsnn"
     bad.write_bytes(b"not hdf5")
-    r = CliRunner().invoke(cli, ["finetune", str(bad), "-o", str(tmp_path / "out.qsnn")])
-    assert r.exit_code == 1, r.output
-    assert "QSNN-E" in r.output and not (tmp_path / "out.qsnn").exists()
+    assert_refused(["finetune", str(bad), "-o", str(tmp_path / "out.qsnn")], 1, "QSNN-E", tmp_path / "out.qsnn")

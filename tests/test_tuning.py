@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from cli_helpers import assert_refused
 from click.testing import CliRunner
 
 from dsqn_sdk.cli.main import cli
@@ -104,15 +105,10 @@ def test_holdout_seeds_are_not_the_sweep_seeds(cartpole):
 ])
 def test_cli_bad_input_exits_with_one_line_and_writes_nothing(tmp_path, args, code, words):
     out = tmp_path / "tuned.qsnn"
-    r = CliRunner().invoke(cli, ["tune", "cartpole", "-o", str(out), "--episodes", "1", *args])
-    assert r.exit_code == code, r.output
-    assert words in r.output and "Traceback" not in r.output
-    assert not out.exists()
+    assert_refused(["tune", "cartpole", "-o", str(out), "--episodes", "1", *args], code, words, out)
 
 
 def test_cli_invalid_model_file_exits_1(tmp_path):
     bad = tmp_path / "bad.qsnn"
     bad.write_bytes(b"not hdf5")
-    r = CliRunner().invoke(cli, ["tune", str(bad), "-o", str(tmp_path / "out.qsnn")])
-    assert r.exit_code == 1, r.output
-    assert "QSNN-E" in r.output and not (tmp_path / "out.qsnn").exists()
+    assert_refused(["tune", str(bad), "-o", str(tmp_path / "out.qsnn")], 1, "QSNN-E", tmp_path / "out.qsnn")
