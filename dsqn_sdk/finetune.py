@@ -201,6 +201,11 @@ class _Adam:
         return x + self.lr * m_hat / (np.sqrt(v_hat) + 1e-8)
 
 
+def selection_seed(seed: int) -> int:
+    """The first env seed of the selection set of a run with ``seed``."""
+    return SELECTION_SEED_BASE + seed * 10**6
+
+
 def finetune_weights(model: QSNNModel | str, backend: str = "emulator", settings: FinetuneSettings = FinetuneSettings(),
                      *, backend_options: dict[str, object] | None = None,
                      on_iteration: Callable[[int, np.ndarray], None] | None = None,
@@ -212,59 +217,76 @@ def finetune_weights(model: QSNNModel | str, backend: str = "emulator", settings
     """
     model, _ = resolve_model(model)
     layers = check_settings(model, settings)
-    s = settings
-    rng = np.random.default_rng(s.seed)
-    master = {k: model.layers[k].weight.astype(np.float32) for k in layers}
-    adams = {k: _Adam(s.lr, np.zeros_like(m), np.zeros_like(m)) for k, m in master.items()}
-    backends = [get_backend(backend, **(backend_options or {})) for _ in range(2 * s.pairs)]
-    selection_seed = SELECTION_SEED_BASE + s.seed * 10**6
+    search = _Search(model, settings, {k: model.layers[k].weight.astype(np.float32) for k in layers})
+    backends = [get_backend(backend, **(backend_options or {})) for _ in range(2 * settings.pairs)]
     try:
-        best_model = model
-        best = Selection(0, float(lockstep_returns([model], backends[:1], episodes=s.select_episodes,
-                                                   seed=selection_seed).mean()))
-        selections = [best]
+        best = search.select(model, 0, backends[0])
+        best_model, selections = model, [best]
         if on_selection is not None:
             on_selection(best)
-        for i in range(1, s.iterations + 1):
-            directions = [{k: rng.standard_normal(m.shape).astype(np.float32) for k, m in master.items()}
-                          for _ in range(s.pairs)]
-            candidates = [with_weights(model, deployed({k: master[k] + sign * s.sigma * d[k] for k in layers}))
-                          for d in directions for sign in (1.0, -1.0)]
-            seed_i = CANDIDATE_SEED_BASE + int(rng.integers(0, 10**9 - s.episodes))
-            means = lockstep_returns(candidates, backends, episodes=s.episodes, seed=seed_i).mean(axis=1)
-            ranks = centred_ranks(means)
-            weight = (ranks[0::2] - ranks[1::2]) / (s.pairs * s.sigma)
-            for k in layers:
-                gradient = sum(w * d[k] for w, d in zip(weight, directions))
-                master[k] = adams[k].step(master[k], gradient)
+        for i in range(1, settings.iterations + 1):
+            means = search.step(backends)
             if on_iteration is not None:
                 on_iteration(i, means)
-            if i % s.select_every == 0 or i == s.iterations:
-                current = with_weights(model, deployed(master))
-                chosen = Selection(i, float(lockstep_returns([current], backends[:1], episodes=s.select_episodes,
-                                                             seed=selection_seed).mean()))
-                selections.append(chosen)
+            if i % settings.select_every == 0 or i == settings.iterations:
+                current = search.network()
+                selections.append(search.select(current, i, backends[0]))
                 if on_selection is not None:
-                    on_selection(chosen)
-                if chosen.mean_return > best.mean_return:
-                    best, best_model = chosen, current
+                    on_selection(selections[-1])
+                if selections[-1].mean_return > best.mean_return:
+                    best, best_model = selections[-1], current
     finally:
         for be in backends:
             be.close()
-    record = _record(layers, selections, best, backend=backends[0].name, settings=s, selection_seed=selection_seed)
+    record = _record(layers, selections, best, backend=backends[0].name, settings=settings)
     best_model = dataclasses.replace(best_model, metadata=best_model.metadata.model_copy(deep=True))
     best_model.metadata.provenance.tuning = [*model.metadata.provenance.tuning, record]
     return FinetuneResult(model=best_model, selections=selections, chosen=best, record=record)
 
 
+class _Search:
+    """The float master copies of the moving layers' weights, their optimisers and the random stream."""
+
+    def __init__(self, model: QSNNModel, settings: FinetuneSettings, master: dict[int, np.ndarray]):
+        self.model, self.settings, self.master = model, settings, master
+        self.adams = {k: _Adam(settings.lr, np.zeros_like(m), np.zeros_like(m)) for k, m in master.items()}
+        self.rng = np.random.default_rng(settings.seed)
+
+    def network(self, offsets: dict[int, np.ndarray] | None = None) -> QSNNModel:
+        """The model with the deployed weights of master (+ offsets)."""
+        moved = self.master if offsets is None else {k: m + offsets[k] for k, m in self.master.items()}
+        return with_weights(self.model, deployed(moved))
+
+    def step(self, backends: Sequence[Backend]) -> np.ndarray:
+        """One iteration: 2 x pairs candidates on common fresh episodes, then an Adam step of the master
+        copies along the rank-weighted directions; returns the candidates' mean returns."""
+        s = self.settings
+        directions = [{k: self.rng.standard_normal(m.shape).astype(np.float32) for k, m in self.master.items()}
+                      for _ in range(s.pairs)]
+        candidates = [self.network({k: sign * s.sigma * d[k] for k in d}) for d in directions for sign in (1.0, -1.0)]
+        first_seed = CANDIDATE_SEED_BASE + int(self.rng.integers(0, 10**9 - s.episodes))
+        means = lockstep_returns(candidates, backends, episodes=s.episodes, seed=first_seed).mean(axis=1)
+        ranks = centred_ranks(means)
+        weights = (ranks[0::2] - ranks[1::2]) / (s.pairs * s.sigma)
+        for k, adam in self.adams.items():
+            self.master[k] = adam.step(self.master[k], sum(w * d[k] for w, d in zip(weights, directions)))
+        return means
+
+    def select(self, network: QSNNModel, iteration: int, backend: Backend) -> Selection:
+        """``network``'s mean return over the selection set."""
+        s = self.settings
+        returns = lockstep_returns([network], [backend], episodes=s.select_episodes, seed=selection_seed(s.seed))
+        return Selection(iteration, float(returns.mean()))
+
+
 def _record(layers: tuple[int, ...], selections: list[Selection], best: Selection, *, backend: str,
-            settings: FinetuneSettings, selection_seed: int) -> TuningRecord:
+            settings: FinetuneSettings) -> TuningRecord:
     s = settings
     return TuningRecord(
         parameter="weights_es." + ",".join(map(str, layers)), values=[float(x.iteration) for x in selections],
         backend=backend, metric="mean_return", results=[x.mean_return for x in selections],
         chosen=float(best.iteration), created_utc=utc_now(),
         note=f"evolution strategy on the int8 weights of layers {', '.join(map(str, layers))}: iteration -> mean "
-             f"return of its network over {s.select_episodes} selection episodes (env seeds {selection_seed}..); "
+             f"return of its network over {s.select_episodes} selection episodes (env seeds {selection_seed(s.seed)}..); "
              f"{s.pairs} antithetic pairs x {s.episodes} episodes per iteration, sigma {s.sigma:g}, lr {s.lr:g}, "
              f"seed {s.seed}; iteration 0 is the input")

@@ -11,13 +11,13 @@ from click.testing import CliRunner
 
 from dsqn_sdk.cli.main import cli
 from dsqn_sdk.finetune import (
-    SELECTION_SEED_BASE,
     FinetuneInputError,
     FinetuneSettings,
     centred_ranks,
     deployed,
     finetune_weights,
     lockstep_returns,
+    selection_seed,
     with_weights,
 )
 from dsqn_sdk.format import read_qsnn
@@ -81,7 +81,7 @@ def test_a_damaged_readout_is_brought_back(damaged, recovered):
     assert start.iteration == 0 and start.mean_return < 50
     assert chosen.iteration > 0 and chosen.mean_return >= 150
     # the selection set is the documented seed range: run_model gives the same mean
-    sel = run_model(recovered.model, "emulator", episodes=RECOVERY.select_episodes, seed=SELECTION_SEED_BASE)
+    sel = run_model(recovered.model, "emulator", episodes=RECOVERY.select_episodes, seed=selection_seed(RECOVERY.seed))
     assert sel.summary.mean_reward == chosen.mean_return
     # and the gain holds on episodes neither the candidates nor the selection saw
     fresh = {"episodes": 30, "seed": 3_500_000_000}
