@@ -58,6 +58,13 @@ def test_acrobot_dqn_has_the_settings_the_shipped_acrobot_checkpoint_was_trained
     assert {k: cfg[k] for k in stored} == stored
 
 
+def test_acrobot_ft_has_the_settings_the_shipped_acrobot_ft_checkpoint_was_trained_with():
+    cfg = _resolved("acrobot-ft").model_dump()
+    stored = _shipped_settings("acrobot-ft")
+    assert stored.pop("teacher").endswith(".teacher.pt")   # the run reused the teacher shipped beside it
+    assert {k: cfg[k] for k in stored} == stored and cfg["teacher"] is None
+
+
 def test_cartpole_paper_has_the_papers_tables_and_the_shipped_plain_dqn_run_settings():
     cfg = _resolved("cartpole-paper")
     # Arfa, Vogginger, Mayr (arXiv:2507.23562), Table I (DQN) and Table II (CartPole-v0 network), MSE loss
@@ -98,7 +105,7 @@ def test_the_training_guide_lists_the_recipes_as_the_registry_has_them():
 # ---- recipe against explicit options ----
 
 def test_unknown_preset_lists_the_names_and_exits_2(tmp_path):
-    with pytest.raises(TrainingInputError, match="presets: acrobot-dqn, cartpole-fast, cartpole-nir, cartpole-paper, cartpole-poisson$"):
+    with pytest.raises(TrainingInputError, match="presets: acrobot-dqn, acrobot-ft, cartpole-fast, cartpole-nir, cartpole-paper, cartpole-poisson$"):
         get_recipe("cartpole")
     r = _invoke(["--preset", "cartpole", "-o", str(tmp_path / "m.pt"), "--quiet"])
     assert r.exit_code == 2

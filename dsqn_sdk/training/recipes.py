@@ -97,6 +97,13 @@ RECIPES: dict[str, Recipe] = {r.name: r for r in (
             "lr": 3e-4, "loss": "huber", "double_dqn": True, "target_update": 250, "target_update_unit": "step",
             "eps_decay": 0.97, "eps_decay_unit": "episode", "train_every": 4, "max_episodes": 1860,
             "eval_every": 10, "eval_episodes": 50}),
+    Recipe("acrobot-ft", "Acrobot-v1",
+           "The settings of the shipped acrobot-ft.pt: the paper's Acrobot-v1 network with 40 ticks per step, "
+           "policy-distilled from a float DQN teacher with a depth-2 lookahead (then convert and qsnn finetune)",
+           {"layer_sizes": [12, 256, 256, 3], "T_sim": 40, **PAPER_NETWORK, "generator": "regular",
+            "feature_scale": [1.0, 1.0, 1.0, 1.0, 2 * math.pi, 4 * math.pi], "method": "distill", "lookahead": 2,
+            "distill_loss": "policy", "distill_epochs": 12, "distill_rounds": 14, "eval_episodes": 50,
+            "time_limit_s": 3600.0}),
     Recipe("cartpole-poisson", "CartPole-v0",
            "The paper's CartPole-v0 network with its Poisson input, distilled from a float DQN teacher "
            "that trains on 500-step episodes (the shipped cartpole-poisson.pt)",
