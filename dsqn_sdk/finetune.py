@@ -35,18 +35,15 @@ live episodes): cheap on the emulator and the torch backend; on SpiNNaker2 every
 from __future__ import annotations
 
 import dataclasses
-import warnings
 from collections.abc import Callable, Sequence
 
-import gymnasium as gym
 import numpy as np
 
 from .backend import Backend
-from .encoding import Encoder
 from .format import QSNNModel, TuningRecord, utc_now
 from .registry import get_backend
 from .runner import resolve_model
-from .runner.environment import check_env_matches, make_env_factory
+from .runner.lockstep import lockstep_episodes
 
 CANDIDATE_SEED_BASE = 5_000_000_000
 SELECTION_SEED_BASE = 6_000_000_000
@@ -135,45 +132,19 @@ def lockstep_returns(models: Sequence[QSNNModel], backends: Sequence[Backend], *
                      ) -> np.ndarray:
     """Greedy returns (len(models), episodes): model c plays episode e on ``backends[c]`` with env seed
     ``seed + e`` and the encoding keys (seed, e, step), as :func:`run_model` would; all stepped together."""
-    env_id = models[0].metadata.task.env_id
-    make_env = make_env_factory(env_id)
-    encoder = Encoder.for_model(models[0])
-    n_models = len(models)
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"gymnasium\..*")
-        envs = [make_env() for _ in range(n_models * episodes)]
-    try:
-        check_env_matches(envs[0], models[0], env_id)
-        for model, backend in zip(models, backends):
-            backend.prepare(model)
-        return _play(envs, backends, encoder, episodes, seed)
-    finally:
-        for env in envs:
-            env.close()
+    for model, backend in zip(models, backends):
+        backend.prepare(model)
 
+    def choose(idx: np.ndarray, rasters: np.ndarray) -> np.ndarray:
+        actions = np.empty(len(idx), dtype=np.int64)
+        owner = idx // episodes   # slot c x episodes + e is model c's episode e
+        for c in np.unique(owner).tolist():
+            mine = owner == c
+            actions[mine] = backends[c].infer_batch(rasters[mine]).actions
+        return actions
 
-def _play(envs: list[gym.Env], backends: Sequence[Backend], encoder: Encoder, episodes: int, seed: int
-          ) -> np.ndarray:
-    """Sub-env c x episodes + e is model c's episode e; only unfinished episodes are stepped."""
-    n = len(envs)
-    episode = np.tile(np.arange(episodes, dtype=np.int64), len(backends))
-    obs = np.stack([env.reset(seed=seed + int(e))[0] for env, e in zip(envs, episode)])
-    returns = np.zeros(n)
-    steps = np.zeros(n, dtype=np.int64)
-    live = np.ones(n, dtype=bool)
-    while live.any():
-        actions = np.zeros(n, dtype=np.int64)
-        for c, backend in enumerate(backends):
-            idx = np.flatnonzero(live[c * episodes:(c + 1) * episodes]) + c * episodes
-            if idx.size:
-                rasters = encoder.rasters(obs[idx], seed, episode[idx], steps[idx])
-                actions[idx] = backend.infer_batch(rasters).actions
-        for j in np.flatnonzero(live).tolist():
-            obs[j], reward, terminated, truncated, _ = envs[j].step(int(actions[j]))
-            returns[j] += float(reward)
-            live[j] = not (terminated or truncated)
-        steps += live
-    return returns.reshape(len(backends), episodes)
+    episode_of = np.tile(np.arange(episodes, dtype=np.int64), len(models))
+    return lockstep_episodes(models[0], episode_of, seed, choose).reshape(len(models), episodes)
 
 
 def centred_ranks(values: np.ndarray) -> np.ndarray:

@@ -15,9 +15,9 @@ distribution, so a threshold scaled from the float model is not necessarily the 
 4. each layer's sweep is appended to ``/provenance@tuning_json`` as a
    :class:`~dsqn_sdk.format.TuningRecord` (parameter ``threshold_scale.<k>``).
 
-All candidates x episodes of one layer's sweep run in lock-step: one gymnasium vector env with a
-sub-env per (candidate, episode), stepped together, and one :meth:`Backend.infer_variants` call per
-step, in which each item carries its candidate's thresholds. The returns are the same as running
+All candidates x episodes of one layer's sweep run in lock-step: one environment per (candidate,
+episode), the unfinished ones stepped together (:mod:`dsqn_sdk.runner.lockstep`), and one
+:meth:`Backend.infer_variants` call per step, in which each item carries its candidate's thresholds. The returns are the same as running
 each candidate alone (:func:`run_model`, same seeds and encoding keys); a backend that holds many
 network copies per run (SpiNNaker2) then serves many candidates with one run.
 :func:`plan_tuning` counts those runs without running (``qsnn tune --dry-run``).
@@ -31,18 +31,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import warnings
 from collections.abc import Callable, Sequence
 
 import gymnasium as gym
 import numpy as np
 
 from .backend import Backend
-from .encoding import Encoder
 from .format import QSNNModel, TuningRecord, utc_now
 from .registry import check_backend_options, get_backend, get_backend_class
 from .runner import resolve_model, run_model
-from .runner.environment import check_env_matches, make_env_factory
+from .runner.lockstep import lockstep_episodes
 
 DEFAULT_SCALES = tuple(round(0.5 + 0.1 * i, 1) for i in range(11))
 """0.5, 0.6, ..., 1.5"""
@@ -148,9 +146,9 @@ def lockstep_mean_returns(variants: Sequence[QSNNModel], backend: Backend, *, ep
     """Mean greedy return of each variant over env seeds ``seed .. seed + episodes - 1``, all in lock-step.
 
     The variants must differ only in their hidden thresholds (as :func:`with_threshold_scale` makes
-    them). Each (variant, episode) gets a sub-env of one vector env; every step encodes the
-    observations of the unfinished sub-envs with keys (seed, episode, step) and runs them in one
-    :meth:`Backend.infer_variants` call, so the returns equal those of :func:`run_model` per variant.
+    them). Each (variant, episode) is a slot of :func:`~dsqn_sdk.runner.lockstep.lockstep_episodes`;
+    every step runs the unfinished slots in one :meth:`Backend.infer_variants` call, each item with its
+    variant's thresholds, so the returns equal those of :func:`run_model` per variant.
     """
     base = variants[0]
     spiking = hidden_layers(base)
@@ -158,47 +156,10 @@ def lockstep_mean_returns(variants: Sequence[QSNNModel], backend: Backend, *, ep
     thresholds = [np.stack([np.broadcast_to(np.asarray(variants[c].layers[k].threshold, np.float32),
                                             (base.layers[k].n_out,)) for c, _ in slots]) for k in spiking]
     episode_of = np.array([e for _, e in slots], dtype=np.int64)
-    make_env = make_env_factory(base.metadata.task.env_id)
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"gymnasium\..*")
-        probe = make_env()
-        try:
-            check_env_matches(probe, base, base.metadata.task.env_id)
-        finally:
-            probe.close()
-        backend.prepare(base)
-        returns = _lockstep_episodes(backend, Encoder.for_model(base), make_env, thresholds, episode_of, seed)
-    return [float(np.asarray(returns[c * episodes:(c + 1) * episodes], dtype=np.float64).mean())
-            for c in range(len(variants))]
-
-
-def _lockstep_episodes(backend: Backend, encoder: Encoder, make_env: Callable[[], gym.Env],
-                       thresholds: list[np.ndarray], episode_of: np.ndarray, seed: int) -> list[float]:
-    """One greedy episode per sub-env (episode ``episode_of[j]``, env seed seed + that), stepped together."""
-    n = len(episode_of)
-    envs = gym.vector.SyncVectorEnv([make_env] * n, copy=False, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
-    returns = [0.0] * n
-    steps = np.zeros(n, dtype=np.int64)
-    active = np.ones(n, dtype=bool)
-    try:
-        obs, _ = envs.reset(seed=[seed + int(e) for e in episode_of])
-        while active.any():
-            idx = np.flatnonzero(active)
-            rasters = encoder.rasters(obs[idx], seed, episode_of[idx], steps[idx])
-            result = backend.infer_variants(rasters, [t[idx] for t in thresholds])
-            actions = np.zeros(n, dtype=np.int64)
-            actions[idx] = result.actions
-            obs, rewards, terminated, truncated, _ = envs.step(actions)
-            for j in idx.tolist():
-                returns[j] += float(rewards[j])
-            steps[idx] += 1
-            done = terminated | truncated
-            active &= ~done
-            if done.any():  # finished sub-envs (idle ones too) are reset unseeded: never step a finished env
-                obs, _ = envs.reset(options={"reset_mask": done.copy()})
-    finally:
-        envs.close()
-    return returns
+    backend.prepare(base)
+    returns = lockstep_episodes(base, episode_of, seed, lambda idx, rasters: backend.infer_variants(
+        rasters, [t[idx] for t in thresholds]).actions)
+    return [float(returns[c * episodes:(c + 1) * episodes].mean()) for c in range(len(variants))]
 
 
 @dataclasses.dataclass(frozen=True)
