@@ -6,9 +6,9 @@ import os
 
 import click
 
-from .errors import EXIT_INVALID, EXIT_USAGE, fail
+from .errors import EXIT_USAGE, fail
 from .params import backend_options_option, comma_list
-from .run_cmd import closed_loop_errors
+from .run_cmd import closed_loop_errors, require_available_backend
 
 
 @click.command(name="finetune")
@@ -46,7 +46,6 @@ def finetune_cmd(model: str, output: str, backend: str, layers: str | None, iter
     from ..experiments import check_writable_folder
     from ..finetune import FinetuneInputError, FinetuneSettings, finetune_weights
     from ..format import write_qsnn
-    from ..registry import get_backend_class
     from ..runner import resolve_model
 
     layer_list = comma_list(layers, int, "--layers")
@@ -64,10 +63,7 @@ def finetune_cmd(model: str, output: str, backend: str, layers: str | None, iter
 
     with closed_loop_errors(backend):
         qmodel, _ = resolve_model(model)
-        cls = get_backend_class(backend)  # an unknown backend: a usage error before anything runs
-        ok, reason = cls.availability()
-        if not ok:
-            fail(f"backend '{backend}' is unavailable: {reason}", EXIT_INVALID)
+        require_available_backend(backend)
         check_writable_folder(os.path.dirname(os.path.abspath(output)))
         try:
             result = finetune_weights(qmodel, backend, settings, backend_options=backend_options,

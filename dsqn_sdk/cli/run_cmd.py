@@ -90,6 +90,16 @@ def backend_runs_line(backend: str, runs: dict[str, float]) -> str:
     return f"{backend} runs: " + ", ".join(f"{k} {v:g}" for k, v in runs.items())
 
 
+def require_available_backend(backend: str) -> None:
+    """Exit 2 for an unknown ``backend`` (raised as UnknownBackend, which closed_loop_errors words), 1 for one
+    that cannot run here; before anything runs."""
+    from ..registry import get_backend_class
+
+    ok, reason = get_backend_class(backend).availability()
+    if not ok:
+        fail(f"backend '{backend}' is unavailable: {reason}", EXIT_INVALID)
+
+
 @contextmanager
 def closed_loop_errors(backend: str):
     """Turn what a closed-loop run on ``backend`` can raise into one line and exit 1 or 2."""

@@ -11,7 +11,7 @@ import click
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
 from .experiment_opts import executor_options, experiment_errors
 from .params import backend_options_option, comma_list
-from .run_cmd import closed_loop_errors
+from .run_cmd import closed_loop_errors, require_available_backend
 
 
 @click.command(name="tune")
@@ -51,7 +51,6 @@ def tune_cmd(model: str, output: str | None, backend: str, layers: str | None, s
     from ..experiments import check_writable_folder, make_executor
     from ..experiments.tuning_jobs import TuningJobError, tune_on_engine
     from ..format import write_qsnn
-    from ..registry import get_backend_class
     from ..runner import resolve_model
     from ..tuning import DEFAULT_SCALES, TuningInputError, holdout_returns, plan_tuning
 
@@ -76,10 +75,7 @@ def tune_cmd(model: str, output: str | None, backend: str, layers: str | None, s
         return
     with closed_loop_errors(backend), experiment_errors():
         qmodel, path = resolve_model(model)
-        cls = get_backend_class(backend)  # an unknown backend: a usage error before anything runs
-        ok, reason = cls.availability()
-        if not ok:
-            fail(f"backend '{backend}' is unavailable: {reason}", EXIT_INVALID)
+        require_available_backend(backend)
         check_writable_folder(os.path.dirname(os.path.abspath(output)))
         if plot_dir:
             check_writable_folder(plot_dir)
