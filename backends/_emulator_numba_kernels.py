@@ -34,7 +34,6 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange, types, uint64
 from numba.core import cgutils
-from numba.cpython.unsafe.numbers import trailing_zeros
 from numba.extending import intrinsic
 from llvmlite import binding as llvm_binding
 from llvmlite import ir
@@ -59,7 +58,7 @@ MAX_LAYER_WIDTH = 4096
  H_SCRATCH_WORDS, H_ZERO, H_COMMON, H_SCRATCH) = range(14)
 H_MODEL_SECTIONS = 14
 """byte offsets of MODEL_SECTIONS in the model blob (and the end)"""
-MODEL_SECTIONS = ("wt", "wt8", "wn8", "thr", "beta", "bias")
+MODEL_SECTIONS = ("wt", "wt8", "wn8", "thr", "beta", "bias", "left_pack")
 H_SCRATCH_SECTIONS = H_MODEL_SECTIONS + len(MODEL_SECTIONS) + 1
 """byte offsets of SCRATCH_SECTIONS in working memory (and the end); H_SCRATCH: byte offset of the
 blob's own working memory"""
@@ -77,6 +76,16 @@ INT16_ROWS = 256
 """rows summed in int16 before widening: 256 int8 rows lie in [-32768, 32512]"""
 PACK_BYTES = np.uint64(0x0102040810204080)
 """(x * PACK_BYTES) >> 56 packs the low bits of x's eight bytes (each 0 or 1) into one byte, byte k to bit k"""
+
+def left_pack_table() -> np.ndarray:
+    """256 x 8 uint8, flattened: row b lists the positions of the set bits of the byte b in increasing
+    order (then zeros); what :func:`_active_list` writes for eight flags without a compress-store."""
+    table = np.zeros((256, 8), np.uint8)
+    for b in range(256):
+        positions = [i for i in range(8) if b >> i & 1]
+        table[b, :len(positions)] = positions
+    return table.ravel()
+
 
 # summation path of spike-fed layers (header word H_PATH)
 PATH_AUTO, PATH_GATHER, PATH_DENSE = (np.uint64(c) for c in range(3))
@@ -106,7 +115,8 @@ def pack_model(*, sizes, resets, has_bias, weights, thresholds, betas, biases, m
                ticks, path) -> np.ndarray:
     """The model blob (uint64 words): header, then the float32 input-major weights ``wt`` (row i: the
     weights input i feeds), the same as int8 ``wt8``, the int8 neuron-major weights ``wn8`` (row j:
-    neuron j's weights), and per-neuron float32 thresholds, betas and biases (zeros for a layer without).
+    neuron j's weights), per-neuron float32 thresholds, betas and biases (zeros for a layer without),
+    and the table of :func:`left_pack_table`.
 
     ``weights``: per layer (n_out, n_in) integer-valued float32; the other per-layer arrays are (n_out,).
     """
@@ -116,7 +126,7 @@ def pack_model(*, sizes, resets, has_bias, weights, thresholds, betas, biases, m
     wt = np.concatenate([np.ascontiguousarray(w.T).ravel() for w in weights]).astype(np.float32)
     sections = [wt, wt.astype(np.int8), np.concatenate([w.ravel() for w in weights]).astype(np.int8),
                 np.concatenate(thresholds).astype(np.float32), np.concatenate(betas).astype(np.float32),
-                np.concatenate(biases).astype(np.float32)]
+                np.concatenate(biases).astype(np.float32), left_pack_table()]
     header_words = H_LAYER0 + LAYER_WORDS * L
     model_off = _offsets([a.nbytes for a in sections], _aligned(8 * header_words))
     n_total = int(sum(sizes[1:]))
@@ -221,6 +231,27 @@ def _compress_sixteen(typingctx, flags, f_lo, act, a_lo, first):
     return types.uint64(flags, f_lo, act, a_lo, first), codegen
 
 
+@intrinsic
+def _left_pack_eight(typingctx, table, byte, act, a_lo, first):
+    """Write first + i for each set bit i of ``byte`` (eight flags) to act[a_lo:] (uint32), in increasing
+    order, as one unconditional store of eight values (row ``byte`` of :func:`left_pack_table`, widened):
+    act[a_lo : a_lo + 8] must be writable; entries after the count are left as garbage. Returns the
+    count (the bits set). No branch depends on the flags."""
+    def codegen(context, builder, signature, args):
+        table_ptr, byte, act_ptr, a_lo, first = args
+        v8i8, v8i32 = ir.VectorType(ir.IntType(8), 8), ir.VectorType(ir.IntType(32), 8)
+        row = builder.gep(table_ptr, [builder.shl(byte, ir.Constant(ir.IntType(64), 3))])
+        positions = builder.load(builder.bitcast(row, v8i8.as_pointer()), align=1)
+        start = builder.insert_element(ir.Constant(v8i32, ir.Undefined), builder.trunc(first, ir.IntType(32)),
+                                       ir.Constant(ir.IntType(32), 0))
+        start = builder.shuffle_vector(start, ir.Constant(v8i32, ir.Undefined), ir.Constant(v8i32, [0] * 8))
+        values = builder.add(builder.zext(positions, v8i32), start)
+        builder.store(values, builder.bitcast(builder.gep(act_ptr, [a_lo]), v8i32.as_pointer()), align=4)
+        popcount = builder.module.declare_intrinsic("llvm.ctpop", [ir.IntType(64)])
+        return builder.call(popcount, [byte])
+    return types.uint64(table, byte, act, a_lo, first), codegen
+
+
 @njit(cache=True, inline="always")
 def _row(array, index):
     """Pointer to row ``index`` of a C-contiguous array (valid while the array lives)."""
@@ -236,12 +267,13 @@ def _section(blob, base, h, index, first, dtype):
 
 @njit(cache=True, inline="always")
 def _model_sections(model, h):
-    """wt, wt8, wn8, thr, beta, bias (MODEL_SECTIONS)."""
+    """wt, wt8, wn8, thr, beta, bias, left_pack (MODEL_SECTIONS)."""
     f = uint64(H_MODEL_SECTIONS)
     z = uint64(0)
     return (_section(model, z, h, 0, f, np.float32), _section(model, z, h, 1, f, np.int8),
             _section(model, z, h, 2, f, np.int8), _section(model, z, h, 3, f, np.float32),
-            _section(model, z, h, 4, f, np.float32), _section(model, z, h, 5, f, np.float32))
+            _section(model, z, h, 4, f, np.float32), _section(model, z, h, 5, f, np.float32),
+            _section(model, z, h, 6, f, np.uint8))
 
 
 @njit(cache=True, inline="always")
@@ -388,29 +420,24 @@ def _add_analog(cur, wt, w_lo, n_out, x, x_lo, n_in, zero):
 
 
 @njit(cache=True, inline="always")
-def _active_list(flags, flags64, f_lo, n, act):
+def _active_list(flags, flags64, f_lo, n, act, left_pack):
     """Write the indices of the set flags[f_lo : f_lo + n] to act[f_lo:], in increasing order; their
     count. With COMPRESS_STORE, sixteen flags at a time go through a compress-store; otherwise the flags
-    are read eight at a time (flags64: the same memory as uint64) and packed into 64-bit words, whose set
-    bits are then visited. Either way the region's padding (0) may be read, and the work is per block of
-    flags and per set flag, not per flag."""
+    are read eight at a time (flags64: the same memory as uint64), packed into one byte, and the byte's row
+    of the ``left_pack`` table is stored (:func:`_left_pack_eight`). Either way the work is per block of
+    flags, with no branch on the flags; the region's padding (0) may be read, and the stores stay inside
+    the region (its size is a multiple of 64, and at most 8 w flags precede block w)."""
     count = uint64(0)
     if COMPRESS_STORE:
         sixteen = uint64(16)
         for g in range(uint64(0), n, sixteen):
             count += _compress_sixteen(flags, f_lo + g, act, f_lo + count, g)
         return count
-    bits = uint64(FLAG_BLOCK)
     eight = uint64(8)
-    for w in range((n + bits - uint64(1)) // bits):
-        base = (f_lo + w * bits) // eight
-        word = uint64(0)
-        for g in range(eight):
-            word |= ((flags64[base + g] * PACK_BYTES) >> uint64(56)) << (eight * g)
-        while word != 0:
-            act[f_lo + count] = w * bits + trailing_zeros(word)
-            word &= word - uint64(1)
-            count += uint64(1)
+    base = f_lo // eight
+    for w in range((n + eight - uint64(1)) // eight):
+        byte = (flags64[base + w] * PACK_BYTES) >> uint64(56)
+        count += _left_pack_eight(left_pack, byte, act, f_lo + count, w * eight)
     return count
 
 
@@ -512,7 +539,7 @@ def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common)
     is recorded, so that the compiler drops every branch that kind never takes.
     """
     _prefer_512_bit_vectors()
-    wt, wt8, wn8, thr, beta, bias = m
+    wt, wt8, wn8, thr, beta, bias, left_pack = m
     v, flags, flags64, act, nact = s
     cur = _stack(np.float32)   # the layer's input currents
     acc16 = _stack(np.int16)
@@ -606,7 +633,7 @@ def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common)
             nact[L + k + one] = dense_next
             nact[k + one] = n_spk
             if not dense_next:
-                _active_list(flags, flags64, f_out, n_out, act)
+                _active_list(flags, flags64, f_out, n_out, act, left_pack)
             if rec_spikes:
                 r_lo = t * n_rec + h[nxt + LAYER_REC_OFF]
                 for j in range(n_out):

@@ -192,3 +192,69 @@ def test_layers_summing_more_rows_than_int16_holds_equal_the_numpy_engine(summat
                  (fast.infer(rasters[1]).output, want.output[1])]:
         np.testing.assert_array_equal(x, y)
     assert list(got.counts) == list(want.counts)
+
+
+def test_the_left_pack_table_lists_each_bytes_set_bits_in_order():
+    from dsqn_backends._emulator_numba_kernels import left_pack_table
+
+    table = left_pack_table().reshape(256, 8)
+    assert table.dtype == np.uint8
+    np.testing.assert_array_equal(table[0], [0] * 8)
+    np.testing.assert_array_equal(table[0b00000001], [0, 0, 0, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(table[0b10000000], [7, 0, 0, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(table[0b10110010], [1, 4, 5, 7, 0, 0, 0, 0])
+    np.testing.assert_array_equal(table[0b11111111], [0, 1, 2, 3, 4, 5, 6, 7])
+
+
+PORTABLE_ACTIVE_LISTS = """
+import sys
+from llvmlite import binding
+features = binding.get_host_cpu_features
+def without_avx512():
+    found = features()
+    for name in list(found):
+        if name.startswith("avx512"):
+            found[name] = False
+    return found
+binding.get_host_cpu_features = without_avx512
+sys.path.insert(0, sys.argv[1])
+import numpy as np
+import dsqn_backends._emulator_numba_kernels as kernels
+assert not kernels.COMPRESS_STORE
+from dsqn_backends.emulator import EmulatorBackend
+from test_emulator_engines import CASES, random_case, RECORD
+for mode, reset, reset_delay, generator in CASES:
+    if generator != "poisson":
+        continue
+    for seed in range(3):
+        model, rasters = random_case(seed, mode, reset, reset_delay, generator)
+        fast = EmulatorBackend(engine="numba"); fast.prepare(model)
+        ref = EmulatorBackend(engine="numpy"); ref.prepare(model)
+        a, b = fast.infer_batch(rasters, record=RECORD), ref.infer_batch(rasters, record=RECORD)
+        np.testing.assert_array_equal(a.output_trace, b.output_trace)
+        for x, y in zip(a.spikes, b.spikes):
+            np.testing.assert_array_equal(x, y)
+        assert list(a.counts) == list(b.counts)
+        np.testing.assert_array_equal(fast.infer_batch(rasters).output, b.output)
+print("portable active lists agree")
+"""
+
+
+def test_the_portable_active_lists_agree_on_a_cpu_with_avx512(tmp_path):
+    """On an AVX-512 CPU every other test runs the compress-store active lists; this one compiles the
+    kernels as a CPU without AVX-512 would (in a child process, with its own numba cache) and checks the
+    portable path against the NumPy engine."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from dsqn_backends import _emulator_numba_kernels as kernels
+
+    if not kernels.COMPRESS_STORE:
+        pytest.skip("this CPU has no AVX-512: every other test already runs the portable active lists")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
+    done = subprocess.run([sys.executable, "-c", PORTABLE_ACTIVE_LISTS, str(Path(__file__).parent)], env=env,
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "portable active lists agree" in done.stdout
