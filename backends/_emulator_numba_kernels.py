@@ -77,6 +77,7 @@ INT16_ROWS = 256
 PACK_BYTES = np.uint64(0x0102040810204080)
 """(x * PACK_BYTES) >> 56 packs the low bits of x's eight bytes (each 0 or 1) into one byte, byte k to bit k"""
 
+
 def left_pack_table() -> np.ndarray:
     """256 x 8 uint8, flattened: row b lists the positions of the set bits of the byte b in increasing
     order (then zeros); what :func:`_active_list` writes for eight flags without a compress-store."""
@@ -426,7 +427,8 @@ def _active_list(flags, flags64, f_lo, n, act, left_pack):
     are read eight at a time (flags64: the same memory as uint64), packed into one byte, and the byte's row
     of the ``left_pack`` table is stored (:func:`_left_pack_eight`). Either way the work is per block of
     flags, with no branch on the flags; the region's padding (0) may be read, and the stores stay inside
-    the region (its size is a multiple of 64, and at most 8 w flags precede block w)."""
+    the region (block w's eight stores start at most 8 w entries in, and the region's size is a multiple
+    of 64 that is at least n)."""
     count = uint64(0)
     if COMPRESS_STORE:
         sixteen = uint64(16)
