@@ -495,13 +495,15 @@ def table(results: dict) -> list[str]:
                 loop[f"{k}_env"], "/s", True, ratio_key=("loop", f"{k}_env_vs_jax"), own=own)
         rows.append("")
         rows.append("| closed loop, one control step (median) | implementation | whole step | inference | "
-                    "the rest (env, encoding, runner) |")
-        rows.append("|---|---|---|---|---|")
+                    "the rest (env, encoding, runner) | inference, emulator / it |")
+        rows.append("|---|---|---|---|---|---|")
         for k in (1, 256):
-            for impl, split in loop.get(f"{k}_env_step_split", {}).items():
+            splits = loop.get(f"{k}_env_step_split", {})
+            for impl, split in splits.items():
                 step, inf = split["step_s"], split["inference_s"]
+                ratio = "" if impl == "emulator" else f"{inf / splits['emulator']['inference_s']:,.2f}x"
                 rows.append(f"| {k} env{'s' if k > 1 else ''} | {impl} | {step * 1e6:,.1f} us | {inf * 1e6:,.1f} us | "
-                            f"{(step - inf) * 1e6:,.1f} us |")
+                            f"{(step - inf) * 1e6:,.1f} us | {ratio} |")
         rows.append("")
     width = results.get("width")
     if width:

@@ -1,0 +1,61 @@
+"""bench/bench_peers.py's report: ratios, verdicts and the closed-loop step split from given figures.
+
+The script sets thread and XLA variables when imported, so it is imported in a child process.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+BENCH = Path(__file__).resolve().parent.parent / "bench"
+
+PRINT_TABLE = """
+import json, sys
+sys.path.insert(0, sys.argv[1])
+import bench_peers
+print("\\n".join(bench_peers.table(json.loads(sys.argv[2]))))
+"""
+
+
+def report(results: dict) -> list[str]:
+    done = subprocess.run([sys.executable, "-c", PRINT_TABLE, str(BENCH), json.dumps(results)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return done.stdout.splitlines()
+
+
+def loop_results(emulator_per_s: float, jax_per_s: float) -> dict:
+    return {"loop": {
+        "1_env": {"emulator": 40_000.0, "JAX LIF": 4_000.0},
+        "256_env": {"emulator": emulator_per_s, "JAX LIF": jax_per_s},
+        "1_env_step_split": {"emulator": {"step_s": 25e-6, "inference_s": 2e-6},
+                             "JAX LIF": {"step_s": 250e-6, "inference_s": 150e-6}},
+        "256_env_step_split": {"emulator": {"step_s": 500e-6, "inference_s": 300e-6},
+                               "JAX LIF": {"step_s": 1000e-6, "inference_s": 750e-6}},
+    }}
+
+
+def row(lines: list[str], *parts: str) -> str:
+    found = [line for line in lines if all(p in line for p in parts)]
+    assert len(found) == 1, (parts, lines)
+    return found[0]
+
+
+def test_the_256_env_loop_ratio_and_its_verdict():
+    lines = report(loop_results(480_000.0, 240_000.0))
+    assert "| 2.00x | NOT MET (>= 3) |" in row(lines, "256 envs (env steps/s)", "JAX LIF")
+    assert "met (>= 250,000)" in row(lines, "256 envs (env steps/s)", "| emulator |")
+    lines = report(loop_results(720_000.0, 240_000.0))
+    assert "| 3.00x | met (>= 3) |" in row(lines, "256 envs (env steps/s)", "JAX LIF")
+
+
+def test_the_step_split_shows_the_rest_and_the_inference_only_ratio():
+    lines = report(loop_results(480_000.0, 240_000.0))
+    jax = row(lines, "| 256 envs | JAX LIF |")
+    assert "| 1,000.0 us | 750.0 us | 250.0 us | 2.50x |" in jax
+    emulator = row(lines, "| 256 envs | emulator |")
+    assert "| 500.0 us | 300.0 us | 200.0 us |  |" in emulator
+    assert "| 75.00x |" in row(lines, "| 1 env | JAX LIF |")
