@@ -88,6 +88,9 @@ def left_pack_table() -> np.ndarray:
     return table.ravel()
 
 
+LEFT_PACK = left_pack_table()
+"""the table of :func:`left_pack_table`, built once and copied into every model blob"""
+
 # summation path of spike-fed layers (header word H_PATH)
 PATH_AUTO, PATH_GATHER, PATH_DENSE = (np.uint64(c) for c in range(3))
 # cost model of _use_dense, in units of one gathered weight
@@ -127,7 +130,7 @@ def pack_model(*, sizes, resets, has_bias, weights, thresholds, betas, biases, m
     wt = np.concatenate([np.ascontiguousarray(w.T).ravel() for w in weights]).astype(np.float32)
     sections = [wt, wt.astype(np.int8), np.concatenate([w.ravel() for w in weights]).astype(np.int8),
                 np.concatenate(thresholds).astype(np.float32), np.concatenate(betas).astype(np.float32),
-                np.concatenate(biases).astype(np.float32), left_pack_table()]
+                np.concatenate(biases).astype(np.float32), LEFT_PACK]
     header_words = H_LAYER0 + LAYER_WORDS * L
     model_off = _offsets([a.nbytes for a in sections], _aligned(8 * header_words))
     n_total = int(sum(sizes[1:]))
