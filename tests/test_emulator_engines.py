@@ -40,6 +40,22 @@ def random_case(seed, mode, reset, reset_delay, generator):
     return model, rasters
 
 
+def assert_matches_numpy_engine(fast, model, rasters):
+    """``fast`` (a prepared backend) gives the NumPy engine's recorded batch on ``rasters`` bit for bit:
+    readouts, traces, spikes of every layer and counts. Returns (fast's batch, the prepared NumPy engine)."""
+    ref = EmulatorBackend(engine="numpy")
+    ref.prepare(model)
+    a = fast.infer_batch(rasters, record=RECORD)
+    b = ref.infer_batch(rasters, record=RECORD)
+    np.testing.assert_array_equal(a.output, b.output)
+    np.testing.assert_array_equal(a.output_trace, b.output_trace)
+    assert len(a.spikes) == len(b.spikes) == len(model.layers)
+    for x, y in zip(a.spikes, b.spikes):
+        np.testing.assert_array_equal(x, y)
+    assert list(a.counts) == list(b.counts)
+    return a, ref
+
+
 CASES = list(itertools.product(["snntorch", "spinnaker2"], ["subtract", "zero", "none"], [True, False],
                                ["poisson", "current"]))
 
@@ -51,16 +67,7 @@ def test_engines_agree_exactly(mode, reset, reset_delay, generator):
         model, rasters = random_case(seed, mode, reset, reset_delay, generator)
         fast = EmulatorBackend(engine="numba")
         fast.prepare(model)
-        ref = EmulatorBackend(engine="numpy")
-        ref.prepare(model)
-        a = fast.infer_batch(rasters, record=RECORD)
-        b = ref.infer_batch(rasters, record=RECORD)
-        np.testing.assert_array_equal(a.output, b.output)
-        np.testing.assert_array_equal(a.output_trace, b.output_trace)
-        assert len(a.spikes) == len(b.spikes) == len(model.layers)
-        for x, y in zip(a.spikes, b.spikes):
-            np.testing.assert_array_equal(x, y)
-        assert list(a.counts) == list(b.counts)
+        a, ref = assert_matches_numpy_engine(fast, model, rasters)
         one_fast = fast.infer(rasters[0])
         one_ref = ref.infer(rasters[0])
         np.testing.assert_array_equal(one_fast.output, one_ref.output)
@@ -115,14 +122,7 @@ def test_each_forced_summation_path_equals_the_numpy_engine(summation, mode):
         model, rasters = random_case(seed, mode, "subtract", bool(seed % 2), "poisson")
         forced = EmulatorBackend(engine="numba", summation=summation)
         forced.prepare(model)
-        ref = EmulatorBackend(engine="numpy")
-        ref.prepare(model)
-        a = forced.infer_batch(rasters, record=RECORD)
-        b = ref.infer_batch(rasters, record=RECORD)
-        np.testing.assert_array_equal(a.output_trace, b.output_trace)
-        for x, y in zip(a.spikes, b.spikes):
-            np.testing.assert_array_equal(x, y)
-        assert list(a.counts) == list(b.counts)
+        assert_matches_numpy_engine(forced, model, rasters)
 
 
 def test_batch_one_fast_path_gives_the_recorded_paths_output_action_and_counts():
@@ -222,20 +222,15 @@ import numpy as np
 import dsqn_backends._emulator_numba_kernels as kernels
 assert not kernels.COMPRESS_STORE
 from dsqn_backends.emulator import EmulatorBackend
-from test_emulator_engines import CASES, random_case, RECORD
+from test_emulator_engines import CASES, assert_matches_numpy_engine, random_case
 for mode, reset, reset_delay, generator in CASES:
     if generator != "poisson":
         continue
     for seed in range(3):
         model, rasters = random_case(seed, mode, reset, reset_delay, generator)
         fast = EmulatorBackend(engine="numba"); fast.prepare(model)
-        ref = EmulatorBackend(engine="numpy"); ref.prepare(model)
-        a, b = fast.infer_batch(rasters, record=RECORD), ref.infer_batch(rasters, record=RECORD)
-        np.testing.assert_array_equal(a.output_trace, b.output_trace)
-        for x, y in zip(a.spikes, b.spikes):
-            np.testing.assert_array_equal(x, y)
-        assert list(a.counts) == list(b.counts)
-        np.testing.assert_array_equal(fast.infer_batch(rasters).output, b.output)
+        recorded, ref = assert_matches_numpy_engine(fast, model, rasters)
+        np.testing.assert_array_equal(fast.infer_batch(rasters).output, recorded.output)
 print("portable active lists agree")
 """
 
