@@ -55,10 +55,10 @@ MAX_LAYER_WIDTH = 4096
 
 # header words of the model blob
 (H_LAYERS, H_MODE, H_RESET_DELAY, H_ANALOG, H_T_SIM, H_TICKS, H_PATH, H_N_TOTAL, H_N_FLAGS, H_N_COUNTS,
- H_SCRATCH_WORDS, H_ZERO, H_COMMON, H_SCRATCH) = range(14)
-H_MODEL_SECTIONS = 14
+ H_SCRATCH_WORDS, H_ZERO, H_COMMON, H_SCRATCH, H_INPUT_TABLE) = range(15)
+H_MODEL_SECTIONS = 15
 """byte offsets of MODEL_SECTIONS in the model blob (and the end)"""
-MODEL_SECTIONS = ("wt", "wt8", "wn8", "thr", "beta", "bias", "left_pack")
+MODEL_SECTIONS = ("wt", "wt8", "wn8", "thr", "beta", "bias", "left_pack", "input_table")
 H_SCRATCH_SECTIONS = H_MODEL_SECTIONS + len(MODEL_SECTIONS) + 1
 """byte offsets of SCRATCH_SECTIONS in working memory (and the end); H_SCRATCH: byte offset of the
 blob's own working memory"""
@@ -91,6 +91,22 @@ def left_pack_table() -> np.ndarray:
 LEFT_PACK = left_pack_table()
 """the table of :func:`left_pack_table`, built once and copied into every model blob"""
 
+INPUT_TABLE_MAX_INPUTS = 8
+INPUT_TABLE_MAX_BYTES = 1 << 18
+"""limits of :func:`input_current_table`: models with more inputs, or a wider first layer, sum its
+weight rows"""
+
+
+def input_current_table(weights0: np.ndarray, bias0: np.ndarray) -> np.ndarray:
+    """float32 (2**n_in x n_out), flattened, for the first layer's integer-valued weights (n_out, n_in)
+    and float32 biases (n_out,): row p holds the input currents of the input tick whose spiking inputs
+    are the set bits of p. Each entry is the exact integer sum of int8 weights converted once to float32,
+    plus the bias in float32: the value the row gather and the bias addition compute for that tick."""
+    n_in = weights0.shape[1]
+    spiking = (np.arange(1 << n_in)[:, None] >> np.arange(n_in)) & 1
+    summed = (spiking @ np.asarray(weights0, np.int64).T).astype(np.float32)
+    return (summed + np.asarray(bias0, np.float32)).ravel()
+
 # summation path of spike-fed layers (header word H_PATH)
 PATH_AUTO, PATH_GATHER, PATH_DENSE = (np.uint64(c) for c in range(3))
 # cost model of _use_dense, in units of one gathered weight
@@ -120,17 +136,22 @@ def pack_model(*, sizes, resets, has_bias, weights, thresholds, betas, biases, m
     """The model blob (uint64 words): header, then the float32 input-major weights ``wt`` (row i: the
     weights input i feeds), the same as int8 ``wt8``, the int8 neuron-major weights ``wn8`` (row j:
     neuron j's weights), per-neuron float32 thresholds, betas and biases (zeros for a layer without),
-    and the table of :func:`left_pack_table`.
+    the table of :func:`left_pack_table`, and, for a model with spike input, at most
+    INPUT_TABLE_MAX_INPUTS inputs and the automatic summation path, the first layer's
+    :func:`input_current_table` (header word H_INPUT_TABLE; empty otherwise).
 
     ``weights``: per layer (n_out, n_in) integer-valued float32; the other per-layer arrays are (n_out,).
     """
     L = len(weights)
     if max(sizes) > MAX_LAYER_WIDTH:
         raise ValueError(f"a layer of {max(sizes)} neurons exceeds the kernel's {MAX_LAYER_WIDTH}")
+    tabulated = (not analog and path == PATH_AUTO and sizes[0] <= INPUT_TABLE_MAX_INPUTS
+                 and 4 * sizes[1] << sizes[0] <= INPUT_TABLE_MAX_BYTES)
+    input_table = input_current_table(weights[0], biases[0]) if tabulated else np.zeros(0, np.float32)
     wt = np.concatenate([np.ascontiguousarray(w.T).ravel() for w in weights]).astype(np.float32)
     sections = [wt, wt.astype(np.int8), np.concatenate([w.ravel() for w in weights]).astype(np.int8),
                 np.concatenate(thresholds).astype(np.float32), np.concatenate(betas).astype(np.float32),
-                np.concatenate(biases).astype(np.float32), LEFT_PACK]
+                np.concatenate(biases).astype(np.float32), LEFT_PACK, input_table]
     header_words = H_LAYER0 + LAYER_WORDS * L
     model_off = _offsets([a.nbytes for a in sections], _aligned(8 * header_words))
     n_total = int(sum(sizes[1:]))
@@ -144,7 +165,8 @@ def pack_model(*, sizes, resets, has_bias, weights, thresholds, betas, biases, m
     for word, value in ((H_LAYERS, L), (H_MODE, mode), (H_RESET_DELAY, reset_delay), (H_ANALOG, analog),
                         (H_T_SIM, T_sim), (H_TICKS, ticks), (H_PATH, path), (H_N_TOTAL, n_total),
                         (H_N_FLAGS, n_flags), (H_N_COUNTS, n_counts), (H_SCRATCH_WORDS, scratch_off[-1] // 8),
-                        (H_ZERO, 0), (H_COMMON, common), (H_SCRATCH, model_off[-1])):
+                        (H_ZERO, 0), (H_COMMON, common), (H_SCRATCH, model_off[-1]),
+                        (H_INPUT_TABLE, tabulated)):
         header[word] = int(value)
     header[H_MODEL_SECTIONS:H_SCRATCH_SECTIONS] = model_off
     header[H_SCRATCH_SECTIONS:H_LAYER0] = scratch_off
@@ -271,13 +293,13 @@ def _section(blob, base, h, index, first, dtype):
 
 @njit(cache=True, inline="always")
 def _model_sections(model, h):
-    """wt, wt8, wn8, thr, beta, bias, left_pack (MODEL_SECTIONS)."""
+    """wt, wt8, wn8, thr, beta, bias, left_pack, input_table (MODEL_SECTIONS)."""
     f = uint64(H_MODEL_SECTIONS)
     z = uint64(0)
     return (_section(model, z, h, 0, f, np.float32), _section(model, z, h, 1, f, np.int8),
             _section(model, z, h, 2, f, np.int8), _section(model, z, h, 3, f, np.float32),
             _section(model, z, h, 4, f, np.float32), _section(model, z, h, 5, f, np.float32),
-            _section(model, z, h, 6, f, np.uint8))
+            _section(model, z, h, 6, f, np.uint8), _section(model, z, h, 7, f, np.float32))
 
 
 @njit(cache=True, inline="always")
@@ -530,6 +552,23 @@ def _read_input(x, x_lo, n_in0, flags, act):
 
 
 @njit(cache=True, inline="always")
+def _tabulated_input(x, x_lo, n_in0, table, cur, n_out):
+    """cur[:n_out] = the first layer's currents (biases included) for the input tick
+    x[x_lo : x_lo + n_in0]: the input_current_table row of its spike pattern; the count of nonzero
+    inputs."""
+    pattern = uint64(0)
+    n_active = uint64(0)
+    for i in range(n_in0):
+        on = uint64(x[x_lo + i] != 0)
+        pattern |= on << uint64(i)
+        n_active += on
+    row = pattern * n_out
+    for j in range(n_out):
+        cur[j] = table[row + j]
+    return n_active
+
+
+@njit(cache=True, inline="always")
 def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common):
     """Simulate one raster (T_sim x n_in floats at ``raster``) from rest into out (n_actions) and counts
     (n_counts); spk_rec (ticks x recorded neurons) and trace (ticks x n_actions) are written when
@@ -537,14 +576,15 @@ def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common)
     _model_sections, ``s`` _scratch_sections.
 
     Layer k's summation (gather or dense) is chosen when its input spikes are counted: for k = 0 from the
-    input tick, for k > 0 by layer k-1 right after it fires (kept in nact[L + k], which matters in
-    spinnaker2 mode where layer k runs before layer k-1 and reads last tick's spikes).
+    input tick (unless the model has an input table: its row then gives the currents), for k > 0 by
+    layer k-1 right after it fires (kept in nact[L + k], which matters in spinnaker2 mode where layer k
+    runs before layer k-1 and reads last tick's spikes).
 
     ``common`` (a constant at each call site): the model is of the common kind (see _simulate) and nothing
     is recorded, so that the compiler drops every branch that kind never takes.
     """
     _prefer_512_bit_vectors()
-    wt, wt8, wn8, thr, beta, bias, left_pack = m
+    wt, wt8, wn8, thr, beta, bias, left_pack, input_table = m
     v, flags, flags64, act, nact = s
     cur = _stack(np.float32)   # the layer's input currents
     acc16 = _stack(np.int16)
@@ -565,6 +605,7 @@ def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common)
     rec_spikes = (record & RECORD_SPIKES) != 0 if not common else False
     rec_trace = (record & RECORD_TRACE) != 0 if not common else False
     n_in0 = h[H_LAYER0 + LAYER_N_IN]
+    tabulated = h[H_INPUT_TABLE] != 0
     last = H_LAYER0 + (L - one) * lw
     n_rec = h[last + LAYER_REC_OFF] + h[last + LAYER_N_IN]   # recorded neurons: the input and hidden layers
     out_lo = h[last + LAYER_N_OFF]
@@ -589,36 +630,43 @@ def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common)
             w_lo = h[row + LAYER_W_OFF]
             lo = h[row + LAYER_N_OFF]
             f_in = h[row + LAYER_F_OFF]
+            summed = False   # whether cur already holds the currents and biases (a row of the input table)
             if k == 0:
                 # snntorch: input tick t; spinnaker2: tick t-1 (one tick per projection). Either way
                 # every input tick is read exactly once, so the input spikes are counted here.
                 t_in = t if mode == 0 else t - one
-                n_active = uint64(0)
                 x_lo = t_in * n_in0
                 n_active = uint64(0)
-                if (mode == 0 or t >= one) and t_in < T:
+                has_tick = (mode == 0 or t >= one) and t_in < T
+                if tabulated:   # without an input tick: row 0, no inputs read
+                    n_active = _tabulated_input(raster, x_lo, n_in0 if has_tick else uint64(0), input_table, cur,
+                                                n_out)
+                    summed = True
+                elif has_tick:
                     n_active = _read_input(raster, x_lo, n_in0, flags, act)
-                    counts[2] += n_active
-                    if rec_spikes:
-                        for i in range(n_in0):
-                            spk_rec[t_in * n_rec + i] = flags[i]
                 else:
                     for i in range(n_in0):
                         flags[i] = 0
-                dense = not analog and _use_dense(n_active, n_in, n_out, path)
+                counts[2] += n_active
+                if rec_spikes and has_tick:
+                    for i in range(n_in0):
+                        spk_rec[t_in * n_rec + i] = raster[x_lo + i] != 0
+                dense = not summed and not analog and _use_dense(n_active, n_in, n_out, path)
                 analog_sum = analog and n_active != 0
             else:
                 n_active = nact[k]
                 dense = nact[L + k] != 0
                 analog_sum = False
-            if analog_sum:
+            if summed:
+                pass
+            elif analog_sum:
                 _add_analog(cur, wt, w_lo, n_out, raster, x_lo, n_in0, zero)
             elif dense:
                 _dense_dot(cur, wn8, w_lo, n_in, n_out, flags, f_in)
             else:   # a gather (of no rows for analog input that is all zero)
                 _gather(cur, acc16, acc32, wt8, w_lo, n_out, act, f_in, n_active, zero)
             events += n_active * n_out
-            if h[row + LAYER_HAS_BIAS] != 0:
+            if h[row + LAYER_HAS_BIAS] != 0 and not summed:   # (the input table holds its biases)
                 for j in range(n_out):
                     cur[j] += bias[lo + j]
             if k == L - one:  # non-spiking readout: decay and integrate, no reset
@@ -706,8 +754,8 @@ def run_batch(rasters, model, out, counts, spk_rec, trace, record):
 @njit(cache=True)
 def run_single(raster, model):
     """One C-contiguous raster (T_sim, n_in), nothing recorded, its readout and counts into the sections
-    ``out`` and ``counts`` of the model blob's working memory; returns its action (the first largest output, as numpy.argmax: a NaN
-    counts as largest) or minus the INPUT_* code (nothing simulated then)."""
+    ``out`` and ``counts`` of the model blob's working memory; returns its action (the first largest
+    output, as numpy.argmax: a NaN counts as largest) or minus the INPUT_* code (nothing simulated then)."""
     code = check_rasters(raster, model[H_ANALOG] != 0)
     if code != INPUT_OK:
         return np.int64(-code)

@@ -253,3 +253,72 @@ def test_the_portable_active_lists_agree_on_a_cpu_with_avx512(tmp_path):
                           capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     assert "portable active lists agree" in done.stdout
+
+
+def test_the_input_current_table_holds_each_spike_patterns_summed_weights():
+    from dsqn_backends._emulator_numba_kernels import input_current_table
+
+    w = np.array([[1, -2, 127], [-128, 5, 0]], np.int8)   # 2 neurons, 3 inputs
+    table = input_current_table(w, np.zeros(2, np.float32)).reshape(8, 2)
+    assert table.dtype == np.float32
+    np.testing.assert_array_equal(table[0b000], [0, 0])
+    np.testing.assert_array_equal(table[0b001], [1, -128])
+    np.testing.assert_array_equal(table[0b010], [-2, 5])
+    np.testing.assert_array_equal(table[0b101], [128, -128])
+    np.testing.assert_array_equal(table[0b111], [126, -123])
+    biased = input_current_table(w, np.array([0.1, -2.5], np.float32)).reshape(8, 2)
+    np.testing.assert_array_equal(biased[0b000], np.array([0.1, -2.5], np.float32))
+    np.testing.assert_array_equal(biased[0b101], np.float32([128, -128]) + np.float32([0.1, -2.5]))
+
+
+def model_blob(backend):
+    """The numba engine's packed model of a prepared emulator."""
+    return backend._run.__self__.model
+
+
+def every_input_pattern_case(mode, n_in=8, hidden=True):
+    """A model with ``n_in`` inputs (then a hidden layer, or straight the readout, whose potentials then
+    show any error in the first layer's currents), and rasters whose ticks run through every spike
+    pattern of the inputs."""
+    rng = np.random.default_rng(5)
+    sizes = [n_in, 24, 3] if hidden else [n_in, 3]
+    weights = [rng.integers(-128, 128, size=(b, a)).astype(np.int8) for a, b in zip(sizes[:-1], sizes[1:])]
+    biases = [rng.normal(0, 10, n).astype(np.float32) for n in sizes[1:]]
+    model = build_model(weights, [np.float32(60.0)] * (len(sizes) - 2), env_id="CartPole-v0",
+                        feature_scale=[1.0] * (n_in // 2), T_sim=16, biases=biases, timing_mode=mode,
+                        generator="poisson")
+    patterns = rng.permutation(1 << n_in)
+    bits = (patterns[:, None] >> np.arange(n_in)) & 1
+    rasters = np.resize(bits, (-(-(1 << n_in) // 16) * 16, n_in)).reshape(-1, 16, n_in).astype(np.float32)
+    return model, rasters
+
+
+@pytest.mark.parametrize("hidden", [True, False])
+@pytest.mark.parametrize("mode", ["snntorch", "spinnaker2"])
+def test_the_tabulated_first_layer_equals_the_numpy_engine_for_every_input_pattern(mode, hidden):
+    from dsqn_backends import _emulator_numba_kernels as kernels
+
+    model, rasters = every_input_pattern_case(mode, hidden=hidden)
+    fast = EmulatorBackend(engine="numba")
+    fast.prepare(model)
+    assert model_blob(fast)[kernels.H_INPUT_TABLE] == 1   # the case does run the table
+    recorded, ref = assert_matches_numpy_engine(fast, model, rasters)
+    plain = fast.infer_batch(rasters)
+    np.testing.assert_array_equal(plain.output, recorded.output)
+    assert list(plain.counts) == list(recorded.counts)
+    for b in (0, len(rasters) - 1):
+        np.testing.assert_array_equal(fast.infer(rasters[b]).output, ref.infer(rasters[b]).output)
+
+
+@pytest.mark.parametrize("n_in,summation,generator,tabulated", [
+    (8, "auto", "poisson", 1), (10, "auto", "poisson", 0), (8, "gather", "poisson", 0), (8, "auto", "current", 0)])
+def test_only_spike_fed_models_of_few_inputs_on_the_automatic_path_get_an_input_table(n_in, summation, generator,
+                                                                                       tabulated):
+    from dsqn_backends import _emulator_numba_kernels as kernels
+
+    model, rasters = every_input_pattern_case("snntorch", n_in)
+    if generator == "current":
+        model, _ = random_case(0, "snntorch", "subtract", True, "current")
+    fast = EmulatorBackend(engine="numba", summation=summation)
+    fast.prepare(model)
+    assert model_blob(fast)[kernels.H_INPUT_TABLE] == tabulated
