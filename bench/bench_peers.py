@@ -2,7 +2,9 @@
 
     python bench/bench_peers.py [--quick] [--json out.json]
 
-Peers, all on one thread in this one process (``XLA_FLAGS`` one-thread Eigen, ``torch.set_num_threads(1)``):
+Peers, all on one thread in this one process (``XLA_FLAGS`` one-thread Eigen, ``torch.set_num_threads(1)``),
+and the process pinned to one CPU (``--cpu``; ``--cpu any`` leaves the affinity alone), so that no
+library's helper threads work on a second core and every implementation runs on the same core:
 
 * **JAX LIF** (``jax.lax.scan`` over ticks, the whole inference one ``jax.jit`` function; compile time
   excluded by a warm-up call per input shape). Needs ``pip install "dsqn-sdk[bench]"``; skipped if jax
@@ -537,6 +539,25 @@ def versions(have_jax: bool) -> str:
     return "; ".join(parts)
 
 
+def pin_to_cpu(choice: str) -> str:
+    """Pin this process's threads (those running now and, inherited, those started later) to one CPU:
+    ``choice`` a CPU number, or "first" for the lowest CPU the process may run on; "any" leaves the
+    affinity alone. Returns what was done, for the report."""
+    if choice == "any" or not hasattr(os, "sched_setaffinity"):
+        return "not pinned to a CPU"
+    allowed = os.sched_getaffinity(0)
+    if choice == "first":
+        cpu = min(allowed)
+    elif choice.isdigit() and int(choice) in allowed:
+        cpu = int(choice)
+    else:
+        raise SystemExit(f"--cpu {choice}: give 'first', 'any' or one of the CPUs this process may use: "
+                         f"{', '.join(map(str, sorted(allowed)))}")
+    for tid in os.listdir("/proc/self/task") if os.path.isdir("/proc/self/task") else [0]:
+        os.sched_setaffinity(int(tid), {cpu})
+    return f"pinned to CPU {cpu}"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short run (a smoke check, not figures to quote)")
@@ -550,7 +571,10 @@ def main() -> None:
     ap.add_argument("--width-batch", type=int, default=1000)
     ap.add_argument("--parts", default="cartpole,acrobot,loop,width")
     ap.add_argument("--json", help="also write the figures to this JSON file")
+    ap.add_argument("--cpu", default="first",
+                    help="CPU to pin the process to: a number, 'first' (default: the lowest allowed) or 'any'")
     args = ap.parse_args()
+    pinned = pin_to_cpu(args.cpu)
     if args.quick:
         args.calls, args.torch_calls, args.batch, args.repeats = 300, 20, 500, 2
         args.loop_episodes_1, args.loop_episodes_256, args.width, args.width_batch = 2, 16, 128, 100
@@ -563,7 +587,7 @@ def main() -> None:
     except ImportError:
         have_jax = False
     load_start = os.getloadavg()[0]
-    print("machine:", versions(have_jax))
+    print("machine:", versions(have_jax) + f"; {pinned}")
     results: dict = {}
     parts = args.parts.split(",")
     for name in ("cartpole", "acrobot"):
@@ -580,7 +604,7 @@ def main() -> None:
     print("\n".join(table(results)))
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"machine": versions(have_jax), "load_average_1min": [load_start, load_end],
+            json.dump({"machine": versions(have_jax), "cpu": pinned, "load_average_1min": [load_start, load_end],
                        "results": results}, f, indent=2)
 
 

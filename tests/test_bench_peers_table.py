@@ -59,3 +59,27 @@ def test_the_step_split_shows_the_rest_and_the_inference_only_ratio():
     emulator = row(lines, "| 256 envs | emulator |")
     assert "| 500.0 us | 300.0 us | 200.0 us |  |" in emulator
     assert "| 75.00x |" in row(lines, "| 1 env | JAX LIF |")
+
+
+PIN = """
+import os, sys
+sys.path.insert(0, sys.argv[1])
+import bench_peers
+allowed = sorted(os.sched_getaffinity(0))
+assert bench_peers.pin_to_cpu("any") == "not pinned to a CPU" and sorted(os.sched_getaffinity(0)) == allowed
+try:
+    bench_peers.pin_to_cpu("99999")
+except SystemExit as exc:
+    print("refused:", exc)
+assert sorted(os.sched_getaffinity(0)) == allowed
+print(bench_peers.pin_to_cpu("first"), sorted(os.sched_getaffinity(0)), allowed[0])
+"""
+
+
+def test_the_benchmark_pins_itself_to_one_allowed_cpu_and_refuses_another():
+    done = subprocess.run([sys.executable, "-c", PIN, str(BENCH)], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    refused, pinned = done.stdout.splitlines()
+    assert refused.startswith("refused: --cpu 99999: give 'first', 'any' or one of the CPUs this process may use:")
+    cpu = pinned.split()[-1]
+    assert pinned == f"pinned to CPU {cpu} [{cpu}] {cpu}"
