@@ -302,16 +302,23 @@ def interleaved_calls(fns: dict[str, Callable], args: list, calls: dict[str, int
     return {name: float(np.median(s)) * 1e-9 for name, s in samples.items()}
 
 
-def interleaved_once(fns: dict[str, Callable], repeats: int) -> dict[str, float]:
-    """Median seconds of one call of each fn, the fns taking turns ``repeats`` times (after one warm-up)."""
+def interleaved_once(fns: dict[str, Callable], repeats: int, cores: dict[str, float] | None = None) -> dict[str, float]:
+    """Median seconds of one call of each fn, the fns taking turns ``repeats`` times (after one warm-up).
+    ``cores``, if given, receives each fn's median process CPU time per wall time (about 1.0 on one core;
+    more if its threads also ran on other cores)."""
     for fn in fns.values():
         fn()
     samples: dict[str, list[float]] = {name: [] for name in fns}
+    busy: dict[str, list[float]] = {name: [] for name in fns}
     for _ in range(repeats):
         for name, fn in fns.items():
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             fn()
-            samples[name].append(time.perf_counter() - t0)
+            wall = time.perf_counter() - t0
+            samples[name].append(wall)
+            busy[name].append((time.process_time() - c0) / wall)
+    if cores is not None:
+        cores.update({name: float(np.median(b)) for name, b in busy.items()})
     return {name: float(np.median(s)) for name, s in samples.items()}
 
 
@@ -399,7 +406,8 @@ def bench_shape(name: str, args, have_jax: bool) -> dict:
     res["batch1_s"] = interleaved_calls(one, single, calls)
     big = np.ascontiguousarray(np.resize(rasters, (args.batch,) + rasters.shape[1:]))
     many = {"emulator": lambda: emu.infer_batch(big), **{p: (lambda f=f: f(big)) for p, f in peers.items()}}
-    res["batch_s"] = interleaved_once(many, args.repeats)
+    res["batch_cores"] = {}
+    res["batch_s"] = interleaved_once(many, args.repeats, res["batch_cores"])
     res["batch"] = args.batch
     return res
 
@@ -452,8 +460,9 @@ def bench_width(args, have_jax: bool) -> dict:
     agreement = check_agreement(model, rasters[:100], peers)
     batch = np.ascontiguousarray(np.resize(rasters, (args.width_batch,) + rasters.shape[1:]))
     many = {"emulator": lambda: emu.infer_batch(batch), **{p: (lambda f=f: f(batch)) for p, f in peers.items()}}
+    cores: dict[str, float] = {}
     return {"shape": [8, w, w, 2], "hidden_density": density, "batch": args.width_batch, "agreement": agreement,
-            "batch_s": interleaved_once(many, args.repeats)}
+            "batch_s": interleaved_once(many, args.repeats, cores), "batch_cores": cores}
 
 
 # ----------------------------------------------------------------------------- report
@@ -512,6 +521,12 @@ def table(results: dict) -> list[str]:
         per_s = {k: width["batch"] / v for k, v in width["batch_s"].items()}
         add(f"width {width['shape']}, {width['hidden_density']:.0%} hidden density, batch {width['batch']:,} "
             "(inferences/s)", per_s, "/s", True, ratio_key=("width", "batch_vs_jax"))
+    busy = {name: results[name]["batch_cores"] for name in ("cartpole", "acrobot", "width")
+            if results.get(name, {}).get("batch_cores")}
+    if busy:   # a figure above 1 means that implementation's threads also ran on another core
+        rows += ["", "| batched calls | process CPU time / wall time, per implementation |", "|---|---|"]
+        rows += [f"| {name} | " + ", ".join(f"{impl} {c:.2f}" for impl, c in cores.items()) + " |"
+                 for name, cores in busy.items()]
     return rows
 
 

@@ -83,3 +83,15 @@ def test_the_benchmark_pins_itself_to_one_allowed_cpu_and_refuses_another():
     assert refused.startswith("refused: --cpu 99999: give 'first', 'any' or one of the CPUs this process may use:")
     cpu = pinned.split()[-1]
     assert pinned == f"pinned to CPU {cpu} [{cpu}] {cpu}"
+
+
+def test_the_report_shows_how_many_cores_each_batched_implementation_kept_busy():
+    cartpole = {"shape": [8, 64, 64, 2], "T_sim": 10, "batch": 10_000,
+                "batch1_s": {"emulator": 4e-6, "JAX LIF": 120e-6},
+                "batch_s": {"emulator": 0.01, "JAX LIF": 0.025},
+                "batch_cores": {"emulator": 1.0, "JAX LIF": 1.953}}
+    lines = report({"cartpole": cartpole})
+    assert "| cartpole | emulator 1.00, JAX LIF 1.95 |" in lines
+    assert "| 2.50x | met (>= 2) |" in row(lines, "batch 10,000 (inferences/s)", "JAX LIF")
+    cartpole.pop("batch_cores")   # figures written before the column existed
+    assert not any("process CPU time" in line for line in report({"cartpole": cartpole}))
