@@ -408,11 +408,26 @@ def _gather(cur, acc16, acc32, wt8, w_lo, n_out, act, a_lo, n_rows, zero):
 
 @njit(cache=True, inline="always")
 def _dense_dot(cur, wn8, w_lo, n_in, n_out, flags, f_lo):
-    """cur[:n_out] = float32 of W @ flags[f_lo : f_lo + n_in], one exact int32 dot product per neuron."""
-    for j in range(n_out):
+    """cur[:n_out] = float32 of W @ flags[f_lo : f_lo + n_in], one exact int32 dot product per neuron;
+    neurons two at a time, so that each pass over the flags serves two rows (readouts have 2 or 3)."""
+    two = uint64(2)
+    for pair in range(n_out // two):
+        j = pair * two
+        row0 = w_lo + j * n_in
+        row1 = row0 + n_in
+        s0 = np.int32(0)
+        s1 = np.int32(0)
+        for i in range(n_in):   # truncating to int32 at each step lets LLVM add in 32-bit lanes
+            f = np.int16(flags[f_lo + i])
+            s0 = np.int32(s0 + np.int16(wn8[row0 + i]) * f)
+            s1 = np.int32(s1 + np.int16(wn8[row1 + i]) * f)
+        cur[j] = np.float32(s0)
+        cur[j + uint64(1)] = np.float32(s1)
+    if n_out % two != 0:
+        j = n_out - uint64(1)
         row = w_lo + j * n_in
         s = np.int32(0)
-        for i in range(n_in):   # truncating to int32 at each step lets LLVM add in 32-bit lanes
+        for i in range(n_in):
             s = np.int32(s + np.int16(wn8[row + i]) * np.int16(flags[f_lo + i]))
         cur[j] = np.float32(s)
 
