@@ -276,17 +276,17 @@ def model_blob(backend):
     return backend._run.__self__.model
 
 
-def every_input_pattern_case(mode, n_in=8, hidden=True):
-    """A model with ``n_in`` inputs (then a hidden layer, or straight the readout, whose potentials then
-    show any error in the first layer's currents), and rasters whose ticks run through every spike
-    pattern of the inputs."""
+def every_input_pattern_case(mode, n_in=8, hidden=True, generator="poisson", width=24):
+    """A model with ``n_in`` inputs (then a hidden layer of ``width`` neurons, or straight the readout,
+    whose potentials then show any error in the first layer's currents), and rasters whose ticks run
+    through every spike pattern of the inputs."""
     rng = np.random.default_rng(5)
-    sizes = [n_in, 24, 3] if hidden else [n_in, 3]
+    sizes = [n_in, width, 3] if hidden else [n_in, 3]
     weights = [rng.integers(-128, 128, size=(b, a)).astype(np.int8) for a, b in zip(sizes[:-1], sizes[1:])]
     biases = [rng.normal(0, 10, n).astype(np.float32) for n in sizes[1:]]
     model = build_model(weights, [np.float32(60.0)] * (len(sizes) - 2), env_id="CartPole-v0",
                         feature_scale=[1.0] * (n_in // 2), T_sim=16, biases=biases, timing_mode=mode,
-                        generator="poisson")
+                        generator=generator)
     patterns = rng.permutation(1 << n_in)
     bits = (patterns[:, None] >> np.arange(n_in)) & 1
     rasters = np.resize(bits, (-(-(1 << n_in) // 16) * 16, n_in)).reshape(-1, 16, n_in).astype(np.float32)
@@ -310,15 +310,15 @@ def test_the_tabulated_first_layer_equals_the_numpy_engine_for_every_input_patte
         np.testing.assert_array_equal(fast.infer(rasters[b]).output, ref.infer(rasters[b]).output)
 
 
-@pytest.mark.parametrize("n_in,summation,generator,tabulated", [
-    (8, "auto", "poisson", 1), (10, "auto", "poisson", 0), (8, "gather", "poisson", 0), (8, "auto", "current", 0)])
-def test_only_spike_fed_models_of_few_inputs_on_the_automatic_path_get_an_input_table(n_in, summation, generator,
-                                                                                       tabulated):
+@pytest.mark.parametrize("n_in,width,summation,generator,tabulated", [
+    (8, 24, "auto", "poisson", 1), (10, 24, "auto", "poisson", 0), (8, 24, "gather", "poisson", 0),
+    (8, 24, "auto", "current", 0),
+    (8, 256, "auto", "poisson", 1), (8, 257, "auto", "poisson", 0)])   # 256 x 256 float32 rows: the 256 KiB limit
+def test_only_spike_fed_models_of_few_inputs_on_the_automatic_path_get_an_input_table(n_in, width, summation,
+                                                                                       generator, tabulated):
     from dsqn_backends import _emulator_numba_kernels as kernels
 
-    model, rasters = every_input_pattern_case("snntorch", n_in)
-    if generator == "current":
-        model, _ = random_case(0, "snntorch", "subtract", True, "current")
+    model, _ = every_input_pattern_case("snntorch", n_in, generator=generator, width=width)
     fast = EmulatorBackend(engine="numba", summation=summation)
     fast.prepare(model)
     assert model_blob(fast)[kernels.H_INPUT_TABLE] == tabulated
