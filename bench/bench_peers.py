@@ -569,7 +569,10 @@ def pin_to_cpu(choice: str) -> str:
         raise SystemExit(f"--cpu {choice}: give 'first', 'any' or one of the CPUs this process may use: "
                          f"{', '.join(map(str, sorted(allowed)))}")
     for tid in os.listdir("/proc/self/task") if os.path.isdir("/proc/self/task") else [0]:
-        os.sched_setaffinity(int(tid), {cpu})
+        try:
+            os.sched_setaffinity(int(tid), {cpu})
+        except ProcessLookupError:   # a thread that ended since the listing
+            pass
     return f"pinned to CPU {cpu}"
 
 
