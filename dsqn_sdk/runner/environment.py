@@ -109,9 +109,12 @@ class GymVectorTask(VectorTask):
 
 def _start_cartpole(vector_env, scalar_env: gym.Env, j: int, seed: int) -> np.ndarray:
     """Put sub-env j of gymnasium's CartPoleVectorEnv at the start ``CartPoleEnv.reset(seed)`` gives;
-    returns that start's observation."""
-    obs, _ = scalar_env.reset(seed=seed)
-    vector_env.state[:, j] = scalar_env.unwrapped.state
+    returns that start's observation. The unwrapped env is reset: ``gym.make``'s wrappers only check
+    and count steps, which the vector env does itself, and going through them more than doubles the
+    cost of a start."""
+    cartpole = scalar_env.unwrapped
+    obs, _ = cartpole.reset(seed=seed)
+    vector_env.state[:, j] = cartpole.state
     vector_env.steps[j] = 0
     vector_env.prev_done[j] = False   # no autoreset of this sub-env at the next step
     return obs
