@@ -24,7 +24,9 @@ are medians. Figures:
    objects included; a peer's call includes moving the input in and the output back to NumPy);
 2. batch 10,000: inferences per second of one batched call;
 3. closed loop, CartPole-v0, the full runner (``run_model``, probes on): env steps per second with
-   one env and with 256 envs; the JAX peer runs in the same runner as a backend;
+   one env and with 256 envs; the JAX peer runs in the same runner as a backend. Each control step is
+   split into inference and the rest, and the 256 environments' step is also timed alone (gymnasium's
+   vectorised CartPole), which bounds the ratio any inference speed can give;
 4. width scaling [8, W, W, 2], W = 1024, random int8 weights, thresholds set for about 20 % hidden spike
    density: batched inferences per second.
 
@@ -435,7 +437,32 @@ def bench_loop(args, have_jax: bool) -> dict:
             name: {"step_s": float(np.median([k / r for r in rates[name]])),
                    "inference_s": float(np.median(inference_s[name]))} for name in backends}
         res[f"{k}_env_episodes"] = episodes
+    res["256_env_vector_step_s"] = vector_env_step_s(256, args.vector_steps)
     return res
+
+
+def vector_env_step_s(k: int, steps: int, seed: int = 0) -> float:
+    """Median time of one step of the runner's K CartPole-v0 environments alone (gymnasium's own
+    vectorised CartPole, random actions; finished sub-envs are started again untimed): the part of a
+    closed-loop step that no backend can shorten."""
+    from dsqn_sdk.runner.environment import make_env_factory, make_vector_task
+
+    envs = make_vector_task("CartPole-v0", make_env_factory("CartPole-v0"), k)
+    rng = np.random.default_rng(seed)
+    times = []
+    try:
+        envs.start([seed + j for j in range(k)])
+        for n in range(steps):
+            actions = rng.integers(0, 2, size=k)
+            t0 = time.perf_counter()
+            _, _, terminated, truncated = envs.step(actions)
+            times.append(time.perf_counter() - t0)
+            done = terminated | truncated
+            if done.any():
+                envs.start([seed + k * (n + 1) + j if d else None for j, d in enumerate(done)])
+    finally:
+        envs.close()
+    return float(np.median(times))
 
 
 def bench_width(args, have_jax: bool) -> dict:
@@ -516,6 +543,7 @@ def table(results: dict) -> list[str]:
                 rows.append(f"| {k} env{'s' if k > 1 else ''} | {impl} | {step * 1e6:,.1f} us | {inf * 1e6:,.1f} us | "
                             f"{(step - inf) * 1e6:,.1f} us | {ratio} |")
         rows.append("")
+        rows += loop_ceiling(loop)
     width = results.get("width")
     if width:
         per_s = {k: width["batch"] / v for k, v in width["batch_s"].items()}
@@ -528,6 +556,23 @@ def table(results: dict) -> list[str]:
         rows += [f"| {name} | " + ", ".join(f"{impl} {c:.2f}" for impl, c in cores.items()) + " |"
                  for name, cores in busy.items()]
     return rows
+
+
+def loop_ceiling(loop: dict) -> list[str]:
+    """What bounds the 256-env ratio to the JAX LIF: the vector env's step alone, the emulator inference
+    the target needs with everything else as measured, and the ratio a free inference would give."""
+    splits = loop.get("256_env_step_split", {})
+    env_step = loop.get("256_env_vector_step_s")
+    if env_step is None or "emulator" not in splits or "JAX LIF" not in splits:
+        return []
+    emulator, jax = splits["emulator"], splits["JAX LIF"]
+    rest = emulator["step_s"] - emulator["inference_s"]
+    target = TARGETS[("loop", "256_env_vs_jax")]
+    needed = jax["step_s"] / target - rest
+    return [f"256 envs: gymnasium's vectorised CartPole step alone takes {env_step * 1e6:,.1f} us of the emulator "
+            f"step's {rest * 1e6:,.1f} us outside inference. {target:g}x the JAX LIF's step needs an emulator "
+            f"inference of at most {needed * 1e6:,.1f} us (measured {emulator['inference_s'] * 1e6:,.1f} us); "
+            f"an inference that cost nothing would give {jax['step_s'] / rest:,.2f}x.", ""]
 
 
 def versions(have_jax: bool) -> str:
@@ -585,6 +630,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5, help="interleaved repeats of each batched / loop figure")
     ap.add_argument("--loop-episodes-1", type=int, default=32)
     ap.add_argument("--loop-episodes-256", type=int, default=512)
+    ap.add_argument("--vector-steps", type=int, default=2000,
+                    help="timed steps of the 256 environments alone (the loop's env share)")
     ap.add_argument("--width", type=int, default=1024)
     ap.add_argument("--width-batch", type=int, default=1000)
     ap.add_argument("--parts", default="cartpole,acrobot,loop,width")
@@ -595,7 +642,8 @@ def main() -> None:
     pinned = pin_to_cpu(args.cpu)
     if args.quick:
         args.calls, args.torch_calls, args.batch, args.repeats = 300, 20, 500, 2
-        args.loop_episodes_1, args.loop_episodes_256, args.width, args.width_batch = 2, 16, 128, 100
+        args.loop_episodes_1, args.loop_episodes_256, args.width, args.width_batch = 2, 256, 128, 100
+        args.vector_steps = 200
     try:
         import torch
 

@@ -95,3 +95,17 @@ def test_the_report_shows_how_many_cores_each_batched_implementation_kept_busy()
     assert "| 2.50x | met (>= 2) |" in row(lines, "batch 10,000 (inferences/s)", "JAX LIF")
     cartpole.pop("batch_cores")   # figures written before the column existed
     assert not any("process CPU time" in line for line in report({"cartpole": cartpole}))
+
+
+def test_the_loop_report_shows_the_env_share_and_the_inference_the_target_needs():
+    results = loop_results(480_000.0, 240_000.0)
+    results["loop"]["256_env_vector_step_s"] = 120e-6
+    line = row(report(results), "gymnasium's vectorised CartPole step alone")
+    # emulator step 500 us, of it 300 us inference: 200 us outside; the JAX LIF's step 1,000 us
+    assert "takes 120.0 us of the emulator step's 200.0 us outside inference" in line
+    assert "at most 133.3 us (measured 300.0 us)" in line   # 1,000 / 3 - 200
+    assert "would give 5.00x" in line
+
+
+def test_the_loop_report_leaves_the_bound_out_without_the_env_step_figure():
+    assert not [line for line in report(loop_results(480_000.0, 240_000.0)) if "step alone" in line]
