@@ -22,7 +22,9 @@ are medians. Figures:
 
 1. batch 1: median of single ``infer`` calls (the emulator's whole call: input checks and result
    objects included; a peer's call includes moving the input in and the output back to NumPy);
-2. batch 10,000: inferences per second of one batched call;
+2. batch 10,000: inferences per second of one batched call; for the emulator also on silent rasters
+   (no input spike at all), as a share of the time of the real batch: what the neuron updates cost
+   whatever the spikes;
 3. closed loop, CartPole-v0, the full runner (``run_model``, probes on): env steps per second with
    one env and with 256 envs; the JAX peer runs in the same runner as a backend. Each control step is
    split into inference and the rest, and the 256 environments' step is also timed alone (gymnasium's
@@ -411,6 +413,9 @@ def bench_shape(name: str, args, have_jax: bool) -> dict:
     res["batch_cores"] = {}
     res["batch_s"] = interleaved_once(many, args.repeats, res["batch_cores"])
     res["batch"] = args.batch
+    silent = np.zeros_like(big)   # no input spike at all: what the neuron updates cost by themselves
+    res["silent_batch_s"] = interleaved_once({"emulator": lambda: emu.infer_batch(big),
+                                              "silent": lambda: emu.infer_batch(silent)}, args.repeats)
     return res
 
 
@@ -525,6 +530,7 @@ def table(results: dict) -> list[str]:
         per_s = {k: r["batch"] / v for k, v in r["batch_s"].items()}
         add(f"{label}, batch {r['batch']:,} (inferences/s)", per_s, "/s", True, ratio_key=(name, "batch_vs_jax"),
             own=verdict(per_s["emulator"], TARGETS.get((name, "batch_per_s"))))
+        rows.extend(silent_share(label, r))
     loop = results.get("loop")
     if loop:
         for k in (1, 256):
@@ -556,6 +562,16 @@ def table(results: dict) -> list[str]:
         rows += [f"| {name} | " + ", ".join(f"{impl} {c:.2f}" for impl, c in cores.items()) + " |"
                  for name, cores in busy.items()]
     return rows
+
+
+def silent_share(label: str, r: dict) -> list[str]:
+    """The emulator's batch on silent rasters (no input spikes) against the same batch of real rasters."""
+    pair = r.get("silent_batch_s")
+    if not pair:
+        return []
+    return [f"| {label}, batch {r['batch']:,}, silent input (no spikes) | emulator | "
+            f"{r['batch'] / pair['silent']:,.0f} /s | | {pair['silent'] / pair['emulator']:.0%} of the time "
+            "of the batch above |"]
 
 
 def loop_ceiling(loop: dict) -> list[str]:

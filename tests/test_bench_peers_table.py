@@ -109,3 +109,13 @@ def test_the_loop_report_shows_the_env_share_and_the_inference_the_target_needs(
 
 def test_the_loop_report_leaves_the_bound_out_without_the_env_step_figure():
     assert not [line for line in report(loop_results(480_000.0, 240_000.0)) if "step alone" in line]
+
+
+def test_the_silent_input_row_gives_the_emulators_rate_and_its_share_of_the_real_batch():
+    shape = {"shape": [8, 64, 64, 2], "T_sim": 10, "batch": 10_000,
+             "batch1_s": {"emulator": 4e-6, "JAX LIF": 40e-6},
+             "batch_s": {"emulator": 0.01, "JAX LIF": 0.025},
+             "silent_batch_s": {"emulator": 0.01, "silent": 0.007}}
+    line = row(report({"cartpole": shape}), "silent input (no spikes)")
+    assert "| emulator | 1,428,571 /s |" in line   # 10,000 / 0.007 s
+    assert "70% of the time of the batch above" in line
