@@ -696,11 +696,12 @@ def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common)
             else:
                 n_spk = _fire_spinnaker2(v, cur, thr, beta, lo, n_out, reset, flags, f_out)
             counts[uint64(3) + k] += n_spk
-            # the next layer's summation, chosen now from this spike count; only a gather needs the list
+            # the next layer's summation, chosen now from this spike count; only a gather of at least one
+            # row needs the list (a sixth of CartPole's layer-ticks have no spike: every first tick)
             dense_next = _use_dense(n_spk, n_out, h[nxt + LAYER_N_OUT], path)
             nact[L + k + one] = dense_next
             nact[k + one] = n_spk
-            if not dense_next:
+            if not dense_next and n_spk != 0:
                 _active_list(flags, flags64, f_out, n_out, act, left_pack)
             if rec_spikes:
                 r_lo = t * n_rec + h[nxt + LAYER_REC_OFF]
