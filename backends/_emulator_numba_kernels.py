@@ -697,7 +697,7 @@ def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common)
                 n_spk = _fire_spinnaker2(v, cur, thr, beta, lo, n_out, reset, flags, f_out)
             counts[uint64(3) + k] += n_spk
             # the next layer's summation, chosen now from this spike count; only a gather of at least one
-            # row needs the list (a sixth of CartPole's layer-ticks have no spike: every first tick)
+            # row needs the list (a sixth of the shipped CartPole model's layer-ticks have no spike)
             dense_next = _use_dense(n_spk, n_out, h[nxt + LAYER_N_OUT], path)
             nact[L + k + one] = dense_next
             nact[k + one] = n_spk
