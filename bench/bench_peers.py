@@ -583,6 +583,9 @@ def loop_ceiling(loop: dict) -> list[str]:
         return []
     emulator, jax = splits["emulator"], splits["JAX LIF"]
     rest = emulator["step_s"] - emulator["inference_s"]
+    if rest <= 0:   # the reported inference time covers the whole step: no share left to bound the ratio
+        return [f"256 envs: gymnasium's vectorised CartPole step alone takes {env_step * 1e6:,.1f} us; the "
+                "emulator's reported inference covers its whole step, so no bound is given.", ""]
     target = TARGETS[("loop", "256_env_vs_jax")]
     needed = jax["step_s"] / target - rest
     return [f"256 envs: gymnasium's vectorised CartPole step alone takes {env_step * 1e6:,.1f} us of the emulator "

@@ -119,3 +119,11 @@ def test_the_silent_input_row_gives_the_emulators_rate_and_its_share_of_the_real
     line = row(report({"cartpole": shape}), "silent input (no spikes)")
     assert "| emulator | 1,428,571 /s |" in line   # 10,000 / 0.007 s
     assert "70% of the time of the batch above" in line
+
+
+def test_the_loop_bound_is_left_out_when_the_inference_covers_the_whole_step():
+    results = loop_results(480_000.0, 240_000.0)
+    results["loop"]["256_env_vector_step_s"] = 120e-6
+    results["loop"]["256_env_step_split"]["emulator"] = {"step_s": 300e-6, "inference_s": 300e-6}
+    line = row(report(results), "gymnasium's vectorised CartPole step alone")
+    assert "takes 120.0 us; the emulator's reported inference covers its whole step, so no bound" in line
