@@ -207,6 +207,14 @@ def _pointer(typingctx, address, dtype):
 
 
 @intrinsic
+def _advance(typingctx, ptr, n):
+    """``ptr`` + ``n`` items (a pointer into the same array)."""
+    def codegen(context, builder, signature, args):
+        return builder.gep(args[0], [args[1]])
+    return ptr(ptr, n), codegen
+
+
+@intrinsic
 def _stack(typingctx, dtype):
     """Pointer to MAX_LAYER_WIDTH items of ``dtype`` (a number class) on the stack of the calling function,
     allocated once on entry."""
@@ -487,7 +495,9 @@ def _active_list(flags, flags64, f_lo, n, act, left_pack):
 @njit(cache=True, inline="always")
 def _fire_snntorch(v, cur, thr, beta, lo, n, reset, reset_delay, flags, f_lo, uniform):
     """One tick of snnTorch's Leaky on neurons lo..lo+n with currents cur[:n] (same operations as the NumPy
-    engine); spike flags into flags[f_lo:]; returns the spike count. ``uniform`` (a constant): every
+    engine); spike flags into flags[f_lo:]; returns the spike count. ``cur`` holds float32 currents, or the
+    exact int16 sums of a gather (see _simulate_body), converted to float32 as they are read: the same
+    value the separate conversion gave. ``uniform`` (a constant): every
     neuron of the layer has the threshold and beta of the first (for subtract reset with reset delay,
     the common case, read once)."""
     one = np.float32(1.0)
@@ -500,7 +510,7 @@ def _fire_snntorch(v, cur, thr, beta, lo, n, reset, reset_delay, flags, f_lo, un
             vp = v[g]
             th = thr[p]
             r = one if vp > th else zero
-            u = beta[p] * vp + cur[j] - r * th
+            u = beta[p] * vp + np.float32(cur[j]) - r * th
             s = u > th
             if not reset_delay:
                 u = u - ((one if s else zero) - r) * th
@@ -513,7 +523,7 @@ def _fire_snntorch(v, cur, thr, beta, lo, n, reset, reset_delay, flags, f_lo, un
             vp = v[g]
             th = thr[g]
             r = one if vp > th else zero
-            u = beta[g] * ((one - r) * vp) + cur[j]
+            u = beta[g] * ((one - r) * vp) + np.float32(cur[j])
             s = u > th
             if not reset_delay:
                 u = u - ((one if s else zero) - r) * u
@@ -523,7 +533,7 @@ def _fire_snntorch(v, cur, thr, beta, lo, n, reset, reset_delay, flags, f_lo, un
     else:
         for j in range(n):
             g = lo + j
-            u = beta[g] * v[g] + cur[j]
+            u = beta[g] * v[g] + np.float32(cur[j])
             v[g] = u
             s = u > thr[g]
             flags[f_lo + j] = s
@@ -534,12 +544,12 @@ def _fire_snntorch(v, cur, thr, beta, lo, n, reset, reset_delay, flags, f_lo, un
 @njit(cache=True, inline="always")
 def _fire_spinnaker2(v, cur, thr, beta, lo, n, reset, flags, f_lo):
     """One tick of lif_no_delay on neurons lo..lo+n: decay, integrate, strict threshold, immediate reset;
-    spike flags into flags[f_lo:]; returns the spike count."""
+    spike flags into flags[f_lo:]; returns the spike count. ``cur``: as for :func:`_fire_snntorch`."""
     zero = np.float32(0.0)
     count = np.int32(0)
     for j in range(n):
         g = lo + j
-        u = beta[g] * v[g] + cur[j]
+        u = beta[g] * v[g] + np.float32(cur[j])
         th = thr[g]
         s = u > th
         if reset == 0:
@@ -567,20 +577,17 @@ def _read_input(x, x_lo, n_in0, flags, act):
 
 
 @njit(cache=True, inline="always")
-def _tabulated_input(x, x_lo, n_in0, table, cur, n_out):
-    """cur[:n_out] = the first layer's currents (biases included) for the input tick
-    x[x_lo : x_lo + n_in0]: the input_current_table row of its spike pattern; the count of nonzero
-    inputs."""
+def _tabulated_input(x, x_lo, n_in0, n_out):
+    """The count of nonzero inputs of the input tick x[x_lo : x_lo + n_in0], and the offset of the
+    input_current_table row of its spike pattern (the first layer's currents, biases included), which the
+    neuron update then reads in place."""
     pattern = uint64(0)
     n_active = uint64(0)
     for i in range(n_in0):
         on = uint64(x[x_lo + i] != 0)
         pattern |= on << uint64(i)
         n_active += on
-    row = pattern * n_out
-    for j in range(n_out):
-        cur[j] = table[row + j]
-    return n_active
+    return n_active, pattern * n_out
 
 
 @njit(cache=True, inline="always")
@@ -594,6 +601,10 @@ def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common)
     input tick (unless the model has an input table: its row then gives the currents), for k > 0 by
     layer k-1 right after it fires (kept in nact[L + k], which matters in spinnaker2 mode where layer k
     runs before layer k-1 and reads last tick's spikes).
+
+    The currents reach the neuron update without a copy where they can: a row of the input table is read
+    in place, and a hidden layer without biases whose gather fits in int16 (at most INT16_ROWS rows)
+    hands its int16 sums over as they are; otherwise they are float32 in ``cur``.
 
     ``common`` (a constant at each call site): the model is of the common kind (see _simulate) and nothing
     is recorded, so that the compiler drops every branch that kind never takes.
@@ -645,7 +656,9 @@ def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common)
             w_lo = h[row + LAYER_W_OFF]
             lo = h[row + LAYER_N_OFF]
             f_in = h[row + LAYER_F_OFF]
-            summed = False   # whether cur already holds the currents and biases (a row of the input table)
+            summed = False   # whether the currents and biases are a row of the input table
+            table_row = uint64(0)
+            as_int16 = False   # whether the currents are the exact int16 sums in acc16 (converted as they are read)
             if k == 0:
                 # snntorch: input tick t; spinnaker2: tick t-1 (one tick per projection). Either way
                 # every input tick is read exactly once, so the input spikes are counted here.
@@ -654,8 +667,7 @@ def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common)
                 n_active = uint64(0)
                 has_tick = (mode == 0 or t >= one) and t_in < T
                 if tabulated:   # without an input tick: row 0, no inputs read
-                    n_active = _tabulated_input(raster, x_lo, n_in0 if has_tick else uint64(0), input_table, cur,
-                                                n_out)
+                    n_active, table_row = _tabulated_input(raster, x_lo, n_in0 if has_tick else uint64(0), n_out)
                     summed = True
                 elif has_tick:
                     n_active = _read_input(raster, x_lo, n_in0, flags, act)
@@ -678,23 +690,32 @@ def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common)
                 _add_analog(cur, wt, w_lo, n_out, raster, x_lo, n_in0, zero)
             elif dense:
                 _dense_dot(cur, wn8, w_lo, n_in, n_out, flags, f_in)
+            elif (k != L - one and h[row + LAYER_HAS_BIAS] == 0 and n_active != 0
+                  and n_active <= uint64(INT16_ROWS)):
+                _gather_int16(acc16, wt8, w_lo, n_out, act, f_in, n_active)
+                as_int16 = True
             else:   # a gather (of no rows for analog input that is all zero)
                 _gather(cur, acc16, acc32, wt8, w_lo, n_out, act, f_in, n_active, zero)
             events += n_active * n_out
             if h[row + LAYER_HAS_BIAS] != 0 and not summed:   # (the input table holds its biases)
                 for j in range(n_out):
                     cur[j] += bias[lo + j]
+            currents = _advance(input_table, table_row) if summed else cur
             if k == L - one:  # non-spiking readout: decay and integrate, no reset
                 for j in range(n_out):
-                    v[lo + j] = beta[lo if common else lo + j] * v[lo + j] + cur[j]
+                    v[lo + j] = beta[lo if common else lo + j] * v[lo + j] + currents[j]
                 continue
             nxt = row + lw   # the next layer's row: its input region takes this layer's spikes
             f_out = h[nxt + LAYER_F_OFF]
             reset = h[row + LAYER_RESET] if not common else uint64(0)
-            if mode == 0:
-                n_spk = _fire_snntorch(v, cur, thr, beta, lo, n_out, reset, reset_delay, flags, f_out, common)
+            if mode == 0 and as_int16:
+                n_spk = _fire_snntorch(v, acc16, thr, beta, lo, n_out, reset, reset_delay, flags, f_out, common)
+            elif mode == 0:
+                n_spk = _fire_snntorch(v, currents, thr, beta, lo, n_out, reset, reset_delay, flags, f_out, common)
+            elif as_int16:
+                n_spk = _fire_spinnaker2(v, acc16, thr, beta, lo, n_out, reset, flags, f_out)
             else:
-                n_spk = _fire_spinnaker2(v, cur, thr, beta, lo, n_out, reset, flags, f_out)
+                n_spk = _fire_spinnaker2(v, currents, thr, beta, lo, n_out, reset, flags, f_out)
             counts[uint64(3) + k] += n_spk
             # the next layer's summation, chosen now from this spike count; only a gather of at least one
             # row needs the list (a sixth of the shipped CartPole model's layer-ticks have no spike)
