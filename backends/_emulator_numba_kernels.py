@@ -286,6 +286,46 @@ def _left_pack_eight(typingctx, table, byte, act, a_lo, first):
     return types.uint64(table, byte, act, a_lo, first), codegen
 
 
+GATHER_COLUMNS = 64
+"""output columns whose int16 sums :func:`_gather_columns` keeps in registers"""
+
+
+@intrinsic
+def _gather_columns(typingctx, acc16, wt8, row_lo, n_out, act, a_lo, n_rows):
+    """acc16[0:GATHER_COLUMNS] = the int16 sums, over the active inputs act[a_lo : a_lo + n_rows], of the
+    GATHER_COLUMNS int8 weights at wt8[row_lo + act[a] * n_out :]: one loop over the rows with the sums in
+    vector registers (a value, not memory), stored once at the end. n_rows may be 0 (the sums are then 0)."""
+    def codegen(context, builder, signature, args):
+        acc_ptr, wt_ptr, row_lo, n_out, act_ptr, a_lo, n_rows = args
+        i64 = ir.IntType(64)
+        v_i8, v_i16 = ir.VectorType(ir.IntType(8), GATHER_COLUMNS), ir.VectorType(ir.IntType(16), GATHER_COLUMNS)
+        zeros = ir.Constant(v_i16, None)
+        entry = builder.block
+        loop = builder.append_basic_block("gather_columns.loop")
+        done = builder.append_basic_block("gather_columns.done")
+        end = builder.add(a_lo, n_rows)
+        builder.cbranch(builder.icmp_unsigned("<", a_lo, end), loop, done)
+        builder.position_at_end(loop)
+        a = builder.phi(i64)
+        acc = builder.phi(v_i16)
+        row = builder.add(row_lo, builder.mul(builder.zext(builder.load(builder.gep(act_ptr, [a])), i64), n_out))
+        weights = builder.load(builder.bitcast(builder.gep(wt_ptr, [row]), v_i8.as_pointer()), align=1)
+        acc_next = builder.add(acc, builder.sext(weights, v_i16))
+        a_next = builder.add(a, ir.Constant(i64, 1))
+        a.add_incoming(a_lo, entry)
+        a.add_incoming(a_next, loop)
+        acc.add_incoming(zeros, entry)
+        acc.add_incoming(acc_next, loop)
+        builder.cbranch(builder.icmp_unsigned("<", a_next, end), loop, done)
+        builder.position_at_end(done)
+        result = builder.phi(v_i16)
+        result.add_incoming(zeros, entry)
+        result.add_incoming(acc_next, loop)
+        builder.store(result, builder.bitcast(acc_ptr, v_i16.as_pointer()), align=2)
+        return context.get_dummy_value()
+    return types.none(acc16, wt8, row_lo, n_out, act, a_lo, n_rows), codegen
+
+
 @njit(cache=True, inline="always")
 def _row(array, index):
     """Pointer to row ``index`` of a C-contiguous array (valid while the array lives)."""
@@ -347,39 +387,53 @@ def check_rasters(rasters, analog):
 # value as the float32 row sums of the NumPy engine. ``zero`` (see _simulate_body) fills a layer's currents
 # when it has no input.
 @njit(cache=True, inline="always")
-def _gather_int16(acc16, wt8, w_lo, n_out, act, a_lo, n_rows):
-    """acc16[:n_out] = sum of the int8 weight rows of the active inputs act[a_lo : a_lo + n_rows]
-    (1 <= n_rows <= INT16_ROWS, so every partial sum fits in int16): the first row initialises the sums
-    (no zeroing pass), the others are added eight, then four, then one at a time (fewer passes over
-    acc16)."""
-    row = w_lo + act[a_lo] * n_out
-    for j in range(n_out):
+def _gather_columns_blocked(acc16, wt8, row_lo, n_out, n_cols, act, a_lo, n_rows):
+    """acc16[:n_cols] = the int16 sums, over the active inputs act[a_lo : a_lo + n_rows] (at least one), of
+    the n_cols int8 weights at wt8[row_lo + act[a] * n_out :]: the first row initialises the sums (no
+    zeroing pass), the others are added eight, then four, then one at a time (fewer passes over acc16)."""
+    row = row_lo + act[a_lo] * n_out
+    for j in range(n_cols):
         acc16[j] = np.int16(wt8[row + j])
     a = a_lo + uint64(1)
     end = a_lo + n_rows
     while a + uint64(8) <= end:
-        r0, r1, r2, r3 = (w_lo + act[a] * n_out, w_lo + act[a + uint64(1)] * n_out,
-                          w_lo + act[a + uint64(2)] * n_out, w_lo + act[a + uint64(3)] * n_out)
-        r4, r5, r6, r7 = (w_lo + act[a + uint64(4)] * n_out, w_lo + act[a + uint64(5)] * n_out,
-                          w_lo + act[a + uint64(6)] * n_out, w_lo + act[a + uint64(7)] * n_out)
-        for j in range(n_out):
+        r0, r1, r2, r3 = (row_lo + act[a] * n_out, row_lo + act[a + uint64(1)] * n_out,
+                          row_lo + act[a + uint64(2)] * n_out, row_lo + act[a + uint64(3)] * n_out)
+        r4, r5, r6, r7 = (row_lo + act[a + uint64(4)] * n_out, row_lo + act[a + uint64(5)] * n_out,
+                          row_lo + act[a + uint64(6)] * n_out, row_lo + act[a + uint64(7)] * n_out)
+        for j in range(n_cols):
             acc16[j] += (((np.int16(wt8[r0 + j]) + np.int16(wt8[r1 + j]))
                           + (np.int16(wt8[r2 + j]) + np.int16(wt8[r3 + j])))
                          + ((np.int16(wt8[r4 + j]) + np.int16(wt8[r5 + j]))
                             + (np.int16(wt8[r6 + j]) + np.int16(wt8[r7 + j]))))
         a += uint64(8)
     while a + uint64(4) <= end:
-        r0, r1, r2, r3 = (w_lo + act[a] * n_out, w_lo + act[a + uint64(1)] * n_out,
-                          w_lo + act[a + uint64(2)] * n_out, w_lo + act[a + uint64(3)] * n_out)
-        for j in range(n_out):
+        r0, r1, r2, r3 = (row_lo + act[a] * n_out, row_lo + act[a + uint64(1)] * n_out,
+                          row_lo + act[a + uint64(2)] * n_out, row_lo + act[a + uint64(3)] * n_out)
+        for j in range(n_cols):
             acc16[j] += ((np.int16(wt8[r0 + j]) + np.int16(wt8[r1 + j]))
                          + (np.int16(wt8[r2 + j]) + np.int16(wt8[r3 + j])))
         a += uint64(4)
     while a < end:
-        row = w_lo + act[a] * n_out
-        for j in range(n_out):
+        row = row_lo + act[a] * n_out
+        for j in range(n_cols):
             acc16[j] += np.int16(wt8[row + j])
         a += uint64(1)
+
+
+@njit(cache=True, inline="always")
+def _gather_int16(acc16, wt8, w_lo, n_out, act, a_lo, n_rows):
+    """acc16[:n_out] = sum of the int8 weight rows of the active inputs act[a_lo : a_lo + n_rows]
+    (1 <= n_rows <= INT16_ROWS, so every partial sum fits in int16): GATHER_COLUMNS columns at a time with
+    their sums in registers (:func:`_gather_columns`), the columns left over (n_out mod GATHER_COLUMNS)
+    with the rows in blocks (:func:`_gather_columns_blocked`)."""
+    chunk = uint64(GATHER_COLUMNS)
+    col = uint64(0)
+    while col + chunk <= n_out:
+        _gather_columns(_advance(acc16, col), wt8, w_lo + col, n_out, act, a_lo, n_rows)
+        col += chunk
+    if col < n_out:
+        _gather_columns_blocked(_advance(acc16, col), wt8, w_lo + col, n_out, n_out - col, act, a_lo, n_rows)
 
 
 @njit(cache=True)

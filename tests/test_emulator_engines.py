@@ -194,6 +194,40 @@ def test_layers_summing_more_rows_than_int16_holds_equal_the_numpy_engine(summat
     assert list(got.counts) == list(want.counts)
 
 
+def wide_layer_case(width, with_bias, mode, seed):
+    """[24, width, width, 3] with weights at the int8 extremes in some rows and spike densities from almost
+    none to almost all: the hidden layers' int16 sums go column block by column block (64 at a time, then
+    the columns left over), from a single row up to the int16 limit."""
+    rng = np.random.default_rng(seed)
+    sizes = [24, width, width, 3]
+    weights = [rng.integers(-128, 128, size=(b, a)).astype(np.int8) for a, b in zip(sizes[:-1], sizes[1:])]
+    weights[0] = rng.integers(0, 128, size=(width, 24)).astype(np.int8)   # layer 1 follows the input density
+    weights[1][:, : width // 2] = -128   # up to width/2 rows of -128: sums down to -128 * width/2
+    thresholds = [rng.uniform(50, 1200, size=width).astype(np.float32),
+                  rng.uniform(-2000, 2000, size=width).astype(np.float32)]
+    biases = [rng.normal(0, 10, size=n).astype(np.float32) if with_bias else None for n in sizes[1:]]
+    model = build_model(weights, thresholds, env_id="CartPole-v0", feature_scale=[1.0] * 12, T_sim=12,
+                        biases=biases, timing_mode=mode, generator="poisson")
+    density = rng.uniform(0.0, 0.98, size=(40, 1, 1))
+    density[:2] = 0.01   # almost silent samples: no row or a single one
+    rasters = (rng.random((40, 12, 24)) < density).astype(np.float32)
+    return model, rasters
+
+
+@pytest.mark.parametrize("width", [64, 135, 256])
+@pytest.mark.parametrize("with_bias", [False, True])
+@pytest.mark.parametrize("mode", ["snntorch", "spinnaker2"])
+def test_layers_wider_than_one_column_block_equal_the_numpy_engine(width, with_bias, mode):
+    model, rasters = wide_layer_case(width, with_bias, mode, seed=width + 7 * with_bias)
+    fast = EmulatorBackend(engine="numba", summation="gather")
+    fast.prepare(model)
+    got, _ = assert_matches_numpy_engine(fast, model, rasters)
+    counts = got.spikes[1].sum(axis=-1)   # hidden layer 1's spikes per tick: the rows layer 2 sums
+    assert counts.min() <= 1 and counts.max() >= 0.8 * width   # from one row (or none) to most of them
+    for b in (0, 17, 39):
+        np.testing.assert_array_equal(fast.infer(rasters[b]).output, got.output[b])
+
+
 def test_the_left_pack_table_lists_each_bytes_set_bits_in_order():
     from dsqn_backends._emulator_numba_kernels import left_pack_table
 
