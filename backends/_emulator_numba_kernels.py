@@ -288,6 +288,10 @@ def _left_pack_eight(typingctx, table, byte, act, a_lo, first):
 
 GATHER_COLUMNS = 64
 """output columns whose int16 sums :func:`_gather_columns` keeps in registers"""
+GATHER_BY_COLUMNS_MAX_WEIGHTS = 1 << 18
+"""a layer wider than GATHER_COLUMNS goes column block by column block (reading each active row once per
+block) only if its int8 weights fit in this many bytes (a typical L2 cache holds them); a larger one sums
+its rows in blocks of eight across all its columns, which streams each row once"""
 
 
 @intrinsic
@@ -422,22 +426,29 @@ def _gather_columns_blocked(acc16, wt8, row_lo, n_out, n_cols, act, a_lo, n_rows
 
 
 @njit(cache=True, inline="always")
-def _gather_int16(acc16, wt8, w_lo, n_out, act, a_lo, n_rows):
+def _gather_int16(acc16, wt8, w_lo, n_out, act, a_lo, n_rows, by_columns):
     """acc16[:n_out] = sum of the int8 weight rows of the active inputs act[a_lo : a_lo + n_rows]
-    (1 <= n_rows <= INT16_ROWS, so every partial sum fits in int16): GATHER_COLUMNS columns at a time with
-    their sums in registers (:func:`_gather_columns`), the columns left over (n_out mod GATHER_COLUMNS)
-    with the rows in blocks (:func:`_gather_columns_blocked`)."""
+    (1 <= n_rows <= INT16_ROWS, so every partial sum fits in int16). With ``by_columns`` (see
+    :func:`_by_columns`), GATHER_COLUMNS columns at a time with their sums in registers
+    (:func:`_gather_columns`); the columns left over (n_out mod GATHER_COLUMNS), or all of them, with the
+    rows in blocks (:func:`_gather_columns_blocked`)."""
     chunk = uint64(GATHER_COLUMNS)
     col = uint64(0)
-    while col + chunk <= n_out:
+    while by_columns and col + chunk <= n_out:
         _gather_columns(_advance(acc16, col), wt8, w_lo + col, n_out, act, a_lo, n_rows)
         col += chunk
     if col < n_out:
         _gather_columns_blocked(_advance(acc16, col), wt8, w_lo + col, n_out, n_out - col, act, a_lo, n_rows)
 
 
+@njit(cache=True, inline="always")
+def _by_columns(n_in, n_out):
+    """Whether a layer's int16 sums go column block by column block (see GATHER_BY_COLUMNS_MAX_WEIGHTS)."""
+    return n_out <= uint64(GATHER_COLUMNS) or n_in * n_out <= uint64(GATHER_BY_COLUMNS_MAX_WEIGHTS)
+
+
 @njit(cache=True)
-def _gather_wide(cur, acc16, acc32, wt8, w_lo, n_out, act, a_lo, n_rows):
+def _gather_wide(cur, acc16, acc32, wt8, w_lo, n_out, act, a_lo, n_rows, by_columns):
     """_gather for more than INT16_ROWS rows: int16 blocks of INT16_ROWS rows, added up in int32 (a rare
     case, kept out of line)."""
     block = uint64(INT16_ROWS)
@@ -446,7 +457,7 @@ def _gather_wide(cur, acc16, acc32, wt8, w_lo, n_out, act, a_lo, n_rows):
     lo = uint64(0)
     while lo < n_rows:
         n = min(block, n_rows - lo)
-        _gather_int16(acc16, wt8, w_lo, n_out, act, a_lo + lo, n)
+        _gather_int16(acc16, wt8, w_lo, n_out, act, a_lo + lo, n, by_columns)
         for j in range(n_out):
             acc32[j] += np.int32(acc16[j])
         lo += n
@@ -455,17 +466,18 @@ def _gather_wide(cur, acc16, acc32, wt8, w_lo, n_out, act, a_lo, n_rows):
 
 
 @njit(cache=True, inline="always")
-def _gather(cur, acc16, acc32, wt8, w_lo, n_out, act, a_lo, n_rows, zero):
-    """cur[:n_out] = float32 of the sum of the weight rows of the active inputs act[a_lo : a_lo + n_rows]."""
+def _gather(cur, acc16, acc32, wt8, w_lo, n_out, act, a_lo, n_rows, zero, by_columns):
+    """cur[:n_out] = float32 of the sum of the weight rows of the active inputs act[a_lo : a_lo + n_rows]
+    (``by_columns``: see :func:`_gather_int16`)."""
     if n_rows == 0:
         for j in range(n_out):
             cur[j] = zero
     elif n_rows <= uint64(INT16_ROWS):
-        _gather_int16(acc16, wt8, w_lo, n_out, act, a_lo, n_rows)
+        _gather_int16(acc16, wt8, w_lo, n_out, act, a_lo, n_rows, by_columns)
         for j in range(n_out):
             cur[j] = np.float32(acc16[j])
     else:
-        _gather_wide(cur, acc16, acc32, wt8, w_lo, n_out, act, a_lo, n_rows)
+        _gather_wide(cur, acc16, acc32, wt8, w_lo, n_out, act, a_lo, n_rows, by_columns)
 
 
 @njit(cache=True, inline="always")
@@ -746,10 +758,10 @@ def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common)
                 _dense_dot(cur, wn8, w_lo, n_in, n_out, flags, f_in)
             elif (k != L - one and h[row + LAYER_HAS_BIAS] == 0 and n_active != 0
                   and n_active <= uint64(INT16_ROWS)):
-                _gather_int16(acc16, wt8, w_lo, n_out, act, f_in, n_active)
+                _gather_int16(acc16, wt8, w_lo, n_out, act, f_in, n_active, _by_columns(n_in, n_out))
                 as_int16 = True
             else:   # a gather (of no rows for analog input that is all zero)
-                _gather(cur, acc16, acc32, wt8, w_lo, n_out, act, f_in, n_active, zero)
+                _gather(cur, acc16, acc32, wt8, w_lo, n_out, act, f_in, n_active, zero, _by_columns(n_in, n_out))
             events += n_active * n_out
             if h[row + LAYER_HAS_BIAS] != 0 and not summed:   # (the input table holds its biases)
                 for j in range(n_out):

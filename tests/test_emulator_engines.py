@@ -197,7 +197,8 @@ def test_layers_summing_more_rows_than_int16_holds_equal_the_numpy_engine(summat
 def wide_layer_case(width, with_bias, mode, seed):
     """[24, width, width, 3] with weights at the int8 extremes in some rows and spike densities from almost
     none to almost all: the hidden layers' int16 sums go column block by column block (64 at a time, then
-    the columns left over), from a single row up to the int16 limit."""
+    the columns left over), or for a second layer of more than 256 KiB of weights in row blocks across all
+    columns, from a single row up to the int16 limit (and beyond it in int32 for width 520)."""
     rng = np.random.default_rng(seed)
     sizes = [24, width, width, 3]
     weights = [rng.integers(-128, 128, size=(b, a)).astype(np.int8) for a, b in zip(sizes[:-1], sizes[1:])]
@@ -214,7 +215,7 @@ def wide_layer_case(width, with_bias, mode, seed):
     return model, rasters
 
 
-@pytest.mark.parametrize("width", [64, 135, 256])
+@pytest.mark.parametrize("width", [64, 135, 256, 520])   # 520: more int8 weights than go by column blocks
 @pytest.mark.parametrize("with_bias", [False, True])
 @pytest.mark.parametrize("mode", ["snntorch", "spinnaker2"])
 def test_layers_wider_than_one_column_block_equal_the_numpy_engine(width, with_bias, mode):
