@@ -243,3 +243,15 @@ def test_energy_tally_merges_like_one_tally_and_keeps_the_weakest_kind():
     missing.add([measured])
     missing.add([])
     assert missing.figures("x")[0][0].value is None
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 20, 201, 1000])
+def test_latency_stats_are_numpys_median_95th_percentile_mean_and_max(n):
+    from dsqn_sdk.runner.report import latency_stats
+    latencies = np.random.default_rng(n).lognormal(-11, 0.5, size=n)
+    stats = latency_stats(list(latencies))
+    assert stats.median == pytest.approx(np.median(latencies), rel=1e-12)
+    assert stats.p95 == pytest.approx(np.percentile(latencies, 95), rel=1e-12)
+    assert stats.mean == pytest.approx(latencies.mean(), rel=1e-12)
+    assert stats.max == latencies.max()
+    assert latency_stats([]).median == 0.0

@@ -142,13 +142,27 @@ class RunReport(_Report):
 # ----------------------------------------------------------------------------- aggregation helpers
 
 
+def _quantile_of_sorted(s: np.ndarray, q: float) -> float:
+    """The q-quantile (0 <= q <= 1) of the sorted, non-empty ``s``, interpolated linearly between the two
+    closest ranks (numpy.quantile's default method)."""
+    position = q * (s.size - 1)
+    lo = int(position)
+    hi = min(lo + 1, s.size - 1)
+    return float(s[lo] + (s[hi] - s[lo]) * (position - lo))
+
+
 def latency_stats(latencies: Sequence[float]) -> LatencyStats:
-    """Median / p95 / mean / max of per-inference latencies."""
-    a = np.asarray(latencies, dtype=np.float64)
-    if a.size == 0:
+    """Median / p95 / mean / max of per-inference latencies.
+
+    One sort serves both quantiles: a few microseconds for an episode's latencies, where numpy.median and
+    numpy.percentile take about 140 µs together, which a run making a report per finished episode (a
+    progress display) pays in its loop.
+    """
+    s = np.sort(np.asarray(latencies, dtype=np.float64))
+    if s.size == 0:
         return LatencyStats(median=0.0, p95=0.0, mean=0.0, max=0.0)
-    return LatencyStats(median=float(np.median(a)), p95=float(np.percentile(a, 95)), mean=float(a.mean()),
-                        max=float(a.max()))
+    return LatencyStats(median=_quantile_of_sorted(s, 0.5), p95=_quantile_of_sorted(s, 0.95), mean=float(s.mean()),
+                        max=float(s[-1]))
 
 
 def spike_stats(spikes_per_layer: Sequence[Sequence[int]]) -> SpikeStats:
