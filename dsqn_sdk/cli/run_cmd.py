@@ -154,7 +154,7 @@ def _run_one(model: str, *, backend: str, episodes: int, seed: int, realtime: bo
     try:
         with closed_loop_errors(backend):
             report = run_model(model, backend, episodes=episodes, seed=seed, realtime=realtime, num_envs=num_envs,
-                               record=trace_file, env_id=env_id, progress=progress,
+                               record=trace_file, env_id=env_id, progress=progress if bar is not None else None,
                                backend_options=backend_options, render=render)
             if plot is not None:
                 figures = plot_run(read_traces(trace_file, episodes={0}))
