@@ -628,6 +628,15 @@ def _fire_spinnaker2(v, cur, thr, beta, lo, n, reset, flags, f_lo):
     return uint64(count)
 
 
+@njit(cache=True, inline="always")
+def _fire(mode, v, cur, thr, beta, lo, n, reset, reset_delay, flags, f_lo, uniform):
+    """One tick of a hidden layer in the model's timing mode (0: :func:`_fire_snntorch`, else
+    :func:`_fire_spinnaker2`); returns the spike count."""
+    if mode == 0:
+        return _fire_snntorch(v, cur, thr, beta, lo, n, reset, reset_delay, flags, f_lo, uniform)
+    return _fire_spinnaker2(v, cur, thr, beta, lo, n, reset, flags, f_lo)
+
+
 # ----------------------------------------------------------------------------- one sample
 @njit(cache=True, inline="always")
 def _read_input(x, x_lo, n_in0, flags, act):
@@ -722,6 +731,7 @@ def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common)
             w_lo = h[row + LAYER_W_OFF]
             lo = h[row + LAYER_N_OFF]
             f_in = h[row + LAYER_F_OFF]
+            has_bias = h[row + LAYER_HAS_BIAS] != 0
             summed = False   # whether the currents and biases are a row of the input table
             table_row = uint64(0)
             as_int16 = False   # whether the currents are the exact int16 sums in acc16 (converted as they are read)
@@ -756,14 +766,13 @@ def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common)
                 _add_analog(cur, wt, w_lo, n_out, raster, x_lo, n_in0, zero)
             elif dense:
                 _dense_dot(cur, wn8, w_lo, n_in, n_out, flags, f_in)
-            elif (k != L - one and h[row + LAYER_HAS_BIAS] == 0 and n_active != 0
-                  and n_active <= uint64(INT16_ROWS)):
+            elif k != L - one and not has_bias and n_active != 0 and n_active <= uint64(INT16_ROWS):
                 _gather_int16(acc16, wt8, w_lo, n_out, act, f_in, n_active, _by_columns(n_in, n_out))
                 as_int16 = True
             else:   # a gather (of no rows for analog input that is all zero)
                 _gather(cur, acc16, acc32, wt8, w_lo, n_out, act, f_in, n_active, zero, _by_columns(n_in, n_out))
             events += n_active * n_out
-            if h[row + LAYER_HAS_BIAS] != 0 and not summed:   # (the input table holds its biases)
+            if has_bias and not summed:   # (the input table holds its biases)
                 for j in range(n_out):
                     cur[j] += bias[lo + j]
             currents = _advance(input_table, table_row) if summed else cur
@@ -774,14 +783,10 @@ def _simulate_body(h, m, s, raster, out, counts, spk_rec, trace, record, common)
             nxt = row + lw   # the next layer's row: its input region takes this layer's spikes
             f_out = h[nxt + LAYER_F_OFF]
             reset = h[row + LAYER_RESET] if not common else uint64(0)
-            if mode == 0 and as_int16:
-                n_spk = _fire_snntorch(v, acc16, thr, beta, lo, n_out, reset, reset_delay, flags, f_out, common)
-            elif mode == 0:
-                n_spk = _fire_snntorch(v, currents, thr, beta, lo, n_out, reset, reset_delay, flags, f_out, common)
-            elif as_int16:
-                n_spk = _fire_spinnaker2(v, acc16, thr, beta, lo, n_out, reset, flags, f_out)
+            if as_int16:   # (two calls: the currents are int16 here, float32 otherwise)
+                n_spk = _fire(mode, v, acc16, thr, beta, lo, n_out, reset, reset_delay, flags, f_out, common)
             else:
-                n_spk = _fire_spinnaker2(v, currents, thr, beta, lo, n_out, reset, flags, f_out)
+                n_spk = _fire(mode, v, currents, thr, beta, lo, n_out, reset, reset_delay, flags, f_out, common)
             counts[uint64(3) + k] += n_spk
             # the next layer's summation, chosen now from this spike count; only a gather of at least one
             # row needs the list (a sixth of the shipped CartPole model's layer-ticks have no spike)
