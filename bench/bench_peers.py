@@ -640,19 +640,30 @@ def pin_to_cpu(choice: str) -> str:
     return f"pinned to CPU {cpu}"
 
 
+def positive_int(text: str) -> int:
+    """argparse type of the counts and sizes: an integer of at least 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, not {text!r}")
+    return value
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short run (a smoke check, not figures to quote)")
-    ap.add_argument("--calls", type=int, default=5000, help="timed batch-1 calls of the emulator and JAX")
-    ap.add_argument("--torch-calls", type=int, default=300, help="timed batch-1 calls of the torch peers")
-    ap.add_argument("--batch", type=int, default=10_000)
-    ap.add_argument("--repeats", type=int, default=5, help="interleaved repeats of each batched / loop figure")
-    ap.add_argument("--loop-episodes-1", type=int, default=32)
-    ap.add_argument("--loop-episodes-256", type=int, default=512)
-    ap.add_argument("--vector-steps", type=int, default=2000,
+    ap.add_argument("--calls", type=positive_int, default=5000, help="timed batch-1 calls of the emulator and JAX")
+    ap.add_argument("--torch-calls", type=positive_int, default=300, help="timed batch-1 calls of the torch peers")
+    ap.add_argument("--batch", type=positive_int, default=10_000)
+    ap.add_argument("--repeats", type=positive_int, default=5, help="interleaved repeats of each batched / loop figure")
+    ap.add_argument("--loop-episodes-1", type=positive_int, default=32)
+    ap.add_argument("--loop-episodes-256", type=positive_int, default=512)
+    ap.add_argument("--vector-steps", type=positive_int, default=2000,
                     help="timed steps of the 256 environments alone (the loop's env share)")
-    ap.add_argument("--width", type=int, default=1024)
-    ap.add_argument("--width-batch", type=int, default=1000)
+    ap.add_argument("--width", type=positive_int, default=1024)
+    ap.add_argument("--width-batch", type=positive_int, default=1000)
     ap.add_argument("--parts", default="cartpole,acrobot,loop,width")
     ap.add_argument("--json", help="also write the figures to this JSON file")
     ap.add_argument("--cpu", default="first",

@@ -127,3 +127,12 @@ def test_the_loop_bound_is_left_out_when_the_inference_covers_the_whole_step():
     results["loop"]["256_env_step_split"]["emulator"] = {"step_s": 300e-6, "inference_s": 300e-6}
     line = row(report(results), "gymnasium's vectorised CartPole step alone")
     assert "takes 120.0 us; the emulator's reported inference covers its whole step, so no bound" in line
+
+
+def test_a_count_below_one_is_refused_with_one_usage_line():
+    for option, value in (("--vector-steps", "0"), ("--batch", "-5"), ("--repeats", "many")):
+        done = subprocess.run([sys.executable, str(BENCH / "bench_peers.py"), option, value],
+                              capture_output=True, text=True, timeout=300)
+        assert done.returncode == 2
+        assert f"argument {option}: must be a positive integer, not '{value}'" in done.stderr
+        assert "Traceback" not in done.stderr
