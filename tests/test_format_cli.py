@@ -101,6 +101,39 @@ def test_inspect_json_weight_statistics_are_measured_from_the_file():
     assert data["provenance"]["tuning"][0]["parameter"] == "threshold_scale"
 
 
+def test_check_and_inspect_take_a_shipped_model_by_name(tmp_path, monkeypatch):
+    from dsqn_sdk.models import shipped_model_path
+    monkeypatch.chdir(tmp_path)   # no file called 'acrobot-ft' here
+    assert run("check", "--timeout", "0", "acrobot-ft").output.strip() == "acrobot-ft: OK (qsnn format valid)"
+    by_name = json.loads(run("inspect", "--json", "acrobot-ft").output)
+    by_path = json.loads(run("inspect", "--json", str(shipped_model_path("acrobot-ft"))).output)
+    assert by_name.pop("file") == "acrobot-ft"
+    by_path.pop("file")
+    assert by_name == by_path and by_name["task"]["env_id"] == "Acrobot-v1"
+
+
+def test_a_file_of_a_shipped_name_is_read_before_the_shipped_model(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    shutil.copy(ACROBOT, tmp_path / "cartpole")   # a user's own file that happens to be called so
+    data = json.loads(run("inspect", "--json", "cartpole").output)
+    assert data["layer_sizes"] == [12, 10, 10, 3]
+
+
+@pytest.mark.parametrize("cmd", ["check", "inspect", "run"])
+def test_a_mistyped_model_name_gets_the_shipped_names_as_hint(cmd, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    result = run(cmd, "cartpol")
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    line = next(ln for ln in result.output.splitlines() if "QSNN-E001" in ln)
+    assert "file does not exist" in line and "name a shipped model: acrobot," in line and "cartpole," in line
+
+
+def test_a_missing_path_keeps_the_plain_hint(tmp_path):
+    result = run("check", "--json", "--timeout", "0", str(tmp_path / "cartpol.qsnn"))
+    issue = json.loads(result.output)["issues"][0]
+    assert result.exit_code == 1 and issue["code"] == "QSNN-E001" and issue["hint"] == "check the path"
+
+
 def test_inspect_invalid_file_exits_1_without_traceback():
     result = run("inspect", str(FIXTURES / "invalid" / "E005_external_link.qsnn"))
     assert result.exit_code == 1 and "QSNN-E005 at /calibration" in result.output

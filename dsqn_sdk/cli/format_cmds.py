@@ -11,6 +11,7 @@ import click
 from dsqn_sdk.format import QSNNFormatError, read_qsnn_isolated
 from dsqn_sdk.format.check import check_file
 from dsqn_sdk.format.summary import summarize
+from dsqn_sdk.models import model_file
 
 from .errors import terminal_safe, terminal_safe_tree
 
@@ -87,13 +88,13 @@ def _print_issues(path: str, issues, stream) -> None:
 @click.argument("file", type=click.Path(dir_okay=True, path_type=str))
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def inspect_cmd(file: str, as_json: bool) -> None:
-    """Summarise a .qsnn FILE: version, task, layers (shapes, lambda, scale, thresholds in the integer and
+    """Summarise a .qsnn FILE (or a shipped model by name, e.g. cartpole): version, task, layers (shapes, lambda, scale, thresholds in the integer and
     float domain, beta, reset, weight statistics), encoding, decoding, timing, provenance and tuning history.
 
     Exit status: 0 shown, 1 the file is invalid (run `qsnn check FILE` for every problem), 2 usage error.
     """
     try:
-        model = read_qsnn_isolated(file)
+        model = read_qsnn_isolated(model_file(file))
     except QSNNFormatError as exc:
         if as_json:
             click.echo(json.dumps({"file": file, "valid": False,
@@ -117,12 +118,15 @@ def inspect_cmd(file: str, as_json: bool) -> None:
               help="Check in a child process and give up after this many seconds (a corrupt file can make "
                    "the HDF5 library hang); 0 checks in this process.")
 def check_cmd(file: str, as_json: bool, timeout_s: float) -> None:
-    """Validate a .qsnn FILE against spec/qsnn-format.md.
+    """Validate a .qsnn FILE (or a shipped model by name, e.g. cartpole) against spec/qsnn-format.md.
 
     Prints every problem found (error code, HDF5 path, message, fix hint).
     Exit status: 0 valid, 1 invalid, 2 usage error.
     """
-    issues = check_file(file, timeout_s=timeout_s or None)
+    try:
+        issues = check_file(model_file(file), timeout_s=timeout_s or None)
+    except QSNNFormatError as exc:   # a bare word that is neither a file nor a shipped model's name
+        issues = exc.issues
     if as_json:
         click.echo(json.dumps({"file": file, "valid": not issues, "issues": [i.to_dict() for i in issues]},
                               indent=2))

@@ -5,6 +5,8 @@ from __future__ import annotations
 from importlib.resources import files
 from pathlib import Path
 
+from ..format.errors import FormatIssue, QSNNFormatError
+
 SHIPPED = {"cartpole": "cartpole.qsnn", "acrobot": "acrobot.qsnn"}
 """the default examples (snntorch timing), run by ``qsnn run`` without a model"""
 SHIPPED_VARIANTS = {"cartpole-poisson": "cartpole-poisson.qsnn", "cartpole-nir": "cartpole-nir.qsnn",
@@ -36,8 +38,20 @@ def shipped_model_path(name: str) -> Path:
 
 
 def model_file(name_or_path: str | Path) -> Path:
-    """A path as given, unless no such file exists and it is a shipped short name: then that model's file."""
+    """A path as given, unless no such file exists and it is a shipped short name: then that model's file.
+
+    A bare word (no folder, no suffix) that is neither a file nor a shipped name raises
+    :class:`~dsqn_sdk.format.QSNNFormatError` (QSNN-E001) whose hint lists the shipped names, as it is
+    most likely a mistyped one; any other missing path is returned for the reader to refuse.
+    """
     path = Path(name_or_path)
-    if not path.exists() and is_shipped(str(name_or_path)):
-        return shipped_model_path(str(name_or_path))
+    if path.exists():
+        return path
+    name = str(name_or_path)
+    if is_shipped(name):
+        return shipped_model_path(name)
+    if len(path.parts) == 1 and not path.suffix:
+        raise QSNNFormatError(FormatIssue(
+            "QSNN-E001", "/", "file does not exist",
+            f"check the path, or name a shipped model: {', '.join(sorted(_all_shipped()))}"), name)
     return path
