@@ -218,3 +218,12 @@ def test_every_shipped_file_has_a_short_name_that_runs():
     assert r.exit_code == 0, r.output
     doc = json.loads(r.stdout)
     assert doc["model"]["generator"] == "poisson" and doc["episodes"][0]["reward"] == 200.0
+
+
+def test_a_record_file_that_is_the_model_is_a_usage_error_and_leaves_the_model(model_file):
+    before = open(model_file, "rb").read()
+    result = run(model_file, "--episodes", "1", "--record", model_file)
+    assert result.exit_code == 2
+    assert "record file" in result.output and "is the same file as the model" in result.output
+    assert "OutputPathError" not in result.output
+    assert open(model_file, "rb").read() == before

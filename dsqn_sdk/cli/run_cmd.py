@@ -103,6 +103,7 @@ def require_available_backend(backend: str) -> None:
 @contextmanager
 def closed_loop_errors(backend: str):
     """Turn what a closed-loop run on ``backend`` can raise into one line and exit 1 or 2."""
+    from ..atomic_write import OutputPathError
     from ..backend import BackendError, BackendUnavailable, UnsupportedModel
     from ..format import QSNNFormatError
     from ..registry import UnknownBackend, UnknownBackendOption, list_backends
@@ -120,6 +121,8 @@ def closed_loop_errors(backend: str):
     except (UnsupportedModel, BackendUnavailable) as exc:
         fail(str(exc), EXIT_INVALID)
     except EnvMismatch as exc:
+        fail(str(exc), EXIT_USAGE)
+    except OutputPathError as exc:   # an output path that cannot be written, or would overwrite an input
         fail(str(exc), EXIT_USAGE)
     except (BackendError, ValueError, OSError) as exc:
         fail(f"{type(exc).__name__}: {exc}", EXIT_INVALID)
