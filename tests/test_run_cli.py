@@ -227,3 +227,11 @@ def test_a_record_file_that_is_the_model_is_a_usage_error_and_leaves_the_model(m
     assert "record file" in result.output and "is the same file as the model" in result.output
     assert "OutputPathError" not in result.output
     assert open(model_file, "rb").read() == before
+
+
+def test_the_help_names_every_shipped_model():
+    from dsqn_sdk.models import _all_shipped
+
+    text = " ".join(CliRunner().invoke(cli, ["run", "--help"]).output.split())
+    names = {name.strip(",.()") for name in text.split()}
+    assert set(_all_shipped()) <= names, set(_all_shipped()) - names
