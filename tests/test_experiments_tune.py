@@ -95,7 +95,9 @@ def test_cli_refuses_an_unwritable_output_folder_before_the_first_evaluation(tmp
     blocker = tmp_path / "file"
     blocker.write_text("x")
     res = CliRunner().invoke(cli, ["tune", "cartpole", "-o", str(blocker / "sub" / "tuned.qsnn")])
-    assert res.exit_code == 1 and res.output.startswith("error: ") and "Traceback" not in res.output
+    # as for every command's output file: the folder must exist (exit 2, usage), and nothing is evaluated
+    assert res.exit_code == 2 and res.output.startswith("error: output folder ") and "does not exist" in res.output
+    assert "Traceback" not in res.output
     assert not list(tmp_path.glob("**/*.jsonl"))
     res = CliRunner().invoke(cli, ["tune", "cartpole", "-o", str(tmp_path)])
     assert res.exit_code == 2 and "is a directory" in res.output

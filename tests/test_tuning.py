@@ -112,3 +112,10 @@ def test_cli_invalid_model_file_exits_1(tmp_path):
     bad = tmp_path / "bad.qsnn"
     bad.write_bytes(b"not hdf5")
     assert_refused(["tune", str(bad), "-o", str(tmp_path / "out.qsnn")], 1, "QSNN-E", tmp_path / "out.qsnn")
+
+
+@pytest.mark.parametrize("command", [["tune", "--scales", "1"], ["finetune", "--iterations", "1"]])
+def test_an_output_in_a_missing_folder_is_refused_and_no_folder_is_made(tmp_path, command):
+    folder = tmp_path / "typo"
+    assert_refused([command[0], "cartpole", "-o", str(folder / "out.qsnn"), "--episodes", "1", *command[1:]],
+                   2, f"output folder {folder} does not exist", folder)

@@ -39,6 +39,7 @@ def style_options(fn: Callable) -> Callable:
 @contextmanager
 def experiment_errors() -> Iterator[None]:
     """Turn the engine's and the library's expected errors into one line and an exit code."""
+    from ..atomic_write import OutputPathError
     from ..backend import BackendError
     from ..experiments import ExecutorError, GridError, JournalError
     from ..format import QSNNFormatError
@@ -50,5 +51,7 @@ def experiment_errors() -> Iterator[None]:
         fail(str(exc), EXIT_USAGE)
     except (ExecutorError, JournalError, BackendError, QSNNFormatError) as exc:
         fail(str(exc), EXIT_INVALID)
+    except OutputPathError as exc:   # an output file that cannot be written where it was asked for
+        fail(str(exc), EXIT_USAGE)
     except OSError as exc:
         fail(f"{exc.filename + ': ' if exc.filename else ''}{exc.strerror or exc}", EXIT_INVALID)

@@ -6,6 +6,8 @@ import os
 
 import click
 
+from dsqn_sdk.atomic_write import check_output_path
+
 from .errors import EXIT_USAGE, fail
 from .params import backend_options_option, comma_list
 from .run_cmd import closed_loop_errors, require_available_backend
@@ -64,6 +66,7 @@ def finetune_cmd(model: str, output: str, backend: str, layers: str | None, iter
     with closed_loop_errors(backend):
         qmodel, _ = resolve_model(model)
         require_available_backend(backend)
+        check_output_path(output)   # its folder must exist, as for every command's output file
         check_writable_folder(os.path.dirname(os.path.abspath(output)))
         try:
             result = finetune_weights(qmodel, backend, settings, backend_options=backend_options,

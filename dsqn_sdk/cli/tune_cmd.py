@@ -8,6 +8,8 @@ import os
 
 import click
 
+from dsqn_sdk.atomic_write import check_output_path
+
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
 from .experiment_opts import executor_options, experiment_errors
 from .params import backend_options_option, comma_list
@@ -76,6 +78,7 @@ def tune_cmd(model: str, output: str | None, backend: str, layers: str | None, s
     with closed_loop_errors(backend), experiment_errors():
         qmodel, path = resolve_model(model)
         require_available_backend(backend)
+        check_output_path(output)   # its folder must exist, as for every command's output file
         check_writable_folder(os.path.dirname(os.path.abspath(output)))
         if plot_dir:
             check_writable_folder(plot_dir)
