@@ -263,6 +263,14 @@ def run_case(backend: Backend, case: ConformanceCase, tolerance_class: str) -> C
     return CaseResult(case.name, status, cmp.max_abs, cmp.spike_mismatches, detail, paths)
 
 
+def _nothing_selected(root: Path, include: Sequence[str], exclude: Sequence[str]) -> str:
+    """The message for filters that leave no case: the filters, and the names there are."""
+    names = [c.name for c in load_cases(root)]
+    filters = [f"include {list(include)}"] * bool(include) + [f"exclude {list(exclude)}"] * bool(exclude)
+    return (f"no conformance case of {root} is left by {' and '.join(filters)}; its {len(names)} cases: "
+            f"{', '.join(names)}")
+
+
 def run_conformance(backend_or_name: Backend | str, vectors_dir: str | Path | None = None, *,
                     include: Sequence[str] = (), exclude: Sequence[str] = (),
                     tolerance_class: str | None = None) -> ConformanceReport:
@@ -286,6 +294,9 @@ def run_conformance(backend_or_name: Backend | str, vectors_dir: str | Path | No
     if tclass not in TOLERANCE_CLASSES:
         raise ValueError(f"unknown tolerance class '{tclass}'; known: {', '.join(TOLERANCE_CLASSES)}")
     cases = load_cases(root, include=include, exclude=exclude)
+    if not cases and (include or exclude):
+        backend.close()
+        raise ConformanceError(_nothing_selected(root, include, exclude))
     results = []
     try:
         for case in cases:

@@ -194,6 +194,15 @@ def test_cli_conformance_fails_on_corrupted_expectations(tmp_path):
     assert "FAIL" in line and "0.5" in line
 
 
+def test_filters_that_leave_no_case_are_a_usage_error_naming_the_cases():
+    res = CliRunner().invoke(cli, ["conformance", "--backend", "emulator", "--include", "snn_zer0*"])
+    assert res.exit_code == 2 and "Traceback" not in res.output
+    assert "no conformance case" in res.output and "include ['snn_zer0*']" in res.output
+    assert all(c["name"] in res.output for c in load_manifest()["cases"])
+    res = CliRunner().invoke(cli, ["conformance", "--backend", "emulator", "--exclude", "*"])
+    assert res.exit_code == 2 and "exclude ['*']" in res.output
+
+
 def test_cli_conformance_usage_errors(tmp_path):
     res = CliRunner().invoke(cli, ["conformance", "--backend", "no-such-backend"])
     assert res.exit_code == 2 and "unknown backend 'no-such-backend'" in res.output and "emulator" in res.output

@@ -84,7 +84,8 @@ def conformance_cmd(backend_name: str, vectors_dir: str | None, include: tuple[s
     """Run the conformance vectors against an installed backend.
 
     Exit status: 0 every case that ran passed, 1 a case failed (or none ran),
-    2 usage error (unknown or unavailable backend, bad vectors directory).
+    2 usage error (unknown or unavailable backend, bad vectors directory, --include / --exclude leaving
+    no case).
     """
     try:
         backend = get_backend(backend_name, **backend_options)
