@@ -83,3 +83,33 @@ def test_the_fine_tuned_acrobot_models_are_the_documented_conversion_with_layer_
     (record,) = shipped.metadata.provenance.tuning
     assert record.parameter == "weights_es.1" and record.backend == "emulator"
     assert "sigma 0.3" in record.note and record.chosen > 0
+
+
+def test_convert_takes_a_shipped_name_and_writes_into_the_working_folder(tmp_path, monkeypatch):
+    import hashlib
+
+    from click.testing import CliRunner
+
+    from dsqn_sdk.cli.main import cli
+    from dsqn_sdk.models import shipped_checkpoints, shipped_model_path
+
+    shipped = shipped_model_path("cartpole-nir")
+    before = hashlib.sha256(shipped.read_bytes()).hexdigest()
+    monkeypatch.chdir(tmp_path)
+    r = CliRunner().invoke(cli, ["convert", "cartpole-nir", "--check-observations", "0"])
+    assert r.exit_code == 0, r.output
+    by_name = read_qsnn(tmp_path / "cartpole-nir.qsnn")
+    by_path, _, _ = convert_checkpoint(str(shipped_model_path("cartpole-nir").with_suffix(".pt")))
+    assert all(np.array_equal(a.weight, b.weight) for a, b in zip(by_name.layers, by_path.layers))
+    assert hashlib.sha256(shipped.read_bytes()).hexdigest() == before   # the package's own file is untouched
+    assert {"cartpole", "acrobot", "cartpole-poisson", "cartpole-nir", "acrobot-ft"} == set(shipped_checkpoints())
+
+
+def test_a_file_named_like_a_shipped_checkpoint_is_converted_instead(tmp_path, monkeypatch):
+    from dsqn_sdk.models import checkpoint_file, shipped_model_path
+
+    monkeypatch.chdir(tmp_path)
+    assert checkpoint_file("acrobot") == shipped_model_path("acrobot").with_suffix(".pt")
+    (tmp_path / "acrobot").write_bytes(b"mine")
+    assert checkpoint_file("acrobot") == Path("acrobot")
+    assert checkpoint_file("cartpole-s2") == Path("cartpole-s2")   # no checkpoint of its own

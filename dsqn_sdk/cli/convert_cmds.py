@@ -12,6 +12,7 @@ import click
 from dsqn_sdk.atomic_write import OutputPathError, refuse_overwriting_inputs
 from dsqn_sdk.dynamics import HIDDEN_RESET_KINDS, TIMING_MODES
 from dsqn_sdk.format.errors import QSNNFormatError
+from dsqn_sdk.models import checkpoint_file
 
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
 from .params import QsnnCommand, comma_list, figure_formats, output_path, renamed_option
@@ -139,6 +140,9 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
                 plot_dir: str | None, plot_format: tuple[str, ...], trust_pickle: bool, as_json: bool) -> None:
     """Quantise an snnTorch checkpoint (qsnn train model.pt, a state_dict, or .safetensors) into a .qsnn file.
 
+    SOURCE may also name a shipped model that comes with its checkpoint (cartpole, acrobot, cartpole-poisson,
+    cartpole-nir, acrobot-ft): its checkpoint is converted, by default into NAME.qsnn in the working folder.
+
     A checkpoint fine-tuned with qsnn train --quant-aware converts by default with the settings it was
     tuned for.
     """
@@ -149,7 +153,8 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
         raise click.UsageError("--check-observations must be in [0, 1000000] and --check-episodes in [0, 10000]")
     if target == "spinnaker2" and timing_mode not in (None, "spinnaker2"):
         raise click.UsageError(f"--target spinnaker2 runs spinnaker2 timing only, not --timing {timing_mode}")
-    out = Path(output) if output else Path(source).with_suffix(".qsnn")
+    out = Path(output) if output else Path(source).with_suffix(".qsnn")   # beside SOURCE as typed
+    source = str(checkpoint_file(source))
     with _one_line_errors(out, "the converted model is invalid, nothing written: "):
         refuse_overwriting_inputs([("-o/--output", out)], [("checkpoint", source), ("--architecture file", arch),
                                                           ("sidecar", Path(source).with_suffix(".json"))])

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import click
 
+from dsqn_sdk.models import checkpoint_file
+
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
 from .experiment_opts import executor_options, experiment_errors, output_style, style_options
 from .params import backend_options_option, comma_list
@@ -17,15 +19,6 @@ def _names(text: str, option: str) -> list[str]:
     if not names:
         raise click.BadParameter(f"{option} is empty")
     return names
-
-
-def resolve_checkpoint(model: str) -> str:
-    """A checkpoint path, or a shipped model's short name ('cartpole' -> its shipped .pt)."""
-    from ..models import SHIPPED, shipped_model_path
-
-    if not Path(model).exists() and model in SHIPPED:
-        return str(shipped_model_path(model).with_suffix(".pt"))
-    return model
 
 
 @click.command(name="sweep")
@@ -53,14 +46,15 @@ def sweep_cmd(model: str, lambdas: str, max_modes: str, roundings: str, tune: bo
               workers: int, executor: str, ray_address: str | None, backend_options: dict[str, object]) -> None:
     """Convert the snnTorch checkpoint MODEL at every lambda x max mode x rounding, evaluate each on BACKEND.
 
-    MODEL is a checkpoint (.pt, .safetensors) or a shipped name (cartpole, acrobot). A killed sweep
+    MODEL is a checkpoint (.pt, .safetensors) or the name of a shipped model that comes with its checkpoint
+    (cartpole, acrobot, cartpole-poisson, cartpole-nir, acrobot-ft). A killed sweep
     resumes from OUT/journal.jsonl when the same command is run again.
     """
     from ..experiments import check_writable_folder, make_executor
     from ..experiments.sweep import SweepCheckpointError, SweepInputError, SweepSpec, check_sweep_inputs, run_sweep
 
     style = output_style(as_json, markdown, as_csv)
-    spec = SweepSpec(checkpoint=resolve_checkpoint(model), lambdas=comma_list(lambdas, float, "--lambdas"),
+    spec = SweepSpec(checkpoint=str(checkpoint_file(model)), lambdas=comma_list(lambdas, float, "--lambdas"),
                      max_modes=_names(max_modes, "--max-modes"), roundings=_names(roundings, "--roundings"),
                      tune=tune, backend=backend, episodes=episodes, seed=seed, backend_options=backend_options or None)
     with experiment_errors():

@@ -55,3 +55,26 @@ def model_file(name_or_path: str | Path) -> Path:
             "QSNN-E001", "/", "file does not exist",
             f"check the path, or name a shipped model: {', '.join(sorted(_all_shipped()))}"), name)
     return path
+
+
+def shipped_checkpoints() -> dict[str, Path]:
+    """The shipped models that come with the snnTorch checkpoint they were converted from, by short name:
+    that checkpoint's path (the SpiNNaker2 versions have none of their own: they were converted from the
+    checkpoint of their snntorch-timing model)."""
+    found = {}
+    for name in _all_shipped():
+        checkpoint = shipped_model_path(name).with_suffix(".pt")
+        if checkpoint.is_file():
+            found[name] = checkpoint
+    return found
+
+
+def checkpoint_file(name_or_path: str | Path) -> Path:
+    """A checkpoint path as given, unless no such file exists and it is the short name of a shipped model
+    with its own checkpoint (see :func:`shipped_checkpoints`): then that checkpoint."""
+    path = Path(name_or_path)
+    if not path.exists():
+        shipped = shipped_checkpoints().get(str(name_or_path))
+        if shipped is not None:
+            return shipped
+    return path
