@@ -215,6 +215,36 @@ def test_plain_hdf5_file_that_is_not_qsnn(tmp_path):
     assert codes == ["QSNN-E003"] and err.path == "/@qsnn_format_version"
 
 
+def test_a_nir_graph_is_named_as_one(tmp_path):
+    import nir
+
+    graph = nir.NIRGraph.from_list(nir.Affine(np.eye(2, dtype=np.float32), np.zeros(2, np.float32)))
+    nir.write(tmp_path / "g.nir", graph)
+    codes, err = _codes(tmp_path / "g.nir")
+    assert codes == ["QSNN-E003"] and "NIR graph" in err.issues[0].message
+    assert "qsnn import-nir" in err.issues[0].hint
+
+
+def test_a_file_with_node_and_version_links_that_are_not_hard_is_scanned_as_usual(tmp_path):
+    path = tmp_path / "trap.h5"
+    with h5py.File(path, "w") as f:
+        f["version"] = np.arange(3)
+        f["node"] = h5py.ExternalLink("elsewhere.h5", "/")   # never followed, refused by the scan
+    codes, err = _codes(path)
+    assert "QSNN-E005" in codes
+
+
+def test_a_torch_checkpoint_is_named_as_a_zip_archive(tmp_path):
+    import zipfile
+
+    path = tmp_path / "model.pt"
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("model/data.pkl", b"x")
+    codes, err = _codes(path)
+    assert codes == ["QSNN-E002"] and "zip archive" in err.issues[0].message
+    assert "qsnn convert" in err.issues[0].hint
+
+
 def test_directory(tmp_path):
     assert _codes(tmp_path)[0] == ["QSNN-E001"]
 

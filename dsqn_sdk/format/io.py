@@ -37,7 +37,7 @@ from .model import (
     Task,
     Timing,
 )
-from .safety import HDF5_SIGNATURE, MAX_FILE_BYTES, check_json_text, check_string, scan_container
+from .safety import HDF5_SIGNATURE, MAX_FILE_BYTES, ZIP_SIGNATURE, check_json_text, check_string, scan_container
 from .validate import validate_model
 
 # group path -> pydantic model of its attributes
@@ -410,12 +410,28 @@ def _open_problem(path: Path) -> FormatIssue | None:
     if size == 0:
         return FormatIssue("QSNN-E002", "/", "file is empty", "the write was interrupted; rewrite the file")
     if signature != HDF5_SIGNATURE:
+        if signature.startswith(ZIP_SIGNATURE):
+            return FormatIssue("QSNN-E002", "/", "not an HDF5 file: a zip archive, as a torch checkpoint (.pt) is",
+                               "convert a checkpoint into a .qsnn file with `qsnn convert`")
         return FormatIssue("QSNN-E002", "/", "not an HDF5 file (bad signature at byte 0)",
                            "pass a .qsnn file written by dsqn-sdk")
     if size > MAX_FILE_BYTES:
         return FormatIssue("QSNN-E011", "/", f"file is {size} bytes, over the reader's cap of {MAX_FILE_BYTES}",
                            "a .qsnn model is at most a few MB; check that this is the right file")
     return None
+
+
+def _nir_graph_issue(f: h5py.File) -> FormatIssue | None:
+    """QSNN-E003 for a NIR graph (the layout ``nir.write`` gives: a /node group and a /version dataset, and
+    no qsnn_format_version), which would otherwise be reported as a broken .qsnn file (NIR stores strings).
+    Only the two links of the root are looked at, without following them."""
+    if "qsnn_format_version" in f.attrs:
+        return None
+    if not all(isinstance(f.get(name, getlink=True), h5py.HardLink) for name in ("node", "version")):
+        return None
+    return FormatIssue("QSNN-E003", "/@qsnn_format_version",
+                       "missing: this is a NIR graph (it has /node and /version), not a .qsnn file",
+                       "import it into a .qsnn file with `qsnn import-nir`")
 
 
 def read_qsnn(path: str | os.PathLike[str], *, verify_hash: bool = True) -> QSNNModel:
@@ -435,6 +451,9 @@ def read_qsnn(path: str | os.PathLike[str], *, verify_hash: bool = True) -> QSNN
             raise QSNNFormatError(problem, fname)
         try:
             with h5py.File(path, "r", locking=False) as f:
+                other_format = _nir_graph_issue(f)
+                if other_format is not None:
+                    raise QSNNFormatError(other_format, fname)
                 issues.extend(scan_container(f))
                 if issues:
                     raise QSNNFormatError(issues, fname)

@@ -24,6 +24,8 @@ from .errors import FormatIssue
 
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 """A .qsnn file starts with the HDF5 signature at byte 0 (no user block)."""
+ZIP_SIGNATURE = b"PK\x03\x04"
+"""The start of a zip archive, the form of a torch checkpoint: named in the error, as the likely mix-up."""
 MAX_FILE_BYTES = 256 * 1024 * 1024
 """Cap on the file size."""
 MAX_ELEMENTS_PER_DATASET = 16 * 1024 * 1024
