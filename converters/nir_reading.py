@@ -36,6 +36,8 @@ from typing import Any
 
 import numpy as np
 
+from dsqn_sdk.format.safety import MODEL_FILE_KINDS, model_file_kind
+
 from .float_network import ConversionError
 
 DEFAULT_TIMEOUT_S = 30.0
@@ -299,7 +301,12 @@ def read_nir_file(path: str | os.PathLike[str], *, timeout_s: float | None = DEF
         raw = _read_raw(p) if timeout_s is None else _read_in_child(p, timeout_s)
         graph = _graph_from_dict(raw)
     except NIRReadError as exc:
-        raise NIRReadError(exc.code, exc.detail, file=str(path), layer=exc.layer) from None
+        # what else the file is, when it is not NIR: only for a file HDF5 opened, or one that is not HDF5
+        # (never after a time-out: that file is not opened again here)
+        wrong_kind = exc.code == "NIR-E101" or exc.detail.startswith("not an HDF5 file")
+        kind = model_file_kind(p) if wrong_kind else None
+        detail = exc.detail + (f": it is {MODEL_FILE_KINDS[kind]}" if kind not in (None, "nir") else "")
+        raise NIRReadError(exc.code, detail, file=str(path), layer=exc.layer) from None
     return graph
 
 

@@ -31,7 +31,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from dsqn_sdk.dynamics import HiddenResetKind, TimingMode
 from dsqn_sdk.format.errors import validation_summary
-from dsqn_sdk.format.safety import check_json_text
+from dsqn_sdk.format.safety import MODEL_FILE_KINDS, check_json_text, model_file_kind
 from dsqn_sdk.format.validate import MAX_T_SIM
 from dsqn_sdk.input_files import (MAX_SOURCE_BYTES, MAX_TENSOR_ELEMENTS, UnsafeInputError, check_tensor,
                                   check_zip_members, file_sha256)
@@ -167,7 +167,9 @@ def _torch_load(path: Path, trust_pickle: bool) -> Any:
         with open(path, "rb") as fh:
             head = fh.read(2)
         if head[:1] != b"\x80":
-            raise ConversionError(f"{path} is neither a torch checkpoint nor a .safetensors file")
+            kind = model_file_kind(path)
+            raise ConversionError(f"{path} is neither a torch checkpoint nor a .safetensors file"
+                                  + (f": it is {MODEL_FILE_KINDS[kind]}" if kind else ""))
     try:
         return torch.load(path, map_location="cpu", weights_only=not trust_pickle)
     except pickle.UnpicklingError as exc:

@@ -5,6 +5,7 @@ from .errors import ERROR_CODES, FormatIssue, QSNNFormatError
 from .content_hash import content_sha256
 from .io import read_qsnn, write_qsnn
 from .isolation import read_qsnn_isolated
+from .safety import MODEL_FILE_KINDS, model_file_kind
 from .model import (
     FORMAT_VERSION,
     SUPPORTED_MAJOR,
@@ -24,7 +25,7 @@ from .model import (
 )
 
 __all__ = [
-    "ERROR_CODES", "FORMAT_VERSION", "SUPPORTED_MAJOR", "Decoding", "Encoding", "FormatIssue", "Layer",
+    "ERROR_CODES", "FORMAT_VERSION", "MODEL_FILE_KINDS", "SUPPORTED_MAJOR", "Decoding", "Encoding", "FormatIssue", "Layer",
     "LayerMeta", "Metadata", "Provenance", "QSNNFormatError", "QSNNModel", "Quantization", "RootMeta", "Task",
-    "Timing", "TuningRecord", "check_file", "content_sha256", "read_qsnn", "read_qsnn_isolated", "utc_now", "write_qsnn",
+    "Timing", "TuningRecord", "check_file", "content_sha256", "model_file_kind", "read_qsnn", "read_qsnn_isolated", "utc_now", "write_qsnn",
 ]

@@ -37,7 +37,8 @@ from .model import (
     Task,
     Timing,
 )
-from .safety import HDF5_SIGNATURE, MAX_FILE_BYTES, ZIP_SIGNATURE, check_json_text, check_string, scan_container
+from .safety import (HDF5_SIGNATURE, MAX_FILE_BYTES, ZIP_SIGNATURE, check_json_text, check_string, is_nir_layout,
+                     scan_container)
 from .validate import validate_model
 
 # group path -> pydantic model of its attributes
@@ -425,9 +426,7 @@ def _nir_graph_issue(f: h5py.File) -> FormatIssue | None:
     """QSNN-E003 for a NIR graph (the layout ``nir.write`` gives: a /node group and a /version dataset, and
     no qsnn_format_version), which would otherwise be reported as a broken .qsnn file (NIR stores strings).
     Only the two links of the root are looked at, without following them."""
-    if "qsnn_format_version" in f.attrs:
-        return None
-    if not all(isinstance(f.get(name, getlink=True), h5py.HardLink) for name in ("node", "version")):
+    if not is_nir_layout(f):
         return None
     return FormatIssue("QSNN-E003", "/@qsnn_format_version",
                        "missing: this is a NIR graph (it has /node and /version), not a .qsnn file",

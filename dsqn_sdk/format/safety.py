@@ -15,6 +15,7 @@ A reader of another HDF5-based format (NIR) can reuse the scan with its own
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import h5py
@@ -26,6 +27,12 @@ HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 """A .qsnn file starts with the HDF5 signature at byte 0 (no user block)."""
 ZIP_SIGNATURE = b"PK\x03\x04"
 """The start of a zip archive, the form of a torch checkpoint: named in the error, as the likely mix-up."""
+MODEL_FILE_KINDS = {
+    "qsnn": "a .qsnn file, which `qsnn run` and `qsnn inspect` read as it is",
+    "nir": "a NIR graph, which `qsnn import-nir` reads",
+    "zip": "a zip archive, as a torch checkpoint is, which `qsnn convert` reads",
+}
+"""what :func:`model_file_kind` finds, worded for an error about a file passed to the wrong reader"""
 MAX_FILE_BYTES = 256 * 1024 * 1024
 """Cap on the file size."""
 MAX_ELEMENTS_PER_DATASET = 16 * 1024 * 1024
@@ -344,3 +351,30 @@ def check_json_text(text: str, where: str, max_bytes: int = MAX_JSON_BYTES,
         return FormatIssue("QSNN-E030", where, f"JSON nested deeper than {max_depth} levels",
                            "store flat JSON records")
     return None
+
+
+def is_nir_layout(f: h5py.File) -> bool:
+    """Whether an open HDF5 file has ``nir.write``'s layout at the root (hard links /node and /version) and
+    no qsnn_format_version. Only those two links are looked at, without following them."""
+    if "qsnn_format_version" in f.attrs:
+        return False
+    return all(isinstance(f.get(name, getlink=True), h5py.HardLink) for name in ("node", "version"))
+
+
+def model_file_kind(path: str | os.PathLike[str]) -> str | None:
+    """Which of the SDK's model files ``path`` is (a key of :data:`MODEL_FILE_KINDS`), from its first bytes
+    and, for HDF5, one root attribute and two root links (nothing followed, no data read); None for any
+    other file, or one that cannot be opened."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(len(HDF5_SIGNATURE))
+        if head.startswith(ZIP_SIGNATURE):
+            return "zip"
+        if head != HDF5_SIGNATURE:
+            return None
+        with h5py.File(path, "r", locking=False) as f:
+            if "qsnn_format_version" in f.attrs:
+                return "qsnn"
+            return "nir" if is_nir_layout(f) else None
+    except (OSError, ValueError):
+        return None
