@@ -112,4 +112,16 @@ def test_a_file_named_like_a_shipped_checkpoint_is_converted_instead(tmp_path, m
     assert checkpoint_file("acrobot") == shipped_model_path("acrobot").with_suffix(".pt")
     (tmp_path / "acrobot").write_bytes(b"mine")
     assert checkpoint_file("acrobot") == Path("acrobot")
-    assert checkpoint_file("cartpole-s2") == Path("cartpole-s2")   # no checkpoint of its own
+    with pytest.raises(FileNotFoundError, match="nor the name of a shipped checkpoint"):
+        checkpoint_file("cartpole-s2")   # a shipped model, but without a checkpoint of its own
+    assert checkpoint_file("missing.pt") == Path("missing.pt")   # a path: the converter refuses it
+
+
+@pytest.mark.parametrize("command", [["convert"], ["sweep", "--lambdas", "1", "-o", "sweep"]])
+def test_a_mistyped_checkpoint_name_lists_the_shipped_checkpoints(command, tmp_path, monkeypatch):
+    from cli_helpers import assert_refused
+
+    monkeypatch.chdir(tmp_path)
+    assert_refused([command[0], "cartpol", *command[1:]], 1,
+                   "checkpoint cartpol: no such file, nor the name of a shipped checkpoint (acrobot, acrobot-ft,",
+                   tmp_path / "cartpol.qsnn", tmp_path / "sweep")

@@ -154,7 +154,10 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
     if target == "spinnaker2" and timing_mode not in (None, "spinnaker2"):
         raise click.UsageError(f"--target spinnaker2 runs spinnaker2 timing only, not --timing {timing_mode}")
     out = Path(output) if output else Path(source).with_suffix(".qsnn")   # beside SOURCE as typed
-    source = str(checkpoint_file(source))
+    try:
+        source = str(checkpoint_file(source))
+    except FileNotFoundError as exc:   # a bare word that names neither a file nor a shipped checkpoint
+        fail(str(exc), EXIT_INVALID)
     with _one_line_errors(out, "the converted model is invalid, nothing written: "):
         refuse_overwriting_inputs([("-o/--output", out)], [("checkpoint", source), ("--architecture file", arch),
                                                           ("sidecar", Path(source).with_suffix(".json"))])

@@ -54,7 +54,11 @@ def sweep_cmd(model: str, lambdas: str, max_modes: str, roundings: str, tune: bo
     from ..experiments.sweep import SweepCheckpointError, SweepInputError, SweepSpec, check_sweep_inputs, run_sweep
 
     style = output_style(as_json, markdown, as_csv)
-    spec = SweepSpec(checkpoint=str(checkpoint_file(model)), lambdas=comma_list(lambdas, float, "--lambdas"),
+    try:
+        checkpoint = checkpoint_file(model)
+    except FileNotFoundError as exc:   # a bare word that names neither a file nor a shipped checkpoint
+        fail(str(exc), EXIT_INVALID)
+    spec = SweepSpec(checkpoint=str(checkpoint), lambdas=comma_list(lambdas, float, "--lambdas"),
                      max_modes=_names(max_modes, "--max-modes"), roundings=_names(roundings, "--roundings"),
                      tune=tune, backend=backend, episodes=episodes, seed=seed, backend_options=backend_options or None)
     with experiment_errors():

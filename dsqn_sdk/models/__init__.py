@@ -71,10 +71,18 @@ def shipped_checkpoints() -> dict[str, Path]:
 
 def checkpoint_file(name_or_path: str | Path) -> Path:
     """A checkpoint path as given, unless no such file exists and it is the short name of a shipped model
-    with its own checkpoint (see :func:`shipped_checkpoints`): then that checkpoint."""
+    with its own checkpoint (see :func:`shipped_checkpoints`): then that checkpoint.
+
+    A bare word (no folder, no suffix) that is neither raises FileNotFoundError whose message lists the
+    shipped checkpoints; any other missing path is returned for the converter to refuse.
+    """
     path = Path(name_or_path)
-    if not path.exists():
-        shipped = shipped_checkpoints().get(str(name_or_path))
-        if shipped is not None:
-            return shipped
+    if path.exists():
+        return path
+    shipped = shipped_checkpoints()
+    if str(name_or_path) in shipped:
+        return shipped[str(name_or_path)]
+    if len(path.parts) == 1 and not path.suffix:
+        raise FileNotFoundError(f"checkpoint {name_or_path}: no such file, nor the name of a shipped checkpoint "
+                                f"({', '.join(sorted(shipped))})")
     return path
