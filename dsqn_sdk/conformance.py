@@ -294,11 +294,10 @@ def run_conformance(backend_or_name: Backend | str, vectors_dir: str | Path | No
     if tclass not in TOLERANCE_CLASSES:
         raise ValueError(f"unknown tolerance class '{tclass}'; known: {', '.join(TOLERANCE_CLASSES)}")
     cases = load_cases(root, include=include, exclude=exclude)
-    if not cases and (include or exclude):
-        backend.close()
-        raise ConformanceError(_nothing_selected(root, include, exclude))
     results = []
     try:
+        if not cases and (include or exclude):
+            raise ConformanceError(_nothing_selected(root, include, exclude))
         for case in cases:
             try:
                 results.append(run_case(backend, case, tclass))

@@ -88,8 +88,9 @@ def _print_issues(path: str, issues, stream) -> None:
 @click.argument("file", type=click.Path(dir_okay=True, path_type=str))
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def inspect_cmd(file: str, as_json: bool) -> None:
-    """Summarise a .qsnn FILE (or a shipped model by name, e.g. cartpole): version, task, layers (shapes, lambda, scale, thresholds in the integer and
-    float domain, beta, reset, weight statistics), encoding, decoding, timing, provenance and tuning history.
+    """Summarise a .qsnn FILE (or a shipped model by name, e.g. cartpole): version, task, layers (shapes,
+    lambda, scale, thresholds in the integer and float domain, beta, reset, weight statistics), encoding,
+    decoding, timing, provenance and tuning history.
 
     Exit status: 0 shown, 1 the file is invalid (run `qsnn check FILE` for every problem), 2 usage error.
     """

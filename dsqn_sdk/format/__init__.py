@@ -25,7 +25,8 @@ from .model import (
 )
 
 __all__ = [
-    "ERROR_CODES", "FORMAT_VERSION", "MODEL_FILE_KINDS", "SUPPORTED_MAJOR", "Decoding", "Encoding", "FormatIssue", "Layer",
-    "LayerMeta", "Metadata", "Provenance", "QSNNFormatError", "QSNNModel", "Quantization", "RootMeta", "Task",
-    "Timing", "TuningRecord", "check_file", "content_sha256", "model_file_kind", "read_qsnn", "read_qsnn_isolated", "utc_now", "write_qsnn",
+    "ERROR_CODES", "FORMAT_VERSION", "MODEL_FILE_KINDS", "SUPPORTED_MAJOR", "Decoding", "Encoding", "FormatIssue",
+    "Layer", "LayerMeta", "Metadata", "Provenance", "QSNNFormatError", "QSNNModel", "Quantization", "RootMeta",
+    "Task", "Timing", "TuningRecord", "check_file", "content_sha256", "model_file_kind", "read_qsnn",
+    "read_qsnn_isolated", "utc_now", "write_qsnn",
 ]

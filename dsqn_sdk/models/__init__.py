@@ -37,6 +37,11 @@ def shipped_model_path(name: str) -> Path:
     return Path(str(files(__name__).joinpath(file)))
 
 
+def _bare_name(path: Path) -> bool:
+    """A word without folder or suffix: what a mistyped short name looks like."""
+    return len(path.parts) == 1 and not path.suffix
+
+
 def model_file(name_or_path: str | Path) -> Path:
     """A path as given, unless no such file exists and it is a shipped short name: then that model's file.
 
@@ -50,7 +55,7 @@ def model_file(name_or_path: str | Path) -> Path:
     name = str(name_or_path)
     if is_shipped(name):
         return shipped_model_path(name)
-    if len(path.parts) == 1 and not path.suffix:
+    if _bare_name(path):
         raise QSNNFormatError(FormatIssue(
             "QSNN-E001", "/", "file does not exist",
             f"check the path, or name a shipped model: {', '.join(sorted(_all_shipped()))}"), name)
@@ -82,7 +87,7 @@ def checkpoint_file(name_or_path: str | Path) -> Path:
     shipped = shipped_checkpoints()
     if str(name_or_path) in shipped:
         return shipped[str(name_or_path)]
-    if len(path.parts) == 1 and not path.suffix:
+    if _bare_name(path):
         raise FileNotFoundError(f"checkpoint {name_or_path}: no such file, nor the name of a shipped checkpoint "
                                 f"({', '.join(sorted(shipped))})")
     return path
