@@ -154,6 +154,38 @@ def export_nir(model: QSNNModel, *, dt: float = SNNTORCH_DT, weights: str = "flo
     """
     import nir
 
+    _check_export_options(dt, weights, readout, reader)
+    portable = portable or reader is not None
+    if portable:
+        _refuse_unportable(model, reader)
+        weights, readout = "float", "lif"
+    scales = [float(s) for s in model.metadata.quantization.scale]
+    nodes: dict[str, Any] = {"input": nir.Input(input_type={"input": np.array([model.input_size])})}
+    edges: list[tuple[str, str]] = []
+    prev = "input"
+    report = NIRExportReport(convention=convention(dt))
+    for k, layer in enumerate(model.layers):
+        scale = np.float32(scales[k]) if weights == "float" else np.float32(1.0)
+        synapse, neuron = f"fc{k}", f"lif{k}" if layer.meta.spiking else "readout"
+        nodes[synapse] = _synapse_node(layer, weights, scale)
+        if layer.meta.spiking:
+            nodes[neuron] = _spiking_node(layer, k, dt, scale, portable)
+        else:
+            nodes[neuron] = _readout_node(layer, dt, readout, report)
+        edges += [(prev, synapse), (synapse, neuron)]
+        prev = neuron
+    nodes["output"] = nir.Output(output_type={"output": np.array([model.output_size])})
+    edges.append((prev, "output"))
+    graph = nir.NIRGraph(nodes=nodes, edges=edges,
+                         metadata={"qsnn": _bridge_metadata(model, dt, weights, readout, portable)})
+    if reader is not None:
+        report.corrections = _apply_reader_correction(graph, reader, dt)
+    report.lost += _export_losses(model, dt, weights)
+    report.lost = [f"{item} (kept in metadata['qsnn'])" for item in report.lost]
+    return graph, report
+
+
+def _check_export_options(dt: float, weights: str, readout: str, reader: str | None) -> None:
     if not dt > 0:
         raise ConversionError(f"dt must be > 0, got {dt}")
     if weights not in ("float", "integer"):
@@ -162,71 +194,81 @@ def export_nir(model: QSNNModel, *, dt: float = SNNTORCH_DT, weights: str = "flo
         raise ConversionError(f"readout must be 'li' or 'lif', got {readout!r}")
     if reader is not None and reader not in READERS:
         raise ConversionError(f"reader must be one of {', '.join(READERS)}, got {reader!r}")
-    portable = portable or reader is not None
-    if portable:
-        problems = portability_problems(model, reader)
-        if problems:
-            fix = _PORTABLE_FIX.get(reader, "convert the checkpoint with qsnn convert --reset zero "
-                                    "--no-reset-delay --timing snntorch")
-            raise ConversionError(f"not portable to {reader or 'NIR readers'}: {'; '.join(problems)}. To fix, "
-                                  f"{fix}, or export without --portable (the loss is then reported)")
-        if weights != "float" or readout != "lif":
-            weights, readout = "float", "lif"
-    meta = model.metadata
-    scales = [float(s) for s in meta.quantization.scale]
-    nodes: dict[str, Any] = {"input": nir.Input(input_type={"input": np.array([model.input_size])})}
-    edges: list[tuple[str, str]] = []
-    prev = "input"
-    report = NIRExportReport(convention=convention(dt))
-    for k, layer in enumerate(model.layers):
-        n = layer.n_out
-        div = np.float32(scales[k]) if weights == "float" else np.float32(1.0)
-        if weights == "float":
-            w = (layer.weight.astype(np.float32) / div).astype(np.float32)
-        else:
-            w = layer.weight.astype(np.int8).copy()
-        fc = f"fc{k}"
-        if layer.bias is not None:
-            nodes[fc] = nir.Affine(weight=w, bias=(layer.bias / div).astype(np.float32))
-        else:
-            nodes[fc] = nir.Linear(weight=w)
-        beta = _per_neuron(layer.beta, n).astype(np.float64)
-        neuron = f"lif{k}" if layer.meta.spiking else "readout"
-        if layer.meta.spiking:
-            thr = (_per_neuron(layer.threshold, n) / div).astype(np.float32)
-            if np.all(beta == 1.0) and not portable:
-                nodes[neuron] = nir.IF(r=np.full(n, 1.0 / dt, np.float32), v_threshold=thr,
-                                       v_reset=np.zeros(n, np.float32))
-            elif np.any(beta == 1.0):
-                raise ConversionError("a layer mixing beta = 1 and beta < 1 neurons has no NIR node", layer=str(k))
-            else:
-                tau = np.where(beta >= 1.0, dt * INTEGRATOR_TAU_FACTOR, dt / np.where(beta >= 1.0, 1.0, 1.0 - beta))
-                nodes[neuron] = nir.LIF(tau=tau.astype(np.float32), r=(tau / dt).astype(np.float32),
-                                        v_leak=np.zeros(n, np.float32), v_threshold=thr,
-                                        v_reset=np.zeros(n, np.float32))
-        elif readout == "li":
-            if np.all(beta == 1.0):
-                nodes[neuron] = nir.I(r=np.full(n, 1.0 / dt, np.float32))
-            else:
-                tau = dt / (1.0 - beta)
-                nodes[neuron] = nir.LI(tau=tau.astype(np.float32), r=(tau / dt).astype(np.float32),
-                                       v_leak=np.zeros(n, np.float32))
-        else:
-            one = beta >= 1.0
-            tau = np.where(one, dt * INTEGRATOR_TAU_FACTOR, dt / np.where(one, 1.0, 1.0 - beta))
-            nodes[neuron] = nir.LIF(tau=tau, r=tau / dt, v_leak=np.zeros(n), v_threshold=np.full(n, READOUT_NEVER_FIRES),
-                                    v_reset=np.zeros(n))
-            report.lost.append(f"readout exported as a LIF with v_threshold={READOUT_NEVER_FIRES:g} (it never fires) "
-                               "for importers without LI/I nodes; the readout potential is that LIF's membrane")
-            if np.any(one):
-                report.lost.append(f"readout beta = 1 (integrator) exported as tau = dt x {INTEGRATOR_TAU_FACTOR:g} "
-                                   "(beta = 1 - 1e-12 in float64, 1.0 in float32), since LIF cannot hold tau = inf")
-        edges += [(prev, fc), (fc, neuron)]
-        prev = neuron
-    nodes["output"] = nir.Output(output_type={"output": np.array([model.output_size])})
-    edges.append((prev, "output"))
 
-    resets = [layer.meta.reset for layer in model.layers]
+
+def _refuse_unportable(model: QSNNModel, reader: str | None) -> None:
+    """A ConversionError naming every :func:`portability_problems` of ``model`` and how to avoid them."""
+    problems = portability_problems(model, reader)
+    if problems:
+        fix = _PORTABLE_FIX.get(reader, "convert the checkpoint with qsnn convert --reset zero "
+                                "--no-reset-delay --timing snntorch")
+        raise ConversionError(f"not portable to {reader or 'NIR readers'}: {'; '.join(problems)}. To fix, "
+                              f"{fix}, or export without --portable (the loss is then reported)")
+
+
+def _synapse_node(layer, weights: str, scale: np.float32):
+    """The layer's NIR ``Linear`` (``Affine`` with a bias): weights and bias divided by ``scale``."""
+    import nir
+
+    if weights == "float":
+        w = (layer.weight.astype(np.float32) / scale).astype(np.float32)
+    else:
+        w = layer.weight.astype(np.int8).copy()
+    if layer.bias is not None:
+        return nir.Affine(weight=w, bias=(layer.bias / scale).astype(np.float32))
+    return nir.Linear(weight=w)
+
+
+def _spiking_node(layer, k: int, dt: float, scale: np.float32, portable: bool):
+    """A spiking layer's NIR ``IF`` (beta = 1, unless ``portable``) or ``LIF``, thresholds divided by
+    ``scale``."""
+    import nir
+
+    n = layer.n_out
+    beta = _per_neuron(layer.beta, n).astype(np.float64)
+    thr = (_per_neuron(layer.threshold, n) / scale).astype(np.float32)
+    if np.all(beta == 1.0) and not portable:
+        return nir.IF(r=np.full(n, 1.0 / dt, np.float32), v_threshold=thr, v_reset=np.zeros(n, np.float32))
+    if np.any(beta == 1.0) and not np.all(beta == 1.0):
+        raise ConversionError("a layer mixing beta = 1 and beta < 1 neurons has no NIR node", layer=str(k))
+    tau = _tau(beta, dt)
+    return nir.LIF(tau=tau.astype(np.float32), r=(tau / dt).astype(np.float32), v_leak=np.zeros(n, np.float32),
+                   v_threshold=thr, v_reset=np.zeros(n, np.float32))
+
+
+def _readout_node(layer, dt: float, readout: str, report: NIRExportReport):
+    """The readout's NIR ``I`` (beta = 1) or ``LI``, or, for ``readout='lif'``, a ``LIF`` that never fires
+    (what that costs goes to ``report.lost``)."""
+    import nir
+
+    n = layer.n_out
+    beta = _per_neuron(layer.beta, n).astype(np.float64)
+    if readout == "li":
+        if np.all(beta == 1.0):
+            return nir.I(r=np.full(n, 1.0 / dt, np.float32))
+        tau = dt / (1.0 - beta)
+        return nir.LI(tau=tau.astype(np.float32), r=(tau / dt).astype(np.float32), v_leak=np.zeros(n, np.float32))
+    tau = _tau(beta, dt)
+    report.lost.append(f"readout exported as a LIF with v_threshold={READOUT_NEVER_FIRES:g} (it never fires) "
+                       "for importers without LI/I nodes; the readout potential is that LIF's membrane")
+    if np.any(beta >= 1.0):
+        report.lost.append(f"readout beta = 1 (integrator) exported as tau = dt x {INTEGRATOR_TAU_FACTOR:g} "
+                           "(beta = 1 - 1e-12 in float64, 1.0 in float32), since LIF cannot hold tau = inf")
+    return nir.LIF(tau=tau, r=tau / dt, v_leak=np.zeros(n), v_threshold=np.full(n, READOUT_NEVER_FIRES),
+                   v_reset=np.zeros(n))
+
+
+def _tau(beta: np.ndarray, dt: float) -> np.ndarray:
+    """NIR time constants (float64) of the decay factors ``beta``: dt / (1 - beta), and for beta = 1 (an
+    integrator, which a LIF cannot hold) dt x INTEGRATOR_TAU_FACTOR."""
+    one = beta >= 1.0
+    return np.where(one, dt * INTEGRATOR_TAU_FACTOR, dt / np.where(one, 1.0, 1.0 - beta))
+
+
+def _bridge_metadata(model: QSNNModel, dt: float, weights: str, readout: str, portable: bool) -> dict[str, Any]:
+    """The graph's metadata['qsnn']: the whole .qsnn metadata as JSON (what :func:`import_nir` restores
+    exactly) and its main fields as NIR-readable values."""
+    meta = model.metadata
     record = {
         "format": BRIDGE_FORMAT, "version": BRIDGE_VERSION, "convention": convention(dt), "weights_domain": weights,
         "readout_node": readout, "portable": portable, "qsnn_metadata": json.loads(meta.model_dump_json(by_alias=True)),
@@ -238,39 +280,40 @@ def export_nir(model: QSNNModel, *, dt: float = SNNTORCH_DT, weights: str = "flo
                     "bias": None if layer.bias is None else np.asarray(layer.bias, np.float64).tolist()}
                    for layer in model.layers],
     }
-    graph_meta = {"qsnn": {
+    return {
         "json": json.dumps(record, sort_keys=True), "format": BRIDGE_FORMAT, "version": BRIDGE_VERSION,
-        "dt": float(dt), "weights_domain": weights, "T_sim": int(meta.timing.T_sim), "tick_s": float(meta.timing.tick_s),
-        "timing_mode": meta.timing.mode, "reset": ",".join(resets), "reset_delay": bool(meta.timing.reset_delay),
-        "env_id": meta.task.env_id, "generator": meta.encoding.generator,
-        "lambda": np.asarray(meta.quantization.lam, dtype=np.float64),
-        "scale": np.asarray(scales, dtype=np.float64),
-    }}
-    graph = nir.NIRGraph(nodes=nodes, edges=edges, metadata=graph_meta)
-    if reader is not None:
-        report.corrections = _apply_reader_correction(graph, reader, dt)
+        "dt": float(dt), "weights_domain": weights, "T_sim": int(meta.timing.T_sim),
+        "tick_s": float(meta.timing.tick_s), "timing_mode": meta.timing.mode, "reset": ",".join(layer.meta.reset for layer in model.layers),
+        "reset_delay": bool(meta.timing.reset_delay), "env_id": meta.task.env_id,
+        "generator": meta.encoding.generator, "lambda": np.asarray(meta.quantization.lam, dtype=np.float64),
+        "scale": np.asarray([float(s) for s in meta.quantization.scale], dtype=np.float64),
+    }
 
-    subtract = [str(k) for k, r in enumerate(resets) if r == "subtract"]
+
+def _export_losses(model: QSNNModel, dt: float, weights: str) -> list[str]:
+    """What of ``model`` NIR's nodes cannot express (all of it is kept in metadata['qsnn'])."""
+    meta = model.metadata
+    lost = []
+    subtract = [str(k) for k, layer in enumerate(model.layers) if layer.meta.reset == "subtract"]
     if subtract:
-        report.lost.append(f"reset 'subtract' (layers {', '.join(subtract)}) has no NIR field: NIR's LIF resets to "
-                           "v_reset, exported as 0, so a reader that ignores metadata['qsnn'] runs reset-to-zero")
+        lost.append(f"reset 'subtract' (layers {', '.join(subtract)}) has no NIR field: NIR's LIF resets to "
+                    "v_reset, exported as 0, so a reader that ignores metadata['qsnn'] runs reset-to-zero")
     if meta.timing.reset_delay:
-        report.lost.append("reset timing: reset_delay=True (snnTorch resets one tick after the spike) has no NIR "
-                           "field; NIR's LIF resets at once")
+        lost.append("reset timing: reset_delay=True (snnTorch resets one tick after the spike) has no NIR "
+                    "field; NIR's LIF resets at once")
     if meta.timing.mode == "spinnaker2":
-        report.lost.append("timing mode 'spinnaker2' (one tick of delay per projection, T_sim + n_layers ticks) is "
-                           "not expressed as NIR Delay nodes")
-    report.lost.append(f"T_sim={meta.timing.T_sim} and tick_s={meta.timing.tick_s:g}: NIR has no tick count or "
-                       f"tick; the dynamics use dt={dt:g} as declared")
-    report.lost.append(f"encoding (signed two-neuron split, {meta.encoding.generator} generator, feature_scale, "
-                       f"clip_max={meta.encoding.clip_max:g}) and decoding (argmax of the final readout membrane) "
-                       "have no NIR node; NIR's Input holds only a shape")
-    report.lost.append("quantisation (lambda, scale per layer, rounding, clipping) is not NIR: "
-                       + ("weights are float W_int/scale" if weights == "float" else
-                          "weights are the int8 values, thresholds in the integer domain"))
-    report.lost.append(f"task ({meta.task.env_id}, action labels) and provenance have no NIR field")
-    report.lost = [f"{item} (kept in metadata['qsnn'])" for item in report.lost]
-    return graph, report
+        lost.append("timing mode 'spinnaker2' (one tick of delay per projection, T_sim + n_layers ticks) is "
+                    "not expressed as NIR Delay nodes")
+    lost.append(f"T_sim={meta.timing.T_sim} and tick_s={meta.timing.tick_s:g}: NIR has no tick count or "
+                f"tick; the dynamics use dt={dt:g} as declared")
+    lost.append(f"encoding (signed two-neuron split, {meta.encoding.generator} generator, feature_scale, "
+                f"clip_max={meta.encoding.clip_max:g}) and decoding (argmax of the final readout membrane) "
+                "have no NIR node; NIR's Input holds only a shape")
+    lost.append("quantisation (lambda, scale per layer, rounding, clipping) is not NIR: "
+                + ("weights are float W_int/scale" if weights == "float" else
+                   "weights are the int8 values, thresholds in the integer domain"))
+    lost.append(f"task ({meta.task.env_id}, action labels) and provenance have no NIR field")
+    return lost
 
 
 _PORTABLE_FIX = {

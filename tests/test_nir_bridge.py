@@ -127,6 +127,34 @@ def test_qsnn_export_loads_in_snntorch_import_from_nir_with_matching_outputs(tmp
     assert np.ptp(ours) > 0.5
 
 
+def test_integrate_and_fire_layers_export_portably_and_run_the_same_in_snntorch(tmp_path):
+    """beta = 1 in a hidden layer: an IF node by default; portable, a LIF whose tau is dt x 1e12 (beta 1.0
+    in float32), which snnTorch's reader runs as the same integrator."""
+    fnet = exact_float_network(reset="zero", reset_delay=False, beta=1.0, beta_out=0.875, seed=5)
+    model, _, _ = quantize_network(fnet, lam=1)
+    graph, _ = export_nir(model)
+    assert isinstance(graph.nodes["lif0"], nir.IF)
+    graph, _ = export_nir(model, portable=True)
+    assert isinstance(graph.nodes["lif0"], nir.LIF)
+    np.testing.assert_allclose(graph.nodes["lif0"].tau, graph.metadata["qsnn"]["dt"] * 1e12, rtol=1e-6)
+    path = tmp_path / "if.nir"
+    write_nir_atomic(graph, str(path))
+    x = _spikes(8, seed=3)
+    theirs = _run_snntorch(import_from_nir(nir.read(str(path))), x, "readout")
+    ours = _emulate(model, x) / model.metadata.quantization.scale[-1]
+    np.testing.assert_allclose(theirs, ours, rtol=1e-4, atol=1e-4)
+    assert np.ptp(ours) > 0.5
+
+
+def test_a_layer_mixing_integrators_and_leaky_neurons_is_refused_with_the_layer_named():
+    fnet = exact_float_network(reset="zero", reset_delay=False)
+    fnet.layers[0].beta = np.where(np.arange(fnet.layers[0].n_out) % 2 == 0, 1.0, 0.75)
+    model, _, _ = quantize_network(fnet, lam=1)
+    with pytest.raises(ConversionError, match="mixing beta = 1") as info:
+        export_nir(model)
+    assert info.value.layer == "0"
+
+
 def test_subtract_model_export_reports_the_reset_loss(tmp_path):
     model, _, _ = quantize_network(exact_float_network(), lam=1)
     _, report = export_nir(model)
