@@ -283,7 +283,8 @@ def _bridge_metadata(model: QSNNModel, dt: float, weights: str, readout: str, po
     return {
         "json": json.dumps(record, sort_keys=True), "format": BRIDGE_FORMAT, "version": BRIDGE_VERSION,
         "dt": float(dt), "weights_domain": weights, "T_sim": int(meta.timing.T_sim),
-        "tick_s": float(meta.timing.tick_s), "timing_mode": meta.timing.mode, "reset": ",".join(layer.meta.reset for layer in model.layers),
+        "tick_s": float(meta.timing.tick_s), "timing_mode": meta.timing.mode,
+        "reset": ",".join(layer.meta.reset for layer in model.layers),
         "reset_delay": bool(meta.timing.reset_delay), "env_id": meta.task.env_id,
         "generator": meta.encoding.generator, "lambda": np.asarray(meta.quantization.lam, dtype=np.float64),
         "scale": np.asarray([float(s) for s in meta.quantization.scale], dtype=np.float64),
@@ -637,8 +638,41 @@ def import_nir(graph, *, T_sim: int | None = None, tick_s: float | None = None, 
     report = NIRImportReport(restored_from_metadata=rec is not None)
     qmeta: dict[str, Any] = rec["qsnn_metadata"] if rec else {}
     graph, dt, reading = _read_as_writer(graph, writer, dt, report)
+    settings = _Settings(report, reading, writer)
+    tm, enc, task = qmeta.get("timing", {}), qmeta.get("encoding", {}), qmeta.get("task", {})
+    if writer is None:  # a writer's reading has set dt
+        dt = settings.choose("dt", dt, rec["convention"]["dt"] if rec else None, SNNTORCH_DT)
+    T_sim = settings.choose("T_sim", T_sim, tm.get("T_sim"), None, required=True)
+    env_id = settings.choose("env_id", env_id, task.get("env_id"), None, required=True)
+    tick_s = settings.choose("tick_s", tick_s, tm.get("tick_s"), 1e-3)
+    timing_mode = settings.choose("timing_mode", timing_mode, tm.get("mode"), "snntorch")
+    reset_delay = settings.choose("reset_delay", reset_delay, tm.get("reset_delay"), False)
+    if fires_on is None and "fires_on" in reading:
+        report.source["fires_on"] = f"writer {writer}"
+    fires_on = fires_on or reading.get("fires_on", ">")
+    generator = settings.choose("generator", generator, enc.get("generator"), "regular")
+    layers = _float_layers(graph, rec, dt, fires_on, reset, settings)
+    _note_writer_reading(layers, timing_mode, settings)
+    fs = settings.choose("feature_scale", feature_scale, rec["feature_scale"] if rec else None,
+                         [1.0] * (layers[0].n_in // 2))
+    net = FloatNetwork(layers=layers, env_id=env_id, feature_scale=np.asarray(fs, dtype=np.float64), T_sim=int(T_sim),
+                       tick_s=float(tick_s), timing_mode=timing_mode, reset_delay=bool(reset_delay),
+                       generator=generator, clip_max=float(enc.get("clip_max", 1.0)),
+                       action_labels=task.get("action_labels"), source_file=source_file, source_sha256=source_sha256)
+    return _quantised_import(net, rec, lam, max_mode, rounding, settings), report
 
-    def pick(name: str, option: Any, from_meta: Any, default: Any, required: bool = False) -> Any:
+
+@dataclass
+class _Settings:
+    """Chooses each import setting from an option, metadata['qsnn'], the writer's reading or a default, and
+    records in the report where it came from."""
+
+    report: NIRImportReport
+    reading: dict[str, Any]
+    writer: str | None
+
+    def choose(self, name: str, option: Any, from_meta: Any, default: Any, required: bool = False) -> Any:
+        report = self.report
         if option is not None:
             if from_meta is not None and option != from_meta:
                 report.notes.append(f"{name}: option {option!r} overrides {from_meta!r} from metadata['qsnn']")
@@ -647,9 +681,9 @@ def import_nir(graph, *, T_sim: int | None = None, tick_s: float | None = None, 
         if from_meta is not None:
             report.source[name] = "metadata"
             return from_meta
-        by_writer = reading.get(name.split("[")[0])
+        by_writer = self.reading.get(name.split("[")[0])
         if by_writer is not None:
-            report.source[name] = f"writer {writer}"
+            report.source[name] = f"writer {self.writer}"
             return by_writer
         if required:
             raise nir_error("NIR-E108", f"the NIR file does not say {name} (NIR has no such field and the file has "
@@ -657,99 +691,100 @@ def import_nir(graph, *, T_sim: int | None = None, tick_s: float | None = None, 
         report.source[name] = "assumed"
         return default
 
-    tm, enc, task = qmeta.get("timing", {}), qmeta.get("encoding", {}), qmeta.get("task", {})
-    if writer is None:  # a writer's reading has set dt
-        dt = pick("dt", dt, rec["convention"]["dt"] if rec else None, SNNTORCH_DT)
-    T_sim = pick("T_sim", T_sim, tm.get("T_sim"), None, required=True)
-    env_id = pick("env_id", env_id, task.get("env_id"), None, required=True)
-    tick_s = pick("tick_s", tick_s, tm.get("tick_s"), 1e-3)
-    timing_mode = pick("timing_mode", timing_mode, tm.get("mode"), "snntorch")
-    reset_delay = pick("reset_delay", reset_delay, tm.get("reset_delay"), False)
-    if fires_on is None and "fires_on" in reading:
-        report.source["fires_on"] = f"writer {writer}"
-    fires_on = fires_on or reading.get("fires_on", ">")
-    generator = pick("generator", generator, enc.get("generator"), "regular")
-    layer_meta = rec["layers"] if rec else None
 
+def _float_layers(graph, rec: dict[str, Any] | None, dt: float, fires_on: str, reset: str | None,
+                  settings: _Settings) -> list[FloatLayer]:
+    """The float layers of the graph's Linear/Affine -> neuron chain (the last one the readout)."""
     pairs = _chain(graph)
-    nodes = graph.nodes
     _check_shapes(graph, pairs)
+    layer_meta = rec["layers"] if rec else None
     if layer_meta is not None and len(layer_meta) != len(pairs):
         raise NIRReadError("QSNN-E026", f"metadata['qsnn'] record lists {len(layer_meta)} layers, the graph has "
                            f"{len(pairs)}")
-    weights_domain = rec["weights_domain"] if rec else "float"
-    layers: list[FloatLayer] = []
+    layers = []
     for k, (lin_key, neu_key) in enumerate(pairs):
-        lin, neu = nodes[lin_key], nodes[neu_key]
-        readout = k == len(pairs) - 1
-        kind = type(neu).__name__
-        w = _finite_array(lin.weight, lin_key, "weight")
-        n = w.shape[0]
-        bias = _finite_array(lin.bias, lin_key, "bias").reshape(-1) if type(lin).__name__ == "Affine" else None
-        beta, gain = _decay_and_gain(neu, neu_key, n, dt)
-        if not np.allclose(gain, 1.0, rtol=1e-5):
-            report.notes.append(f"{neu_key}: input gain r*dt/tau = {float(np.mean(gain)):.6g} folded into the "
-                                f"weights of {lin_key}")
-            w = w * gain[:, None]
-            if bias is not None:
-                bias = bias * gain
-        spiking = not readout
-        if readout:
-            threshold = np.asarray(1.0)
-            layer_reset = "none"
-            if kind in ("LIF", "IF") and rec is None:
-                report.lost.append(f"readout node '{neu_key}' is {kind}: imported as the non-spiking readout "
-                                   f"(Q = final membrane, no reset); its v_threshold and v_reset are dropped")
-        else:
-            if kind in ("LI", "I"):
-                raise nir_error("NIR-E103", f"{kind} node is non-spiking but is not the last layer", layer=neu_key)
-            threshold = _finite_vec(neu.v_threshold, n, neu_key, "v_threshold")
-            if fires_on == ">=":  # the writer fires on v >= threshold: the same spikes as v > (threshold - 1 step)
-                threshold = np.nextafter(threshold.astype(np.float32), np.float32(-np.inf)).astype(np.float64)
-            threshold = _squeeze(threshold)
-            if not np.allclose(_finite_vec(neu.v_reset, n, neu_key, "v_reset"), 0.0):
-                raise nir_error("NIR-E106", "v_reset != 0 has no .qsnn equivalent (reset 'zero' sets the membrane "
-                                "to 0)", layer=neu_key)
-            meta_reset = layer_meta[k]["reset"] if layer_meta else None
-            layer_reset = pick(f"reset[{k}]", reset, meta_reset, "zero")
-        name = (layer_meta[k].get("name") if layer_meta else None) or lin_key
-        layers.append(FloatLayer(name=name, weight=w, threshold=threshold, beta=_squeeze(beta), reset=layer_reset,
-                                 spiking=spiking, bias=bias))
+        layer = _float_layer(graph, lin_key, neu_key, k, readout=k == len(pairs) - 1, dt=dt, fires_on=fires_on,
+                             reset=reset, meta=layer_meta[k] if layer_meta else None, settings=settings)
+        layers.append(layer)
+    return layers
+
+
+def _float_layer(graph, lin_key: str, neu_key: str, k: int, *, readout: bool, dt: float, fires_on: str,
+                 reset: str | None, meta: dict[str, Any] | None, settings: _Settings) -> FloatLayer:
+    """Layer k from its synapse node ``lin_key`` and neuron node ``neu_key``; the neuron's input gain is
+    folded into the weights, and ``meta`` is the layer's record in metadata['qsnn'] (None without one)."""
+    report = settings.report
+    lin, neu = graph.nodes[lin_key], graph.nodes[neu_key]
+    kind = type(neu).__name__
+    w = _finite_array(lin.weight, lin_key, "weight")
+    n = w.shape[0]
+    bias = _finite_array(lin.bias, lin_key, "bias").reshape(-1) if type(lin).__name__ == "Affine" else None
+    beta, gain = _decay_and_gain(neu, neu_key, n, dt)
+    if not np.allclose(gain, 1.0, rtol=1e-5):
+        report.notes.append(f"{neu_key}: input gain r*dt/tau = {float(np.mean(gain)):.6g} folded into the "
+                            f"weights of {lin_key}")
+        w = w * gain[:, None]
+        if bias is not None:
+            bias = bias * gain
+    name = (meta.get("name") if meta else None) or lin_key
+    if readout:
+        if kind in ("LIF", "IF") and not report.restored_from_metadata:
+            report.lost.append(f"readout node '{neu_key}' is {kind}: imported as the non-spiking readout "
+                               f"(Q = final membrane, no reset); its v_threshold and v_reset are dropped")
+        return FloatLayer(name=name, weight=w, threshold=np.asarray(1.0), beta=_squeeze(beta), reset="none",
+                          spiking=False, bias=bias)
+    if kind in ("LI", "I"):
+        raise nir_error("NIR-E103", f"{kind} node is non-spiking but is not the last layer", layer=neu_key)
+    threshold = _finite_vec(neu.v_threshold, n, neu_key, "v_threshold")
+    if fires_on == ">=":  # the writer fires on v >= threshold: the same spikes as v > (threshold - 1 step)
+        threshold = np.nextafter(threshold.astype(np.float32), np.float32(-np.inf)).astype(np.float64)
+    if not np.allclose(_finite_vec(neu.v_reset, n, neu_key, "v_reset"), 0.0):
+        raise nir_error("NIR-E106", "v_reset != 0 has no .qsnn equivalent (reset 'zero' sets the membrane "
+                        "to 0)", layer=neu_key)
+    layer_reset = settings.choose(f"reset[{k}]", reset, meta["reset"] if meta else None, "zero")
+    return FloatLayer(name=name, weight=w, threshold=_squeeze(threshold), beta=_squeeze(beta), reset=layer_reset,
+                      spiking=True, bias=bias)
+
+
+def _note_writer_reading(layers: list[FloatLayer], timing_mode: str, settings: _Settings) -> None:
+    """Report the settings the writer's reading gave, and what the spinnaker2 timing changes for it."""
+    writer, report = settings.writer, settings.report
     by_writer = sorted({k.split("[")[0] for k, v in report.source.items() if v == f"writer {writer}"})
     if by_writer:
-        report.notes.append(f"{writer}'s reading: " + ", ".join(f"{k} {reading[k]}" for k in by_writer))
+        report.notes.append(f"{writer}'s reading: " + ", ".join(f"{k} {settings.reading[k]}" for k in by_writer))
     if writer is not None and timing_mode == "spinnaker2" and any(layer.bias is not None for layer in layers):
         report.lost.append(f"biases: the spinnaker2 timing adds them in the leading ticks too, {writer} does not "
                            "(outputs differ from it)")
-    n_obs = layers[0].n_in // 2
-    fs_meta = rec["feature_scale"] if rec else None
-    fs = pick("feature_scale", feature_scale, fs_meta, [1.0] * n_obs)
-    net = FloatNetwork(layers=layers, env_id=env_id, feature_scale=np.asarray(fs, dtype=np.float64), T_sim=int(T_sim),
-                       tick_s=float(tick_s), timing_mode=timing_mode, reset_delay=bool(reset_delay),
-                       generator=generator, clip_max=float(enc.get("clip_max", 1.0)),
-                       action_labels=task.get("action_labels"), source_file=source_file, source_sha256=source_sha256)
-    quant_meta = qmeta.get("quantization")
+
+
+def _quantised_import(net: FloatNetwork, rec: dict[str, Any] | None, lam: str | float | None, max_mode: str | None,
+                      rounding: str | None, settings: _Settings) -> QSNNModel:
+    """The .qsnn model of an imported float network: the exact integer model recorded in metadata['qsnn'] when
+    the graph still holds it and no quantisation option is given, else ``net`` quantised."""
+    report = settings.report
+    quant_meta = rec["qsnn_metadata"].get("quantization") if rec else None
     if quant_meta and lam is None and max_mode is None and rounding is None:
-        model = _restore_integer_model(net, rec, weights_domain, report)
+        model = _restore_integer_model(net, rec, rec["weights_domain"], report)
         if model is not None:
             _refuse_invalid(model)  # NaN/inf values, bad T_sim ...: refused on the exact-restore path too
-            return model, report
+            return model
         report.notes.append("the weights are not integer multiples of 1/scale any more: re-quantised with the "
                             "recorded lambda and max mode")
     net.check()  # NaN/inf weights, bad thresholds
     q = Quantization.model_validate(quant_meta) if quant_meta else None
-    lam_v = pick("lambda", lam, q.lam if q else None, 1.0)
-    if weights_domain == "integer" and rec is not None:
+    lam_v = settings.choose("lambda", lam, q.lam if q else None, 1.0)
+    if rec is not None and rec["weights_domain"] == "integer":
         for layer, s in zip(net.layers, rec["qsnn_metadata"]["quantization"]["scale"]):
             layer.weight = layer.weight / s
             layer.threshold = np.asarray(layer.threshold) / s
             if layer.bias is not None:
                 layer.bias = layer.bias / s
     model, _stats, warnings = quantize_network(
-        net, lam=lam_v, max_mode=pick("max_mode", max_mode, q.max_mode if q else None, "per-layer"),
-        rounding=pick("rounding", rounding, q.rounding if q else None, "nearest"), converter=f"{CONVERTER_NAME}.nir")
+        net, lam=lam_v, max_mode=settings.choose("max_mode", max_mode, q.max_mode if q else None, "per-layer"),
+        rounding=settings.choose("rounding", rounding, q.rounding if q else None, "nearest"),
+        converter=f"{CONVERTER_NAME}.nir")
     report.notes.extend(warnings)
-    return model, report
+    return model
 
 
 def _read_as_writer(graph, writer: str | None, dt: float | None,
