@@ -161,20 +161,12 @@ def run_model(
     rewards are the same whichever runs. ``render`` writes a video of the first episode to this .mp4
     file through gymnasium's ``RecordVideo`` (one environment only; needs the ``video`` extra).
     """
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
-    if start_episode < 0:
-        raise ValueError(f"start_episode must be >= 0, got {start_episode}")
-    if not 1 <= num_envs <= MAX_NUM_ENVS:
-        raise ValueError(f"num_envs must be in [1, {MAX_NUM_ENVS}], got {num_envs}")
-    if vector_mode not in VECTOR_MODES:
-        raise ValueError(f"unknown vector_mode {vector_mode!r}; choose one of {', '.join(VECTOR_MODES)}")
+    _check_run_options(episodes, start_episode, num_envs, vector_mode)
     qmodel, model_path = resolve_model(model)
     if record is not None and model_path is not None:
         refuse_overwriting_inputs([("record file", record)], [("model", model_path)])
-    meta = qmodel.metadata
     run_warnings: list[str] = []
-    file_env = meta.task.env_id
+    file_env = qmodel.metadata.task.env_id
     if env_id is not None and env_id != file_env:
         run_warnings.append(f"forcing environment '{env_id}'; the model was made for '{file_env}'")
     env_id = env_id or file_env
@@ -187,35 +179,15 @@ def run_model(
     owns_backend = isinstance(backend, str)
     be = get_backend(backend, **(backend_options or {})) if isinstance(backend, str) else backend
     try:
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"gymnasium\..*")
-            probe = make_env()
-        try:
-            check_env_matches(probe, qmodel, env_id)
-            if record is not None or keep_traces:
-                steps = (probe.spec.max_episode_steps if probe.spec is not None else None) or 1000
-                check_record_budget(qmodel.T_sim, qmodel.layer_sizes, steps,
-                                    episodes if keep_traces else min(num_envs, episodes), episodes)
-        finally:
-            probe.close()
-        be.prepare(qmodel)
         recording = record is not None or keep_traces
-        n_spiking = sum(1 for layer in qmodel.layers if layer.meta.spiking)
-        trace_attrs = dict(
-            env_id=env_id, backend=be.name, seed=seed, T_sim=meta.timing.T_sim, tick_s=meta.timing.tick_s,
-            layer_sizes=np.asarray(qmodel.layer_sizes, dtype=np.int64), layer_names=layer_names(n_spiking),
-            action_labels=meta.task.action_labels or [str(a) for a in range(qmodel.output_size)],
-            model_path=model_path or "", model_sha256=meta.root.content_sha256 or "")
-        control_interval = meta.timing.T_sim * meta.timing.tick_s if realtime else None
+        _check_env(make_env, qmodel, env_id, (episodes if keep_traces else min(num_envs, episodes)) if recording
+                   else None, episodes)
+        be.prepare(qmodel)
+        trace_attrs = _trace_attrs(qmodel, env_id, be.name, seed, model_path)
+        control_interval = qmodel.metadata.timing.T_sim * qmodel.metadata.timing.tick_s if realtime else None
         pacer = RealtimePacer(control_interval) if control_interval is not None else None
         if pacer is not None:
-            # one untimed inference first, so one-off start-up costs (JIT compilation, loading a
-            # device) are not reported as a missed deadline of the first step
-            idle = np.zeros((qmodel.T_sim, qmodel.input_size), dtype=np.float32)
-            if num_envs == 1:
-                be.infer(idle)
-            else:
-                be.infer_batch(np.stack([idle] * min(num_envs, episodes)))
+            _untimed_inference(be, qmodel, None if num_envs == 1 else min(num_envs, episodes))
         writer = TraceWriter(record, trace_attrs) if record is not None else None
         encoder = Encoder.for_model(qmodel)
         encoder.raster(np.zeros(qmodel.feature_scale.shape[0], np.float32))   # loads its compiled code, untimed
@@ -224,15 +196,7 @@ def run_model(
                      progress=progress, writer=writer, keep_traces=keep_traces)
         try:
             t_start = time.perf_counter()
-            with warnings.catch_warnings():
-                warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"gymnasium\..*")
-                if num_envs == 1:
-                    video = first_episode_video(env_id, render) if render is not None else nullcontext(make_env)
-                    with video as single_env:
-                        logs = loop.run_single(single_env, episodes)
-                else:
-                    k = min(num_envs, episodes)
-                    logs = loop.run_vector(make_vector_task(env_id, make_env, k, vector_mode), episodes, k)
+            logs = loop.run(env_id, make_env, episodes, num_envs, vector_mode, render)
             wall = time.perf_counter() - t_start
         except BaseException:
             if writer is not None:
@@ -247,29 +211,89 @@ def run_model(
 
     logs.sort(key=lambda log: log.index)
     reports = [log.report(be.name, control_interval) for log in logs]
+    report = TracedRunReport(
+        model=_model_info(qmodel, model_path), env_id=env_id, backend=be.name, seed=seed,
+        num_envs=min(num_envs, episodes), realtime=realtime,
+        latency_basis="per-inference" if num_envs == 1 else "batch-amortised",
+        record=str(record) if record is not None else None, video=str(render) if render is not None else None,
+        warnings=run_warnings, episodes=reports, summary=_run_summary(logs, reports, be.name, pacer, wall),
+        backend_runs=backend_runs)
+    if keep_traces:
+        report._traces = RunTraces(attrs=trace_attrs, episodes=[log.trace for log in logs])
+    return report
+
+
+def _check_run_options(episodes: int, start_episode: int, num_envs: int, vector_mode: str) -> None:
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if start_episode < 0:
+        raise ValueError(f"start_episode must be >= 0, got {start_episode}")
+    if not 1 <= num_envs <= MAX_NUM_ENVS:
+        raise ValueError(f"num_envs must be in [1, {MAX_NUM_ENVS}], got {num_envs}")
+    if vector_mode not in VECTOR_MODES:
+        raise ValueError(f"unknown vector_mode {vector_mode!r}; choose one of {', '.join(VECTOR_MODES)}")
+
+
+def _check_env(make_env: Callable[[], gym.Env], model: QSNNModel, env_id: str, traced_at_once: int | None,
+               episodes: int) -> None:
+    """Refuse an environment that does not fit the model, and, when ``traced_at_once`` episodes keep
+    traces in memory at once, a run whose traces would not fit the recording budget."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"gymnasium\..*")
+        probe = make_env()
+    try:
+        check_env_matches(probe, model, env_id)
+        if traced_at_once is not None:
+            steps = (probe.spec.max_episode_steps if probe.spec is not None else None) or 1000
+            check_record_budget(model.T_sim, model.layer_sizes, steps, traced_at_once, episodes)
+    finally:
+        probe.close()
+
+
+def _untimed_inference(backend: Backend, model: QSNNModel, batch: int | None) -> None:
+    """One inference (``infer``, or ``infer_batch`` of ``batch`` rasters) before a paced run, so that one-off
+    start-up costs (JIT compilation, loading a device) are not reported as a missed deadline of the first
+    step."""
+    idle = np.zeros((model.T_sim, model.input_size), dtype=np.float32)
+    if batch is None:
+        backend.infer(idle)
+    else:
+        backend.infer_batch(np.stack([idle] * batch))
+
+
+def _trace_attrs(model: QSNNModel, env_id: str, backend: str, seed: int, model_path: str | None) -> dict:
+    """The run-level attributes of a trace file (see :mod:`dsqn_sdk.runner.traces`)."""
+    meta = model.metadata
+    n_spiking = sum(1 for layer in model.layers if layer.meta.spiking)
+    return dict(
+        env_id=env_id, backend=backend, seed=seed, T_sim=meta.timing.T_sim, tick_s=meta.timing.tick_s,
+        layer_sizes=np.asarray(model.layer_sizes, dtype=np.int64), layer_names=layer_names(n_spiking),
+        action_labels=meta.task.action_labels or [str(a) for a in range(model.output_size)],
+        model_path=model_path or "", model_sha256=meta.root.content_sha256 or "")
+
+
+def _model_info(model: QSNNModel, model_path: str | None) -> ModelInfo:
+    meta = model.metadata
+    return ModelInfo(path=model_path, model_name=meta.root.model_name, content_sha256=meta.root.content_sha256,
+                     env_id=meta.task.env_id, T_sim=meta.timing.T_sim, tick_s=meta.timing.tick_s,
+                     generator=meta.encoding.generator, layer_sizes=model.layer_sizes)
+
+
+def _run_summary(logs: list[_EpisodeLog], reports: list[EpisodeReport], backend: str,
+                 pacer: RealtimePacer | None, wall_s: float):
+    """The run's summary over its episodes' logs (in episode order) and reports."""
     run_energy = EnergyTally()
     for log in logs:
         run_energy.merge(log.energy)
     spike_totals = [log.spike_total for log in logs if log.spike_total is not None]
-    summary = summarise(
+    return summarise(
         reports, latencies=[x for log in logs for x in log.latencies],
         energy=run_energy, spikes=spike_stats_from_total(np.sum(spike_totals, axis=0) if spike_totals else [],
                                                          sum(log.steps for log in logs)),
         # per control step (one batch is one step of K envs)
-        deadline=deadline_stats(control_interval, pacer.inference_times, pacer.delays, pacer.starts) if pacer else None,
-        backend=be.name, wall_time_s=wall)
-    info = ModelInfo(path=model_path, model_name=meta.root.model_name, content_sha256=meta.root.content_sha256,
-                     env_id=file_env, T_sim=meta.timing.T_sim, tick_s=meta.timing.tick_s,
-                     generator=meta.encoding.generator, layer_sizes=qmodel.layer_sizes)
-    report = TracedRunReport(
-        model=info, env_id=env_id, backend=be.name, seed=seed, num_envs=min(num_envs, episodes), realtime=realtime,
-        latency_basis="per-inference" if num_envs == 1 else "batch-amortised",
-        record=str(record) if record is not None else None, video=str(render) if render is not None else None,
-        warnings=run_warnings, episodes=reports,
-        summary=summary, backend_runs=backend_runs)
-    if keep_traces:
-        report._traces = RunTraces(attrs=trace_attrs, episodes=[log.trace for log in logs])
-    return report
+        deadline=(deadline_stats(pacer.control_interval_s, pacer.inference_times, pacer.delays, pacer.starts)
+                  if pacer else None),
+        backend=backend, wall_time_s=wall_s)
 
 
 @dataclass
@@ -324,6 +348,19 @@ class _Loop:
         if self.record:
             log.trace = EpisodeTrace(index=episode, env_seed=self.seed + episode)
         return log
+
+    def run(self, env_id: str, make_env: Callable[[], gym.Env], episodes: int, num_envs: int, vector_mode: str,
+            render: str | os.PathLike[str] | None) -> list[_EpisodeLog]:
+        """Every episode's log: one environment (recorded to ``render`` if given) or min(num_envs, episodes)
+        at once."""
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"gymnasium\..*")
+            if num_envs == 1:
+                video = first_episode_video(env_id, render) if render is not None else nullcontext(make_env)
+                with video as single_env:
+                    return self.run_single(single_env, episodes)
+            k = min(num_envs, episodes)
+            return self.run_vector(make_vector_task(env_id, make_env, k, vector_mode), episodes, k)
 
     def run_single(self, make_env: Callable[[], gym.Env], episodes: int) -> list[_EpisodeLog]:
         env = make_env()
