@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import json
 import sys
+from typing import TYPE_CHECKING
 
 import click
 
 from ..dynamics import HIDDEN_RESET_KINDS
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
 from .params import QsnnCommand, comma_list, option_names, renamed_option
+
+if TYPE_CHECKING:
+    from ..training.loop import TrainConfig
 
 
 def _terminate_like_ctrl_c() -> dict:
@@ -165,75 +169,112 @@ def _preset_fields(ctx: click.Context, preset: str, fields: dict, resume) -> dic
 @click.pass_context
 def train_cmd(ctx: click.Context, env_id, preset, output, seed, seeds, jobs, layer_sizes, feature_scale, resume,
               safetensors, as_json, quiet, final_eval, **opts) -> None:
-    from concurrent.futures.process import BrokenProcessPool
-
-    import torch
-    from pydantic import ValidationError
-
-    from ..format.errors import validation_summary
-    from ..training.budget import check_budget
-    from ..training.checkpoints import check_run_outputs, check_writable
-    from ..training.loop import TrainConfig, load_init_from, resolve_config, train
-    from ..training.parallel import seed_output, train_seeds
-    from ..training.presets import TrainingInputError, make_env
+    from ..training.loop import RESUME_OVERRIDABLE, TrainConfig
 
     given = {k: v for k, v in opts.items()
              if ctx.get_parameter_source(k) is not click.core.ParameterSource.DEFAULT}
     fields = dict(opts, env_id=env_id, seed=seed, layer_sizes=comma_list(layer_sizes, int, "--layer-sizes"),
                   feature_scale=comma_list(feature_scale, float, "--feature-scale"))
-    try:
-        if preset is not None:
-            fields = _preset_fields(ctx, preset, fields, resume)
-        elif env_id is None:
-            fail("give --env (or --preset)", EXIT_USAGE)
-        env_id = fields["env_id"]
-        cfg = TrainConfig(**fields)
-    except TrainingInputError as exc:
-        fail(str(exc), EXIT_USAGE)
-    except ValidationError as exc:
-        names = option_names(ctx)
-        fail(f"invalid option: {validation_summary(exc, names)}", EXIT_USAGE)
+    cfg = _train_config(ctx, preset, fields, resume)
     if jobs is not None and not 1 <= jobs <= 256:
         fail(f"invalid option: --jobs: must be between 1 and 256 (got {jobs})", EXIT_USAGE)
     if opts.get("init_from"):
-        flags = {"T_sim": "--T", "beta": "--beta", "threshold": "--threshold", "reset": "--reset",
-                 "reset_delay": "--reset-delay/--no-reset-delay", "beta_out": "--beta-out", "bias": "--bias/--no-bias",
-                 "generator": "--encoding", "clip_max": "--clip-max"}
-        fixed = [flag for name, flag in flags.items() if name in given]
-        fixed += [flag for flag, v in (("--layer-sizes", layer_sizes), ("--feature-scale", feature_scale)) if v]
-        if fixed:
-            fail(f"--init-from takes the network and encoding from the checkpoint; drop {', '.join(fixed)}",
-                 EXIT_USAGE)
+        _refuse_network_options(given, layer_sizes, feature_scale)
     seed_list = comma_list(seeds, int, "--seeds")
     if seed_list and (len(set(seed_list)) != len(seed_list) or not all(0 <= s < 2**32 for s in seed_list)):
         fail(f"invalid option: --seeds: distinct integers in [0, 2^32) (got {seeds})", EXIT_USAGE)
     if seed_list and resume is not None:
         fail("--resume continues one run; it cannot be combined with --seeds", EXIT_USAGE)
+    _check_outputs_and_budget(cfg, output, seed_list, safetensors, opts.get("init_from"), resume)
+    if resume is not None:   # only the budget and evaluation options a user gave override the stored run
+        cfg = TrainConfig(env_id=cfg.env_id, **{k: v for k, v in given.items() if k in RESUME_OVERRIDABLE})
+    summaries = _train(cfg, output, seed_list, resume=resume, safetensors=safetensors, jobs=jobs, quiet=quiet)
+    for s in summaries:
+        s.pop("loss_history", None)
+        if final_eval > 0:
+            from ..training.evaluation import evaluate_checkpoint
+            s["final_eval"] = evaluate_checkpoint(s["output"], final_eval, seed=s["seed"])
+    if as_json:
+        click.echo(json.dumps(summaries if seed_list else summaries[0], indent=2))
+    else:
+        for s in summaries:
+            click.echo(summary_line(s, final_eval))
+
+
+def _train_config(ctx: click.Context, preset: str | None, fields: dict, resume) -> TrainConfig:
+    """The TrainConfig of the command line's ``fields`` (over ``preset``'s); exit 2 naming a bad option."""
+    from pydantic import ValidationError
+
+    from ..format.errors import validation_summary
+    from ..training.loop import TrainConfig
+    from ..training.presets import TrainingInputError
+
+    try:
+        if preset is not None:
+            fields = _preset_fields(ctx, preset, fields, resume)
+        elif fields["env_id"] is None:
+            fail("give --env (or --preset)", EXIT_USAGE)
+        return TrainConfig(**fields)
+    except TrainingInputError as exc:
+        fail(str(exc), EXIT_USAGE)
+    except ValidationError as exc:
+        fail(f"invalid option: {validation_summary(exc, option_names(ctx))}", EXIT_USAGE)
+
+
+_NETWORK_OPTIONS = {"T_sim": "--T", "beta": "--beta", "threshold": "--threshold", "reset": "--reset",
+                    "reset_delay": "--reset-delay/--no-reset-delay", "beta_out": "--beta-out",
+                    "bias": "--bias/--no-bias", "generator": "--encoding", "clip_max": "--clip-max"}
+"""the options that shape the network or its encoding, which --init-from takes from its checkpoint"""
+
+
+def _refuse_network_options(given: dict, layer_sizes, feature_scale) -> None:
+    fixed = [flag for name, flag in _NETWORK_OPTIONS.items() if name in given]
+    fixed += [flag for flag, v in (("--layer-sizes", layer_sizes), ("--feature-scale", feature_scale)) if v]
+    if fixed:
+        fail(f"--init-from takes the network and encoding from the checkpoint; drop {', '.join(fixed)}", EXIT_USAGE)
+
+
+def _check_outputs_and_budget(cfg: TrainConfig, output, seed_list: list[int], safetensors: bool, init_from, resume) -> None:
+    """Exit 2 before training when an output cannot be written or would overwrite an input, or when a new
+    run would exceed the training budget."""
+    from ..training.budget import check_budget
+    from ..training.checkpoints import check_run_outputs, check_writable
+    from ..training.loop import load_init_from, resolve_config
+    from ..training.parallel import seed_output
+    from ..training.presets import TrainingInputError, make_env
+
     outputs = [seed_output(output, s) for s in seed_list] if seed_list else [output]
     try:
         for path in outputs:
             check_writable(path)
-            check_run_outputs(path, safetensors=safetensors,
-                              inputs={"--init-from": opts.get("init_from"), "--resume": resume})
+            check_run_outputs(path, safetensors=safetensors, inputs={"--init-from": init_from, "--resume": resume})
         if resume is None:
-            env = make_env(env_id)
+            env = make_env(cfg.env_id)
             check_budget(resolve_config(load_init_from(cfg)[0] if cfg.init_from else cfg, env)[0])
             env.close()
-    except TrainingInputError as exc:
+    except (TrainingInputError, OSError) as exc:
         fail(str(exc), EXIT_USAGE)
-    except OSError as exc:
-        fail(str(exc), EXIT_USAGE)
-    if resume is not None:
-        # only the budget/evaluation options a user actually gave override the stored run
-        from ..training.loop import RESUME_OVERRIDABLE
-        cfg = TrainConfig(env_id=env_id, **{k: v for k, v in given.items() if k in RESUME_OVERRIDABLE})
+
+
+def _train(cfg: TrainConfig, output, seed_list: list[int], *, resume, safetensors: bool, jobs, quiet: bool) -> list[dict]:
+    """Train one run (or one per seed of ``seed_list``, in parallel); the summaries. A failure exits with
+    its message: 2 for bad input, 1 for a checkpoint that cannot be written or a dead seed process, 130
+    when interrupted (the last checkpoint is intact)."""
+    import signal
+    from concurrent.futures.process import BrokenProcessPool
+
+    import torch
+
+    from ..training.loop import train
+    from ..training.parallel import train_seeds
+    from ..training.presets import TrainingInputError
+
     torch.set_num_threads(1)
     previous_handlers = _terminate_like_ctrl_c()
     try:
         if seed_list:
-            summaries = train_seeds(cfg, seed_list, output, safetensors=safetensors, jobs=jobs)
-        else:
-            summaries = [train(cfg, output, resume=resume, safetensors=safetensors, progress=not quiet).summary]
+            return train_seeds(cfg, seed_list, output, safetensors=safetensors, jobs=jobs)
+        return [train(cfg, output, resume=resume, safetensors=safetensors, progress=not quiet).summary]
     except TrainingInputError as exc:
         fail(str(exc), EXIT_USAGE)
     except OSError as exc:  # a full disk or a quota while writing a checkpoint: the earlier files are intact
@@ -245,19 +286,8 @@ def train_cmd(ctx: click.Context, env_id, preset, output, seed, seeds, jobs, lay
         click.echo("interrupted: the last checkpoint is intact (resume with --resume <stem>.last.pt)", err=True)
         sys.exit(130)
     finally:
-        import signal
         for sig, old in previous_handlers.items():
             signal.signal(sig, old)
-    for s in summaries:
-        s.pop("loss_history", None)
-        if final_eval > 0:
-            from ..training.evaluation import evaluate_checkpoint
-            s["final_eval"] = evaluate_checkpoint(s["output"], final_eval, seed=s["seed"])
-    if as_json:
-        click.echo(json.dumps(summaries if seed_list else summaries[0], indent=2))
-    else:
-        for s in summaries:
-            click.echo(summary_line(s, final_eval))
 
 
 def summary_line(summary: dict, final_eval: int) -> str:
