@@ -34,7 +34,7 @@ from dsqn_sdk.format.errors import validation_summary
 from dsqn_sdk.format.safety import MODEL_FILE_KINDS, check_json_text, model_file_kind
 from dsqn_sdk.format.validate import MAX_T_SIM
 from dsqn_sdk.input_files import (MAX_SOURCE_BYTES, MAX_TENSOR_ELEMENTS, UnsafeInputError, check_tensor,
-                                  check_zip_members, file_sha256)
+                                  check_zip_members, file_sha256, torch_container_problem)
 from dsqn_sdk.input_files import regular_file as _regular_file
 
 from .float_network import ConversionError, FloatLayer, FloatNetwork
@@ -158,6 +158,9 @@ def _tensor_dict(obj: Any) -> dict[str, np.ndarray]:
 def _torch_load(path: Path, trust_pickle: bool) -> Any:
     import torch
 
+    problem = torch_container_problem(path)
+    if problem is not None:
+        raise ConversionError(f"{path} {problem}")
     if zipfile.is_zipfile(path):
         try:
             check_zip_members(path)

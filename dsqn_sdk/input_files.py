@@ -13,7 +13,7 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
-from .format.safety import MAX_ELEMENTS_PER_DATASET
+from .format.safety import MAX_ELEMENTS_PER_DATASET, ZIP_SIGNATURE
 
 MAX_SOURCE_BYTES = 256 * 1024 * 1024
 """Cap on a checkpoint file, and on the unpacked size of the members of a zip checkpoint."""
@@ -91,6 +91,20 @@ def check_tensors(obj: Any, where: str, depth: int = 0) -> None:
             check_tensors(v, f"{where}[{k}]", depth + 1)
 
 
+def torch_container_problem(path: str | Path) -> str | None:
+    """Why the regular file ``path`` cannot hold a torch checkpoint, from its first bytes and its zip
+    directory alone: it is empty, or it starts as a zip archive (a torch checkpoint's container) whose
+    directory cannot be read (cut short or damaged); None otherwise."""
+    with open(path, "rb") as fh:
+        head = fh.read(len(ZIP_SIGNATURE))
+    if not head:
+        return "is empty"
+    if head == ZIP_SIGNATURE and not zipfile.is_zipfile(path):
+        return ("starts as a zip archive, the container of a torch checkpoint, but its zip directory cannot be "
+                "read: the file is cut short or damaged")
+    return None
+
+
 def safe_torch_load(path: str | Path, what: str) -> Any:
     """``torch.load(weights_only=True)`` after the file-kind, size and zip checks, then :func:`check_tensors`.
 
@@ -102,6 +116,9 @@ def safe_torch_load(path: str | Path, what: str) -> Any:
     import torch
 
     path = regular_file(path, what)
+    problem = torch_container_problem(path)
+    if problem is not None:
+        raise UnsafeInputError(f"{what} {path} {problem}")
     if zipfile.is_zipfile(path):
         check_zip_members(path)
     try:

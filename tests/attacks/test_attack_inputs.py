@@ -127,16 +127,30 @@ def test_fifo_checkpoint_is_refused(tmp_path):
     assert out.rc == 1 and "not a regular file" in out.error_lines[0]
 
 
-@pytest.mark.parametrize("option,content", [("--resume", b"\x80\x02garbage"), ("--resume", os.urandom(512)),
-                                            ("--init-from", b"PK\x03\x04not a zip"), ("--init-from", b"\x80\x02")])
-def test_garbage_resume_and_init_from_are_one_line(tmp_path, option, content):
+UNREADABLE = "cannot be read as a torch checkpoint"
+CUT_ZIP = "its zip directory cannot be read: the file is cut short or damaged"
+
+
+@pytest.mark.parametrize("option,content,words", [
+    ("--resume", b"\x80\x02garbage", UNREADABLE), ("--resume", b"\x80" + os.urandom(511), UNREADABLE),
+    ("--init-from", b"PK\x03\x04not a zip", CUT_ZIP), ("--init-from", b"\x80\x02", UNREADABLE),
+    ("--resume", CHECKPOINT.read_bytes()[:300], CUT_ZIP), ("--resume", b"", "is empty")])
+def test_garbage_resume_and_init_from_are_one_line(tmp_path, option, content, words):
     bad = tmp_path / "bad.last.pt"
     bad.write_bytes(content)
     out = qsnn_inprocess("train", "--env", "CartPole-v1", "-o", str(tmp_path / "m.pt"), option, str(bad), "--quiet",
                          cwd=tmp_path)
     assert out.rc == 2 and len(out.error_lines) == 1, out.stderr
-    assert "cannot be read as a torch checkpoint" in out.error_lines[0]
+    assert words in out.error_lines[0]
     assert not (tmp_path / "m.pt").exists()
+
+
+@pytest.mark.parametrize("content,words", [(b"", "is empty"), (CHECKPOINT.read_bytes()[:300], CUT_ZIP)])
+def test_an_empty_or_cut_short_checkpoint_is_named_as_such_by_convert(tmp_path, content, words):
+    bad = tmp_path / "cut.pt"
+    bad.write_bytes(content)
+    out = _convert(tmp_path, bad)
+    assert out.rc == 1 and len(out.error_lines) == 1 and words in out.error_lines[0], out.stderr
 
 
 def test_convert_T_zero_is_refused_not_replaced_by_a_default(tmp_path):
