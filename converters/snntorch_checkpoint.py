@@ -316,22 +316,61 @@ def network_from_tensors(tensors: dict[str, np.ndarray], arch: Architecture, *, 
                          fine_tuned_for: dict | None = None) -> FloatNetwork:
     """Match the tensors to the architecture and build the float network (ConversionError on mismatch)."""
     notes: list[str] = []
-    if arch.layers:
-        prefixes = list(arch.layers)
-        missing = [f"{p}.weight" for p in prefixes if f"{p}.weight" not in tensors]
-        if missing:
-            raise ConversionError(f"checkpoint has no key {missing[0]!r} named by the architecture "
-                                  f"(weight keys found: {', '.join(_prefixes(tensors, '.weight', 2)) or 'none'})",
-                                  layer=missing[0].rsplit(".", 1)[0])
-        extra = [p for p in _prefixes(tensors, ".weight", 2) if p not in prefixes]
-        if extra:
-            raise ConversionError(f"checkpoint has weight keys the architecture does not name: "
-                                  f"{', '.join(e + '.weight' for e in extra)}", layer=extra[0])
+    prefixes = _weight_prefixes(tensors, arch)
+    weights = [np.asarray(tensors[f"{p}.weight"], dtype=np.float64) for p in prefixes]
+    sizes = _layer_sizes(prefixes, weights, arch)
+    # snn.Leaky buffers, paired with the linear layers in order
+    leaky = _prefixes(tensors, ".beta")
+    n = len(weights)
+    if leaky and len(leaky) not in (n, n - 1):
+        raise ConversionError(f"found {len(leaky)} snn.Leaky modules ({', '.join(leaky)}) for {n} linear layers; "
+                              "expected one per layer or one per hidden layer")
+    if arch.env_id is None:
+        raise ConversionError("the task is unknown: give --env (or env_id in the architecture file)")
+    if arch.feature_scale is None:
+        fs = np.ones(sizes[0] // 2)
+        notes.append("feature_scale not given: assumed 1.0 per observation feature")
     else:
+        fs = np.asarray(arch.feature_scale, dtype=np.float64)
+    layers = [_float_layer(tensors, arch, p, w, leaky[k] if k < len(leaky) else None, readout=k == n - 1,
+                           notes=notes)
+              for k, (p, w) in enumerate(zip(prefixes, weights))]
+    net = FloatNetwork(
+        layers=layers, env_id=arch.env_id, feature_scale=fs, T_sim=arch.T_sim or 10, tick_s=arch.tick_s or 1e-3,
+        timing_mode=arch.timing_mode or "snntorch",
+        reset_delay=True if arch.reset_delay is None else arch.reset_delay,
+        generator=arch.generator or "regular", clip_max=1.0 if arch.clip_max is None else arch.clip_max,
+        action_labels=arch.action_labels, notes=notes, fine_tuned_for=fine_tuned_for)
+    if source is not None:
+        net.source_file, net.source_sha256 = source.name, file_sha256(source)
+    net.check()
+    return net
+
+
+def _weight_prefixes(tensors: dict[str, np.ndarray], arch: Architecture) -> list[str]:
+    """The layers' names in order: the architecture's (each with its ``<name>.weight``, and no other weight),
+    else every 2-D ``<name>.weight`` of the checkpoint."""
+    if not arch.layers:
         prefixes = _prefixes(tensors, ".weight", 2)
         if not prefixes:
             raise ConversionError("no 2-D '<name>.weight' tensors (nn.Linear weights) found in the checkpoint")
-    weights = [np.asarray(tensors[f"{p}.weight"], dtype=np.float64) for p in prefixes]
+        return prefixes
+    prefixes = list(arch.layers)
+    missing = [f"{p}.weight" for p in prefixes if f"{p}.weight" not in tensors]
+    if missing:
+        raise ConversionError(f"checkpoint has no key {missing[0]!r} named by the architecture "
+                              f"(weight keys found: {', '.join(_prefixes(tensors, '.weight', 2)) or 'none'})",
+                              layer=missing[0].rsplit(".", 1)[0])
+    extra = [p for p in _prefixes(tensors, ".weight", 2) if p not in prefixes]
+    if extra:
+        raise ConversionError(f"checkpoint has weight keys the architecture does not name: "
+                              f"{', '.join(e + '.weight' for e in extra)}", layer=extra[0])
+    return prefixes
+
+
+def _layer_sizes(prefixes: list[str], weights: list[np.ndarray], arch: Architecture) -> list[int]:
+    """[inputs, neurons of each layer] of a chain of dense weight matrices, checked against each other and
+    against the architecture's layer_sizes."""
     for p, w in zip(prefixes, weights):
         if w.ndim != 2:
             raise ConversionError(f"'{p}.weight' has shape {w.shape}; only dense nn.Linear layers convert", layer=p)
@@ -349,72 +388,60 @@ def network_from_tensors(tensors: dict[str, np.ndarray], arch: Architecture, *, 
             if (want[k], want[k + 1]) != (sizes[k], sizes[k + 1]):
                 raise ConversionError(f"weight is {sizes[k]} -> {sizes[k + 1]} but the architecture says "
                                       f"{want[k]} -> {want[k + 1]}", layer=p)
-    # snn.Leaky buffers, paired with the linear layers in order
-    leaky = _prefixes(tensors, ".beta")
-    n = len(weights)
-    if leaky and len(leaky) not in (n, n - 1):
-        raise ConversionError(f"found {len(leaky)} snn.Leaky modules ({', '.join(leaky)}) for {n} linear layers; "
-                              "expected one per layer or one per hidden layer")
-    if arch.env_id is None:
-        raise ConversionError("the task is unknown: give --env (or env_id in the architecture file)")
-    if arch.feature_scale is None:
-        fs = np.ones(sizes[0] // 2)
-        notes.append("feature_scale not given: assumed 1.0 per observation feature")
+    return sizes
+
+
+def _float_layer(tensors: dict[str, np.ndarray], arch: Architecture, p: str, w: np.ndarray, lp: str | None, *,
+                 readout: bool, notes: list[str]) -> FloatLayer:
+    """Layer ``p`` (weights ``w``) with its snn.Leaky ``lp`` (None without one): beta, threshold and reset from
+    the options, else the Leaky's buffers, else the defaults (each assumption or override noted)."""
+    beta_opt = arch.beta_out if readout else arch.beta
+    if beta_opt is not None:
+        beta = np.asarray(beta_opt, dtype=np.float64)
+        if lp is not None and not np.allclose(tensors[f"{lp}.beta"], beta_opt):
+            notes.append(f"{p}: beta {beta_opt} from the options overrides {lp}.beta in the checkpoint")
+    elif lp is not None:
+        beta = _scalar_or_vector(tensors[f"{lp}.beta"], w.shape[0], "beta", p)
     else:
-        fs = np.asarray(arch.feature_scale, dtype=np.float64)
-    layers: list[FloatLayer] = []
-    for k, (p, w) in enumerate(zip(prefixes, weights)):
-        readout = k == n - 1
-        lp = leaky[k] if k < len(leaky) else None
-        beta_opt = arch.beta_out if readout else arch.beta
-        if beta_opt is not None:
-            beta = np.asarray(beta_opt, dtype=np.float64)
-            if lp is not None and not np.allclose(tensors[f"{lp}.beta"], beta_opt):
-                notes.append(f"{p}: beta {beta_opt} from the options overrides {lp}.beta in the checkpoint")
-        elif lp is not None:
-            beta = _scalar_or_vector(tensors[f"{lp}.beta"], w.shape[0], "beta", p)
-        else:
-            beta = np.asarray(1.0 if readout else DEFAULT_BETA)
-            notes.append(f"{p}: beta not in the checkpoint or options: assumed {float(beta)}")
-        if readout:
-            threshold = np.asarray(1.0)
-            reset = "none"
-            if lp is not None and f"{lp}.reset_mechanism_val" in tensors:
-                val = int(np.asarray(tensors[f"{lp}.reset_mechanism_val"]).reshape(-1)[0])
-                if _RESET_BY_VAL.get(val) != "none":
-                    notes.append(f"{p}: the readout Leaky had reset '{_RESET_BY_VAL.get(val, val)}'; the .qsnn "
-                                 "readout is non-spiking (Q = final membrane, no reset)")
-        else:
-            if arch.threshold is not None:
-                threshold = np.asarray(arch.threshold, dtype=np.float64)
-            elif lp is not None and f"{lp}.threshold" in tensors:
-                threshold = _scalar_or_vector(tensors[f"{lp}.threshold"], w.shape[0], "threshold", p)
-            else:
-                threshold = np.asarray(DEFAULT_THRESHOLD)
-                notes.append(f"{p}: threshold not in the checkpoint or options: assumed {DEFAULT_THRESHOLD}")
-            if arch.reset is not None:
-                reset = arch.reset
-            elif lp is not None and f"{lp}.reset_mechanism_val" in tensors:
-                val = int(np.asarray(tensors[f"{lp}.reset_mechanism_val"]).reshape(-1)[0])
-                if val not in _RESET_BY_VAL:
-                    raise ConversionError(f"unknown reset_mechanism_val {val} in {lp}", layer=p)
-                reset = _RESET_BY_VAL[val]
-            else:
-                reset = "subtract"
-        bias = tensors.get(f"{p}.bias")
-        layers.append(FloatLayer(name=p, weight=w, threshold=threshold, beta=beta, reset=reset,
-                                 spiking=not readout,
-                                 bias=None if bias is None else np.asarray(bias, dtype=np.float64)))
-    net = FloatNetwork(
-        layers=layers, env_id=arch.env_id, feature_scale=fs, T_sim=arch.T_sim or 10, tick_s=arch.tick_s or 1e-3,
-        timing_mode=arch.timing_mode or "snntorch",
-        reset_delay=True if arch.reset_delay is None else arch.reset_delay,
-        generator=arch.generator or "regular", clip_max=1.0 if arch.clip_max is None else arch.clip_max,
-        action_labels=arch.action_labels, notes=notes, fine_tuned_for=fine_tuned_for)
-    if source is not None:
-        net.source_file, net.source_sha256 = source.name, file_sha256(source)
-    net.check()
-    return net
+        beta = np.asarray(1.0 if readout else DEFAULT_BETA)
+        notes.append(f"{p}: beta not in the checkpoint or options: assumed {float(beta)}")
+    has_reset = lp is not None and f"{lp}.reset_mechanism_val" in tensors
+    bias = tensors.get(f"{p}.bias")
+    bias = None if bias is None else np.asarray(bias, dtype=np.float64)
+    if readout:
+        reset_val = _reset_mechanism(tensors, lp, p) if has_reset else None
+        if reset_val is not None and _RESET_BY_VAL.get(reset_val) != "none":
+            notes.append(f"{p}: the readout Leaky had reset '{_RESET_BY_VAL.get(reset_val, reset_val)}'; the .qsnn "
+                         "readout is non-spiking (Q = final membrane, no reset)")
+        return FloatLayer(name=p, weight=w, threshold=np.asarray(1.0), beta=beta, reset="none", spiking=False,
+                          bias=bias)
+    if arch.threshold is not None:
+        threshold = np.asarray(arch.threshold, dtype=np.float64)
+    elif lp is not None and f"{lp}.threshold" in tensors:
+        threshold = _scalar_or_vector(tensors[f"{lp}.threshold"], w.shape[0], "threshold", p)
+    else:
+        threshold = np.asarray(DEFAULT_THRESHOLD)
+        notes.append(f"{p}: threshold not in the checkpoint or options: assumed {DEFAULT_THRESHOLD}")
+    if arch.reset is not None:
+        reset = arch.reset
+    elif has_reset:
+        reset_val = _reset_mechanism(tensors, lp, p)
+        if reset_val not in _RESET_BY_VAL:
+            raise ConversionError(f"unknown reset_mechanism_val {reset_val} in {lp}", layer=p)
+        reset = _RESET_BY_VAL[reset_val]
+    else:
+        reset = "subtract"
+    return FloatLayer(name=p, weight=w, threshold=threshold, beta=beta, reset=reset, spiking=True, bias=bias)
+
+
+def _reset_mechanism(tensors: dict[str, np.ndarray], lp: str, layer: str) -> int:
+    """snn.Leaky ``lp``'s reset_mechanism_val buffer (0 subtract, 1 zero, 2 none): one integer."""
+    value = np.asarray(tensors[f"{lp}.reset_mechanism_val"], dtype=np.float64).reshape(-1)
+    if value.size != 1 or not np.isfinite(value[0]) or value[0] != np.round(value[0]):
+        shown = f"{value[0]:g}" if value.size == 1 else f"{value.size} values"
+        raise ConversionError(f"{lp}.reset_mechanism_val must be one integer (0 subtract, 1 zero, 2 none), got "
+                              f"{shown}", layer=layer)
+    return int(value[0])
 
 
 def load_float_network(path: str | Path, *, arch: Architecture | None = None, trust_pickle: bool = False

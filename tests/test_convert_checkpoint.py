@@ -133,6 +133,17 @@ def test_weights_that_do_not_chain(tmp_path):
     assert exc.value.layer == "b"
 
 
+@pytest.mark.parametrize("value,words", [(torch.zeros(0), "got 0 values"), (torch.tensor([0, 1]), "got 2 values"),
+                                         (torch.tensor(1.5), "got 1.5"), (torch.tensor(9), "unknown reset_mechanism_val 9")])
+def test_a_reset_mechanism_buffer_that_is_not_one_known_integer_names_the_layer(tmp_path, value, words):
+    sd = _sequential().state_dict()
+    sd["1.reset_mechanism_val"] = value
+    torch.save(sd, tmp_path / "sd.pt")
+    with pytest.raises(ConversionError, match=words) as exc:
+        load_float_network(tmp_path / "sd.pt", arch=Architecture(env_id="CartPole-v0"))
+    assert exc.value.layer == "0"
+
+
 def _linear_module() -> torch.nn.Module:
     # snn.Leaky's default surrogate is a closure that cannot be pickled, so the whole-module
     # pickle here holds plain nn.Linear layers
