@@ -12,8 +12,8 @@ float32 arithmetic in the same order, so they agree exactly:
 Pick one with ``EmulatorBackend(engine=...)`` or the environment variable
 ``QSNN_EMULATOR_ENGINE`` (``numba`` | ``numpy``).
 
-Timing modes (equations: :mod:`dsqn_sdk.dynamics`; normative: spec "Neuron dynamics"): ``snntorch`` runs T_sim ticks and all
-layers update in the same tick, exactly as snnTorch's ``Leaky``;
+Timing modes (equations: :mod:`dsqn_sdk.dynamics`; normative: spec "Neuron dynamics"): ``snntorch`` runs
+T_sim ticks and all layers update in the same tick, exactly as snnTorch's ``Leaky``;
 ``spinnaker2`` follows py-spinnaker2's ``lif_no_delay`` — each projection
 (input included) adds one tick, so it runs T_sim + n_layers ticks.
 """
@@ -23,11 +23,13 @@ from __future__ import annotations
 import time
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from dsqn_sdk.backend import (
     Backend,
+    BackendOptionError,
     BackendUnavailable,
     BatchInferResult,
     Capabilities,
@@ -446,16 +448,20 @@ class EmulatorBackend(Backend):
     name = "emulator"
     description = "reference emulator of the .qsnn neuron dynamics (NumPy, numba-compiled when available)"
 
-    def __init__(self, engine: str | None = None, batch_threads: int = 1, summation: str = "auto"):
+    def __init__(self, engine: Literal["auto", "numba", "numpy"] | None = None, batch_threads: int = 1,
+                 summation: Literal["auto", "gather", "dense"] = "auto"):
         engine = engine or env_value("QSNN_EMULATOR_ENGINE") or "auto"
         if engine not in ("auto", "numba", "numpy"):
-            raise ValueError(f"unknown emulator engine {engine!r}; choose 'numba', 'numpy' or 'auto'")
+            raise BackendOptionError(f"unknown emulator engine {engine!r}; choose 'numba', 'numpy' or 'auto'")
+        if batch_threads < 1:
+            raise BackendOptionError(f"emulator backend: batch_threads must be >= 1, got {batch_threads}")
         if engine == "auto":
             engine = "numba" if _numba_importable() else "numpy"
         elif engine == "numba" and not _numba_importable():
             raise BackendUnavailable("emulator engine 'numba' needs the numba package (pip install numba)")
         if summation not in SUMMATION_PATHS:
-            raise ValueError(f"unknown summation path {summation!r}; choose one of {', '.join(SUMMATION_PATHS)}")
+            raise BackendOptionError(f"unknown summation path {summation!r}; choose one of "
+                                     f"{', '.join(SUMMATION_PATHS)}")
         self.engine = engine
         self.batch_threads = batch_threads
         self.summation = summation

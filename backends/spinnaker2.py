@@ -79,6 +79,7 @@ import numpy as np
 from dsqn_sdk.backend import (
     Backend,
     BackendError,
+    BackendOptionError,
     BatchInferResult,
     Capabilities,
     InferResult,
@@ -246,15 +247,15 @@ class SpiNNaker2Backend(Backend):
         self.simulator = (self.eth_ip is None) if simulator is None else bool(simulator)
         if not self.simulator:
             if self.eth_ip is None:
-                raise BackendError("spinnaker2 backend: hardware needs eth_ip= or $QSNN_SPINNAKER2_IP")
+                raise BackendOptionError("spinnaker2 backend: hardware needs eth_ip= or $QSNN_SPINNAKER2_IP")
             try:
                 ipaddress.ip_address(self.eth_ip)
             except ValueError:
-                raise BackendError(f"spinnaker2 backend: eth_ip {self.eth_ip!r} is not an IP address") from None
+                raise BackendOptionError(f"spinnaker2 backend: eth_ip {self.eth_ip!r} is not an IP address") from None
         if max_copies is not None and int(max_copies) < 1:
-            raise BackendError(f"spinnaker2 backend: max_copies must be >= 1, got {max_copies}")
+            raise BackendOptionError(f"spinnaker2 backend: max_copies must be >= 1, got {max_copies}")
         if run_timeout_s is not None and not float(run_timeout_s) > 0:
-            raise BackendError(f"spinnaker2 backend: run_timeout_s must be > 0, got {run_timeout_s}")
+            raise BackendOptionError(f"spinnaker2 backend: run_timeout_s must be > 0, got {run_timeout_s}")
         self.sys_tick_in_s = sys_tick_in_s
         self.max_atoms_per_core = int(max_atoms_per_core)
         self.max_copies = None if max_copies is None else int(max_copies)

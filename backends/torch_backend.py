@@ -34,6 +34,7 @@ import numpy as np
 
 from dsqn_sdk.backend import (
     Backend,
+    BackendOptionError,
     BackendUnavailable,
     BatchInferResult,
     Capabilities,
@@ -67,7 +68,11 @@ class TorchBackend(Backend):
             device = "cuda" if torch.cuda.is_available() else "cpu"
         if device.startswith("cuda") and not torch.cuda.is_available():
             raise BackendUnavailable("torch backend: CUDA requested but torch.cuda.is_available() is False")
-        self.device = torch.device(device)
+        try:
+            self.device = torch.device(device)
+        except RuntimeError:
+            raise BackendOptionError(f"torch backend: unknown device {device!r}; use 'cpu', 'cuda' or 'cuda:N'") \
+                from None
         if energy_counter is None:
             energy_counter = NvmlCounter(self.device.index or 0) if self.device.type == "cuda" else RaplCounter()
         self.counter = energy_counter

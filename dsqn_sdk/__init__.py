@@ -7,7 +7,8 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
 
-from .backend import Backend, BackendError, BackendUnavailable, Capabilities, InferResult, UnsupportedModel
+from .backend import (Backend, BackendError, BackendOptionError, BackendUnavailable, Capabilities, InferResult,
+                      UnsupportedModel)
 from .decoding import decode_action
 from .encoding import Encoder
 from .energy import EnergyEstimate
@@ -20,7 +21,7 @@ except PackageNotFoundError:  # running from a source tree without installing
     __version__ = "0.0.0+unknown"
 
 __all__ = [
-    "FORMAT_VERSION", "Backend", "BackendError", "BackendUnavailable", "Capabilities", "Encoder",
+    "FORMAT_VERSION", "Backend", "BackendError", "BackendOptionError", "BackendUnavailable", "Capabilities", "Encoder",
     "EnergyEstimate", "InferResult", "QSNNFormatError", "QSNNModel", "UnsupportedModel", "__version__",
     "decode_action", "get_backend", "list_backends", "read_qsnn", "write_qsnn",
 ]

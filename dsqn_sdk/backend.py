@@ -33,6 +33,11 @@ class UnsupportedModel(BackendError):
     """The model uses a feature (timing mode, encoding, size) the backend lacks."""
 
 
+class BackendOptionError(BackendError, ValueError):
+    """A backend option (constructor keyword) the backend does not take, or a value it refuses: a usage
+    error, which the CLI reports with exit code 2. A backend's constructor raises it for a bad value."""
+
+
 @dataclass(frozen=True)
 class Capabilities:
     """What a backend can do; checked against a model before anything runs."""

@@ -10,10 +10,13 @@ from __future__ import annotations
 
 import inspect
 import re
+import typing
 from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
 
-from .backend import Backend, BackendError, BackendUnavailable
+from pydantic import ConfigDict, TypeAdapter, ValidationError
+
+from .backend import Backend, BackendError, BackendOptionError, BackendUnavailable
 from .env_vars import env_value
 
 GROUP = "dsqn_sdk.backends"
@@ -137,8 +140,13 @@ def get_backend_class(name: str) -> type[Backend]:
     return _load(eps[name])
 
 
-class UnknownBackendOption(BackendError):
+class UnknownBackendOption(BackendOptionError):
     """A backend option (constructor keyword) that the backend does not take."""
+
+
+class InvalidBackendOption(BackendOptionError):
+    """A backend option whose value does not fit the constructor's annotation, or that the constructor
+    refuses (its ValueError)."""
 
 
 @dataclass(frozen=True)
@@ -167,22 +175,57 @@ def backend_options(cls: type[Backend]) -> list[BackendOption]:
             for p in params if p.name != "self" and p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)]
 
 
-def check_backend_options(name: str, cls: type[Backend], options: dict[str, object]) -> None:
+def check_backend_options(name: str, cls: type[Backend], options: dict[str, object]) -> dict[str, object]:
+    """``options`` with each value validated (and converted, e.g. 1 -> 1.0 for a float) against the
+    annotation of its constructor keyword; :class:`UnknownBackendOption` for a keyword the constructor
+    does not take, :class:`InvalidBackendOption` naming the option for a value that does not fit."""
     known = {o.name for o in backend_options(cls)}
     unknown = sorted(set(options) - known)
     if unknown and not any(p.kind is p.VAR_KEYWORD for p in inspect.signature(cls.__init__).parameters.values()):
         raise UnknownBackendOption(f"backend '{name}' has no option {', '.join(map(repr, unknown))}; its options: "
                                    f"{', '.join(sorted(known)) or 'none'}")
+    hints = _constructor_hints(cls)
+    checked = dict(options)
+    for key, value in options.items():
+        if key in hints:
+            checked[key] = _validated(name, key, hints[key], value)
+    return checked
+
+
+def _constructor_hints(cls: type[Backend]) -> dict[str, object]:
+    """The resolved annotations of the constructor's keywords (none if they cannot be resolved)."""
+    try:
+        return typing.get_type_hints(cls.__init__)
+    except Exception:   # an annotation naming what the backend's module does not define at run time
+        return {}
+
+
+def _validated(backend: str, key: str, hint: object, value: object) -> object:
+    try:
+        adapter = TypeAdapter(hint, config=ConfigDict(arbitrary_types_allowed=True))
+    except Exception:   # an annotation pydantic cannot build a validator for: the constructor checks it
+        return value
+    try:
+        return adapter.validate_python(value)
+    except ValidationError as exc:
+        raise InvalidBackendOption(f"backend '{backend}' option {key}={value!r}: "
+                                   f"{exc.errors()[0]['msg']}") from None
 
 
 def get_backend(name: str, **options: object) -> Backend:
     """A new, unprepared instance of backend ``name`` with constructor ``options``; raises
-    :class:`BackendUnavailable` with the reason if it cannot run here, :class:`UnknownBackendOption`
-    for an option it does not take."""
+    :class:`BackendUnavailable` with the reason if it cannot run here, a :class:`BackendOptionError`
+    for an option it does not take or a value it refuses."""
     cls = get_backend_class(name)
     available, reason = _availability(name, cls)
     if not available:
         raise BackendUnavailable(f"backend '{name}' is unavailable: {reason}")
-    if options:
-        check_backend_options(name, cls, options)
-    return cls(**options)
+    if not options:
+        return cls()
+    options = check_backend_options(name, cls, options)
+    try:
+        return cls(**options)
+    except BackendOptionError:
+        raise
+    except ValueError as exc:   # the constructor refuses a value of the right type
+        raise InvalidBackendOption(f"backend '{name}': {exc}") from None

@@ -109,3 +109,18 @@ def test_cli_plot_writes_one_panel_per_stage(tmp_path):
     assert res.exit_code == 0, res.output
     png = tmp_path / "plots" / "tuning.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("options,words", [({"engine": "fortran"}, "option engine='fortran'"),
+                                           ({"threads": 2}, "has no option 'threads'")])
+def test_a_bad_backend_option_is_refused_before_the_first_evaluation(tmp_path, options, words):
+    from dsqn_sdk.tuning import TuningInputError
+
+    journal = tmp_path / "t.journal.jsonl"
+    with pytest.raises(TuningInputError, match=words):
+        tune_on_engine("cartpole", "emulator", journal=journal, episodes=1, backend_options=options)
+    assert not journal.exists()
+    res = CliRunner().invoke(cli, ["tune", "cartpole", "-o", str(tmp_path / "t.qsnn"), "--episodes", "1",
+                                   "--backend-opt", "engine=fortran"])
+    assert res.exit_code == 2 and "option engine='fortran'" in res.output and "failed:" not in res.output
+    assert not (tmp_path / "t.qsnn").exists()

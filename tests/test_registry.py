@@ -142,3 +142,40 @@ def test_missing_optional_dependency_is_listed_with_its_reason():
     assert not info.available and info.reason == reason and "pip install spinnaker2@git+" in reason
     with pytest.raises(BackendUnavailable, match="not on PyPI"):
         get_backend("spinnaker2")
+
+
+@pytest.mark.parametrize("options,error,words", [
+    ({"batch_threads": "two"}, "InvalidBackendOption", "option batch_threads='two': Input should be a valid integer"),
+    ({"engine": "fortran"}, "InvalidBackendOption", "option engine='fortran': Input should be 'auto', 'numba'"),
+    ({"summation": "sparse"}, "InvalidBackendOption", "Input should be 'auto', 'gather' or 'dense'"),
+    ({"batch_threads": 0}, "BackendOptionError", "batch_threads must be >= 1, got 0"),
+    ({"threads": 2}, "UnknownBackendOption", "has no option 'threads'"),
+])
+def test_a_bad_backend_option_value_is_named_before_the_backend_runs(options, error, words):
+    from dsqn_sdk import BackendOptionError
+
+    with pytest.raises(BackendOptionError, match=words) as info:
+        get_backend("emulator", **options)
+    assert type(info.value).__name__ == error
+    assert isinstance(info.value, ValueError)   # what a caller catching ValueError from the constructor expects
+
+
+def test_backend_option_values_are_converted_to_the_annotated_type():
+    from dsqn_sdk.registry import check_backend_options
+
+    checked = check_backend_options("emulator", get_backend_class("emulator"), {"batch_threads": "2", "engine": None})
+    assert checked == {"batch_threads": 2, "engine": None}
+
+
+@pytest.mark.parametrize("backend,option,words", [
+    ("emulator", "batch_threads=abc", "option batch_threads='abc': Input should be a valid integer"),
+    ("emulator", "batch_threads=-1", "emulator backend: batch_threads must be >= 1, got -1"),
+    ("torch", "device=tpu9", "torch backend: unknown device 'tpu9'"),
+])
+def test_a_bad_backend_option_value_is_a_usage_error_in_the_cli(backend, option, words):
+    from click.testing import CliRunner
+
+    from dsqn_sdk.cli.main import cli
+
+    res = CliRunner().invoke(cli, ["run", "cartpole", "--episodes", "1", "--backend", backend, "--backend-opt", option])
+    assert res.exit_code == 2 and words in res.output and "Traceback" not in res.output, res.output

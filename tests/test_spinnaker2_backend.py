@@ -447,6 +447,10 @@ def test_tune_dry_run_counts_runs_without_running(fake, tmp_path):
     (["--backend-opt", "no_such=1"], "backend 'spinnaker2' has no option 'no_such'"),
     (["--backend-opt", "eth_ip"], "expected KEY=VALUE"),
     (["--backend-opt", "max_copies=1", "--backend-opt", "max_copies=2"], "given twice"),
+    (["--backend-opt", "max_copies=0"], "spinnaker2 backend: max_copies must be >= 1, got 0"),
+    (["--backend-opt", "max_copies=many"], "option max_copies='many': Input should be a valid integer"),
+    (["--backend-opt", "run_timeout_s=soon"], "option run_timeout_s='soon': Input should be a valid number"),
+    (["--backend-opt", "eth_ip=chip.local", "--backend-opt", "simulator=false"], "is not an IP address"),
 ])
 def test_bad_backend_options_are_usage_errors(fake, args, message):
     for command in (["run", "cartpole-s2", "--episodes", "1"], ["conformance"]):

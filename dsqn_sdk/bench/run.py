@@ -234,12 +234,12 @@ def check_bench_inputs(backends: Sequence[str], episodes: int, warmup: int, wind
 
 
 def _check_backend_options(backend_options: dict[str, dict[str, Any]]) -> None:
-    from ..registry import UnknownBackendOption, check_backend_options, get_backend_class
+    from ..registry import BackendOptionError, check_backend_options, get_backend_class
 
     for name, options in backend_options.items():
         try:
             check_backend_options(name, get_backend_class(name), options)
-        except UnknownBackendOption as exc:
+        except BackendOptionError as exc:
             raise BenchInputError(str(exc)) from None
 
 

@@ -106,14 +106,14 @@ def closed_loop_errors(backend: str):
     from ..atomic_write import OutputPathError
     from ..backend import BackendError, BackendUnavailable, UnsupportedModel
     from ..format import QSNNFormatError
-    from ..registry import UnknownBackend, UnknownBackendOption, list_backends
+    from ..registry import BackendOptionError, UnknownBackend, list_backends
     from ..runner import EnvMismatch
 
     try:
         yield
     except QSNNFormatError as exc:
         fail(str(exc), EXIT_INVALID)
-    except UnknownBackendOption as exc:
+    except BackendOptionError as exc:
         fail(str(exc), EXIT_USAGE)
     except UnknownBackend as exc:
         usable = [b.name for b in list_backends() if b.available]

@@ -239,11 +239,11 @@ def check_sweep_inputs(spec: SweepSpec) -> None:
     if problem:
         raise SweepInputError(problem)
     if spec.backend_options:
-        from ..registry import UnknownBackendOption, check_backend_options, get_backend_class
+        from ..registry import BackendOptionError, check_backend_options, get_backend_class
 
         try:
             check_backend_options(spec.backend, get_backend_class(spec.backend), spec.backend_options)
-        except UnknownBackendOption as exc:
+        except BackendOptionError as exc:
             raise SweepInputError(str(exc)) from None
 
 

@@ -26,8 +26,8 @@ from typing import Any
 
 from ..format import QSNNModel, TuningRecord, read_qsnn, write_qsnn
 from ..input_files import file_sha256
-from ..tuning import (DEFAULT_SCALES, check_tuning_request, hidden_layers, lockstep_mean_returns, stage_record,
-                      with_threshold_scale)
+from ..tuning import (DEFAULT_SCALES, TuningInputError, check_tuning_request, hidden_layers, lockstep_mean_returns,
+                      stage_record, with_threshold_scale)
 from .engine import run_grid
 from .executors import Executor
 from .jobs import Job, JobRecord, canonical_json
@@ -122,6 +122,8 @@ def _tune(qmodel: QSNNModel, path: str, backend: str, journal: Path, layers, sca
     layers = list(hidden_layers(qmodel) if layers is None else layers)
     scales = sorted({float(s) for s in scales} | {1.0})
     check_tuning_request(qmodel, layers, scales, episodes)
+    if backend_options:
+        _check_backend_options(backend, backend_options)
     sha = file_sha256(path)
     applied: list[tuple[int, float]] = []
     all_records: list[JobRecord] = []
@@ -144,6 +146,16 @@ def _tune(qmodel: QSNNModel, path: str, backend: str, journal: Path, layers, sca
     Journal(journal).compact(all_records)  # the stages in order, as an uninterrupted tune leaves it
     tuned.metadata.provenance.tuning = [*qmodel.metadata.provenance.tuning, *records]
     return tuned, records
+
+
+def _check_backend_options(backend: str, options: dict[str, Any]) -> None:
+    """A TuningInputError, before any job runs, for an option the backend does not take or a bad value."""
+    from ..registry import BackendOptionError, check_backend_options, get_backend_class
+
+    try:
+        check_backend_options(backend, get_backend_class(backend), options)
+    except BackendOptionError as exc:
+        raise TuningInputError(str(exc)) from None
 
 
 def _failure_message(layer: int, failed: list[JobRecord]) -> str:
