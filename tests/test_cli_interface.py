@@ -42,7 +42,7 @@ def _kind(opt: click.Option) -> str:
     if isinstance(t, click.Choice):
         return "choice:" + "|".join(sorted(t.choices))
     if isinstance(t, click.IntRange):
-        return f"int>={t.min}" if t.min is not None and t.max is None else "int-range"
+        return f"int>={t.min}" if t.max is None else f"int {t.min}..{t.max}"
     if isinstance(t, click.types.IntParamType):
         return "int"
     if isinstance(t, click.types.FloatParamType):

@@ -6,23 +6,23 @@ import click
 
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
 from .experiment_opts import experiment_errors, output_style, style_options
-from .params import backend_options_option, per_backend_options
+from .params import FiniteFloat, backend_options_option, episode_count, per_backend_options
 
 
 @click.command(name="bench")
 @click.argument("model")
 @click.option("--backends", default="emulator,torch", show_default=True,
               help="comma-separated registered backends, e.g. emulator,torch,spinnaker2")
-@click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True,
+@click.option("--episodes", type=episode_count(), default=10, show_default=True,
               help="greedy episodes per backend, env seeds seed..seed+episodes-1")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="episode i uses env seed seed + i on every backend")
-@click.option("--warmup", type=click.IntRange(min=0), default=50, show_default=True,
+@click.option("--warmup", type=episode_count(0), default=50, show_default=True,
               help="untimed inferences before the timed episodes")
-@click.option("--energy-window", "window_s", type=click.FloatRange(min=0, min_open=True), default=2.0,
+@click.option("--energy-window", "window_s", type=FiniteFloat(min=0, min_open=True), default=2.0,
               show_default=True, help="seconds of sustained replay (and of idle baseline) for host energy; at least "
                                       "the counter's minimum window is used")
-@click.option("--core-power", "core_power_w", type=click.FloatRange(min=0, min_open=True), default=10.0,
+@click.option("--core-power", "core_power_w", type=FiniteFloat(min=0, min_open=True), default=10.0,
               show_default=True, help="watts per busy CPU core for the modelled host figure (CPU s x this)")
 @click.option("-o", "--output", "out_dir", type=click.Path(file_okay=False),
               help="folder for journal.jsonl and bench.json (an interrupted bench then resumes)")

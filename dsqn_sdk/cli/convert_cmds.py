@@ -15,7 +15,7 @@ from dsqn_sdk.format.errors import QSNNFormatError
 from dsqn_sdk.models import checkpoint_file
 
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
-from .params import QsnnCommand, comma_list, figure_formats, output_path, renamed_option
+from .params import FiniteFloat, QsnnCommand, comma_list, figure_formats, output_path, renamed_option
 
 
 @contextmanager
@@ -256,7 +256,8 @@ def export_nir_cmd(source: str, output_arg: str | None, output: str | None, dt: 
               help="input encoding generator")
 @renamed_option("--generator", "--encoding", "generator", type=click.Choice(["poisson", "regular", "current"]))
 @click.option("--timing", "timing_mode", type=click.Choice(TIMING_MODES), help="timing mode")
-@click.option("--dt", type=float, help="dt of the graph's convention (default: metadata, else snnTorch's 1e-4)")
+@click.option("--dt", type=FiniteFloat(min=0, min_open=True),
+              help="dt of the graph's convention (default: metadata, else snnTorch's 1e-4)")
 @click.option("--reset", type=click.Choice(HIDDEN_RESET_KINDS),
               help="hidden-layer reset (default: metadata, else 'zero' as NIR's LIF)")
 @click.option("--reset-delay/--no-reset-delay", default=None,
@@ -271,7 +272,7 @@ def export_nir_cmd(source: str, output_arg: str | None, output: str | None, dt: 
               help="read the file in this library's own convention (rockpool: exact decay at the dt its r implies, "
                    "subtract reset, >=, spinnaker2 timing; spyx: decay r at dt = tau (1 - r), input unscaled, "
                    "subtract reset with delay; options given override these)")
-@click.option("--timeout", "timeout_s", type=click.FloatRange(min=0), default=30.0, show_default=True,
+@click.option("--timeout", "timeout_s", type=FiniteFloat(min=0), default=30.0, show_default=True,
               help="seconds the reading child process may take (0: read in this process)")
 @click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
 def import_nir_cmd(source: str, output_arg: str | None, output: str | None, T_sim: int | None, tick_s: float | None, env_id: str | None,

@@ -7,6 +7,7 @@ from contextlib import contextmanager
 
 import click
 
+from ..experiments.executors import MAX_WORKERS
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
 
 
@@ -17,7 +18,7 @@ def executor_options(fn: Callable) -> Callable:
                            "a local Ray with --workers CPUs")(fn)
     fn = click.option("--executor", type=click.Choice(["local", "ray"]), default="local", show_default=True,
                       help="where the jobs run: processes on this machine, or Ray (pip install 'dsqn-sdk[ray]')")(fn)
-    fn = click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
+    fn = click.option("--workers", type=click.IntRange(min=1, max=MAX_WORKERS), default=1, show_default=True,
                       help="jobs run at once")(fn)
     return fn
 
@@ -40,14 +41,14 @@ def style_options(fn: Callable) -> Callable:
 def experiment_errors() -> Iterator[None]:
     """Turn the engine's and the library's expected errors into one line and an exit code."""
     from ..atomic_write import OutputPathError
-    from ..backend import BackendError
-    from ..experiments import ExecutorError, GridError, JournalError
+    from ..backend import BackendError, BackendOptionError
+    from ..experiments import ExecutorError, ExecutorOptionError, GridError, JournalError
     from ..format import QSNNFormatError
     from ..registry import UnknownBackend
 
     try:
         yield
-    except (GridError, UnknownBackend, click.BadParameter) as exc:
+    except (GridError, UnknownBackend, click.BadParameter, ExecutorOptionError, BackendOptionError) as exc:
         fail(str(exc), EXIT_USAGE)
     except (ExecutorError, JournalError, BackendError, QSNNFormatError) as exc:
         fail(str(exc), EXIT_INVALID)

@@ -9,7 +9,7 @@ import click
 from dsqn_sdk.atomic_write import check_output_path
 
 from .errors import EXIT_USAGE, fail
-from .params import backend_options_option, comma_list
+from .params import MAX_EPISODES, backend_options_option, comma_list, episode_count
 from .run_cmd import closed_loop_errors, require_available_backend
 
 
@@ -19,18 +19,18 @@ from .run_cmd import closed_loop_errors, require_available_backend
               help="fine-tuned .qsnn (may be MODEL itself; written atomically)")
 @click.option("--backend", default="emulator", show_default=True, help="registered backend to fine-tune on")
 @click.option("--layers", help="layers whose weights move, e.g. 1 or 0,1 (default: the hidden layers)")
-@click.option("--iterations", type=click.IntRange(min=1), default=40, show_default=True,
+@click.option("--iterations", type=click.IntRange(min=1, max=MAX_EPISODES), default=40, show_default=True,
               help="evolution-strategy steps (each runs 2 x pairs candidates)")
-@click.option("--pairs", type=click.IntRange(min=1), default=16, show_default=True,
+@click.option("--pairs", type=click.IntRange(min=1, max=MAX_EPISODES), default=16, show_default=True,
               help="antithetic pairs of candidates per iteration")
-@click.option("--episodes", type=click.IntRange(min=1), default=100, show_default=True,
+@click.option("--episodes", type=episode_count(), default=100, show_default=True,
               help="greedy episodes per candidate per iteration (the same env seeds for all candidates)")
 @click.option("--sigma", type=float, default=0.4, show_default=True,
               help="perturbation size, in integer weight steps")
 @click.option("--lr", type=float, default=0.1, show_default=True, help="Adam step size, in integer weight steps")
-@click.option("--select-every", type=click.IntRange(min=1), default=5, show_default=True,
+@click.option("--select-every", type=click.IntRange(min=1, max=MAX_EPISODES), default=5, show_default=True,
               help="evaluate the current network on the selection set every N iterations")
-@click.option("--select-episodes", type=click.IntRange(min=1), default=200, show_default=True,
+@click.option("--select-episodes", type=episode_count(), default=200, show_default=True,
               help="episodes of the selection set (env seeds 6e9 + seed x 1e6 + i)")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="seed of the random directions, of the candidates' env seeds and of the selection set")

@@ -14,6 +14,7 @@ from dsqn_sdk.format.summary import summarize
 from dsqn_sdk.models import model_file
 
 from .errors import terminal_safe, terminal_safe_tree
+from .params import FiniteFloat
 
 
 def _fmt_range(r: dict[str, Any] | None) -> str:
@@ -115,7 +116,7 @@ def inspect_cmd(file: str, as_json: bool) -> None:
 @click.command(name="check")
 @click.argument("file", type=click.Path(dir_okay=True, path_type=str))
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
-@click.option("--timeout", "timeout_s", type=click.FloatRange(min=0), default=60.0, show_default=True,
+@click.option("--timeout", "timeout_s", type=FiniteFloat(min=0), default=60.0, show_default=True,
               help="Check in a child process and give up after this many seconds (a corrupt file can make "
                    "the HDF5 library hang); 0 checks in this process.")
 def check_cmd(file: str, as_json: bool, timeout_s: float) -> None:

@@ -7,12 +7,32 @@ value to the new option. Commands that have such aliases use ``cls=QsnnCommand``
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import click
 from click.core import ParameterSource
 
 _RENAMED_KEY = "qsnn.renamed"
+
+MAX_EPISODES = 10_000_000
+"""the most episodes (or evaluations) one option may ask for"""
+
+
+class FiniteFloat(click.FloatRange):
+    """A number in a range, as ``click.FloatRange``, that is also finite (nan and inf are refused, which the
+    range comparisons alone let through)."""
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        number = super().convert(value, param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{value!r} is not a finite number.", param, ctx)
+        return number
+
+
+def episode_count(minimum: int = 1) -> click.IntRange:
+    """The type of an option counting episodes: ``minimum`` .. MAX_EPISODES."""
+    return click.IntRange(min=minimum, max=MAX_EPISODES)
 
 
 def comma_list(text: str | None, kind: type[int] | type[float], option: str) -> list | None:

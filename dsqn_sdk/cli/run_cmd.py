@@ -14,7 +14,7 @@ from ..energy import EnergyEstimate
 from ..units import si as _si
 from ..env_vars import env_value
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
-from .params import backend_options_option, figure_formats
+from .params import backend_options_option, episode_count, figure_formats
 
 
 def _energy_cell(est: EnergyEstimate) -> str:
@@ -200,7 +200,7 @@ def _check_render(render: Path, model: str, num_envs: int, env_id: str | None) -
 @click.command(name="run")
 @click.argument("model", required=False)
 @click.option("--backend", "backend", default="emulator", show_default=True, help="registered backend name")
-@click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True,
+@click.option("--episodes", type=episode_count(), default=10, show_default=True,
               help="episodes to run (per model)")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="episode i uses env seed S+i and encoding keys (S, i, step)")

@@ -18,7 +18,7 @@ FROM_INPUT = None
 class SharedOption:
     names: tuple[str, ...]
     kind: str
-    """flag, int, int>=0, int>=1, float, text, path or choice:a|b|..."""
+    """flag, int, int>=0, int>=1, int A..B, float, text, path or choice:a|b|..."""
     meaning: str
     defaults: tuple = (ANY,)
     """the defaults allowed; FROM_INPUT where the input file supplies the value"""
@@ -30,7 +30,7 @@ SHARED = {o.names[-1]: o for o in (
     SharedOption(("--seed",), "int>=0", "seed of everything random; episode i uses env seed seed + i", (0,)),
     SharedOption(("--backend",), "text", "registered backend name (`qsnn backends`)", ("emulator",)),
     SharedOption(("--backend-opt",), "text", "a backend setting KEY=VALUE (repeatable)"),
-    SharedOption(("--episodes",), "int>=1", "closed-loop episodes to run"),
+    SharedOption(("--episodes",), "int 1..10000000", "closed-loop episodes to run"),
     SharedOption(("--env",), "text", "gymnasium environment id", (FROM_INPUT,)),
     SharedOption(("--layer-sizes",), "text", "layer sizes, e.g. 8,64,64,2 (first = 2 x observation features, "
                                              "last = actions)", (FROM_INPUT,)),
@@ -53,7 +53,7 @@ SHARED = {o.names[-1]: o for o in (
     SharedOption(("--plot",), "path", "folder for the command's figures", (FROM_INPUT,)),
     SharedOption(("--plot-format",), "text", "comma list of figure formats: png (200 dpi), svg, pdf", ("png,svg",)),
     SharedOption(("--dt",), "float", "time step of the NIR forward-Euler convention", (1e-4, FROM_INPUT)),
-    SharedOption(("--workers",), "int>=1", "jobs run at once", (1,)),
+    SharedOption(("--workers",), "int 1..4096", "jobs run at once", (1,)),
     SharedOption(("--executor",), "choice:local|ray", "where the jobs run: processes on this machine, or Ray",
                  ("local",)),
     SharedOption(("--ray-address",), "text", "a running Ray cluster for --executor ray"),

@@ -11,7 +11,7 @@ from dsqn_sdk.models import checkpoint_file
 
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
 from .experiment_opts import executor_options, experiment_errors, output_style, style_options
-from .params import backend_options_option, comma_list
+from .params import backend_options_option, comma_list, episode_count
 
 
 def _names(text: str, option: str) -> list[str]:
@@ -30,7 +30,7 @@ def _names(text: str, option: str) -> list[str]:
               help="comma list of weight roundings of the grid, e.g. floor,nearest")
 @click.option("--tune", is_flag=True, help="tune the thresholds at every point before evaluating it")
 @click.option("--backend", default="emulator", show_default=True, help="registered backend to evaluate on")
-@click.option("--episodes", type=click.IntRange(min=1), default=20, show_default=True,
+@click.option("--episodes", type=episode_count(), default=20, show_default=True,
               help="greedy episodes per point, env seeds seed..seed+episodes-1 at every point")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="episode i of every point uses env seed seed + i (common random numbers)")
@@ -50,7 +50,7 @@ def sweep_cmd(model: str, lambdas: str, max_modes: str, roundings: str, tune: bo
     (cartpole, acrobot, cartpole-poisson, cartpole-nir, acrobot-ft). A killed sweep
     resumes from OUT/journal.jsonl when the same command is run again.
     """
-    from ..experiments import check_writable_folder, make_executor
+    from ..experiments import check_executor_options, check_writable_folder, make_executor
     from ..experiments.sweep import SweepCheckpointError, SweepInputError, SweepSpec, check_sweep_inputs, run_sweep
 
     style = output_style(as_json, markdown, as_csv)
@@ -68,6 +68,7 @@ def sweep_cmd(model: str, lambdas: str, max_modes: str, roundings: str, tune: bo
             fail(str(exc), EXIT_INVALID)
         except SweepInputError as exc:
             fail(str(exc), EXIT_USAGE)
+        check_executor_options(executor, workers=workers, ray_address=ray_address)
         check_writable_folder(out_dir)
         if plot_dir:
             check_writable_folder(plot_dir)

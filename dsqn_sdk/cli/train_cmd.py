@@ -10,7 +10,7 @@ import click
 
 from ..dynamics import HIDDEN_RESET_KINDS
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
-from .params import QsnnCommand, comma_list, option_names, renamed_option
+from .params import QsnnCommand, comma_list, episode_count, option_names, renamed_option
 
 if TYPE_CHECKING:
     from ..training.loop import TrainConfig
@@ -159,7 +159,7 @@ def _preset_fields(ctx: click.Context, preset: str, fields: dict, resume) -> dic
 @click.option("--eval-episodes", type=int, default=20, show_default=True,
               help="Fresh-seed episodes per greedy evaluation.")
 @click.option("--stop-reward", type=float, default=None, help="Stop once a greedy evaluation reaches this mean.")
-@click.option("--final-eval", type=int, default=0, show_default=True,
+@click.option("--final-eval", type=episode_count(0), default=0, show_default=True,
               help="Afterwards, evaluate the best checkpoint greedily on this many fresh seeds.")
 @click.option("--resume", type=click.Path(exists=True, dir_okay=False), default=None,
               help="Continue from a <stem>.last.pt file (weights, target, optimizer, replay, counters, RNGs).")

@@ -12,7 +12,7 @@ from dsqn_sdk.atomic_write import check_output_path
 
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
 from .experiment_opts import executor_options, experiment_errors
-from .params import backend_options_option, comma_list
+from .params import FiniteFloat, backend_options_option, comma_list, episode_count
 from .run_cmd import closed_loop_errors, require_available_backend
 
 
@@ -24,15 +24,15 @@ from .run_cmd import closed_loop_errors, require_available_backend
 @click.option("--layers", help="hidden layers to tune, in order, e.g. 0,1 (default: all, first to last)")
 @click.option("--scales", help="threshold multipliers to try, e.g. 0.8,0.9,1.1 (default 0.5,0.6,...,1.5; 1 is "
                                "always tried)")
-@click.option("--episodes", type=click.IntRange(min=1), default=5, show_default=True,
+@click.option("--episodes", type=episode_count(), default=5, show_default=True,
               help="greedy episodes per candidate (the paper used 5)")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="env seeds seed..seed+episodes-1, the same for every candidate")
-@click.option("--validate", type=click.IntRange(min=0), default=0, show_default=True,
+@click.option("--validate", type=episode_count(0), default=0, show_default=True,
               help="afterwards run the input and the tuned model on N held-out episodes (env seeds seed+100000+i)")
 @click.option("--dry-run", is_flag=True, help="only print the number of backend runs the sweep needs at most and "
                                             "their estimated wall time; run and write nothing")
-@click.option("--seconds-per-run", type=click.FloatRange(min=0), default=3.0, show_default=True,
+@click.option("--seconds-per-run", type=FiniteFloat(min=0), default=3.0, show_default=True,
               help="--dry-run: host cost of one backend run (a SpiNNaker2 chip run maps and loads the network)")
 @click.option("--json", "as_json", is_flag=True, help="print the sweeps as JSON")
 @click.option("--plot", "plot_dir", type=click.Path(file_okay=False),
@@ -50,7 +50,7 @@ def tune_cmd(model: str, output: str | None, backend: str, layers: str | None, s
     MODEL is a .qsnn file or a shipped name. Each sweep is recorded in the output's
     /provenance@tuning_json.
     """
-    from ..experiments import check_writable_folder, make_executor
+    from ..experiments import check_executor_options, check_writable_folder, make_executor
     from ..experiments.tuning_jobs import TuningJobError, tune_on_engine
     from ..format import write_qsnn
     from ..runner import resolve_model
@@ -78,6 +78,7 @@ def tune_cmd(model: str, output: str | None, backend: str, layers: str | None, s
     with closed_loop_errors(backend), experiment_errors():
         qmodel, path = resolve_model(model)
         require_available_backend(backend)
+        check_executor_options(executor, workers=workers, ray_address=ray_address)
         check_output_path(output)   # its folder must exist, as for every command's output file
         check_writable_folder(os.path.dirname(os.path.abspath(output)))
         if plot_dir:

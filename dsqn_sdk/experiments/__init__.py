@@ -12,8 +12,10 @@ from .executors import (
     EXECUTORS,
     Executor,
     ExecutorError,
+    ExecutorOptionError,
     LocalExecutor,
     RayExecutor,
+    check_executor_options,
     check_ray_address,
     make_executor,
 )
@@ -21,8 +23,8 @@ from .jobs import Job, JobRecord, canonical_json, execute_job
 from .journal import Journal, JournalError
 
 __all__ = [
-    "EXECUTORS", "JOURNAL_NAME", "Executor", "ExecutorError", "GridError", "GridResult", "Job", "JobRecord",
-    "Journal", "JournalError", "LocalExecutor", "RayExecutor", "atomic_write_bytes", "atomic_write_text",
-    "canonical_json", "check_ray_address", "check_writable_folder", "execute_job", "file_sha256", "make_executor",
-    "run_grid",
+    "EXECUTORS", "JOURNAL_NAME", "Executor", "ExecutorError", "ExecutorOptionError", "GridError", "GridResult",
+    "Job", "JobRecord", "Journal", "JournalError", "LocalExecutor", "RayExecutor", "atomic_write_bytes",
+    "atomic_write_text", "canonical_json", "check_executor_options", "check_ray_address", "check_writable_folder",
+    "execute_job", "file_sha256", "make_executor", "run_grid",
 ]

@@ -33,6 +33,14 @@ class ExecutorError(RuntimeError):
     """The executor cannot run (Ray missing or not answering, a worker process died)."""
 
 
+class ExecutorOptionError(ExecutorError, ValueError):
+    """An executor that does not exist, or an option it does not take (a usage error)."""
+
+
+MAX_WORKERS = 4096
+"""the most jobs an executor runs at once"""
+
+
 class Executor:
     name = "executor"
 
@@ -65,8 +73,8 @@ class LocalExecutor(Executor):
     name = "local"
 
     def __init__(self, workers: int = 1) -> None:
-        if workers < 1:
-            raise ValueError(f"workers must be >= 1, got {workers}")
+        if not 1 <= workers <= MAX_WORKERS:
+            raise ExecutorOptionError(f"workers must be in [1, {MAX_WORKERS}], got {workers}")
         self.workers = workers
         self._pool: ProcessPoolExecutor | None = None
 
@@ -185,12 +193,20 @@ def _ray_execute(group: list[Job]) -> list[JobRecord]:
 EXECUTORS = ("local", "ray")
 
 
+def check_executor_options(name: str = "local", *, workers: int = 1, ray_address: str | None = None) -> None:
+    """An ExecutorOptionError for an executor :func:`make_executor` cannot make with these options (nothing
+    is started)."""
+    if name not in EXECUTORS:
+        raise ExecutorOptionError(f"unknown executor {name!r}; known: {', '.join(EXECUTORS)}")
+    if not 1 <= workers <= MAX_WORKERS:
+        raise ExecutorOptionError(f"workers must be in [1, {MAX_WORKERS}], got {workers}")
+    if name != "ray" and ray_address is not None:
+        raise ExecutorOptionError("--ray-address needs --executor ray")
+
+
 def make_executor(name: str = "local", *, workers: int = 1, ray_address: str | None = None) -> Executor:
     """An executor by name; ``ray_address`` only with ``ray``."""
+    check_executor_options(name, workers=workers, ray_address=ray_address)
     if name == "local":
-        if ray_address is not None:
-            raise ValueError("--ray-address needs --executor ray")
         return LocalExecutor(workers=workers)
-    if name == "ray":
-        return RayExecutor(workers=workers, address=ray_address)
-    raise ValueError(f"unknown executor {name!r}; known: {', '.join(EXECUTORS)}")
+    return RayExecutor(workers=workers, address=ray_address)
