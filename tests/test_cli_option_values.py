@@ -39,3 +39,11 @@ def test_a_value_no_run_can_use_is_a_usage_error(args, words, tmp_path):
         write_nir_atomic(export_nir(read_qsnn(shipped_model_path("cartpole")))[0], str(nir_file))
     args = [a.format(nir=nir_file, out=out) for a in args]
     assert_refused(args, 2, words, out)
+
+
+@pytest.mark.parametrize("command", [["convert", "cartpole", "-o", "{out}"], ["run", "cartpole"],
+                                     ["train", "-o", "{out}"], ["import-nir", "{out}.nir", "-o", "{out}"]])
+def test_a_blank_environment_id_is_refused(command, tmp_path):
+    out = tmp_path / "out"
+    assert_refused([a.format(out=out) for a in command] + ["--env", " "], 2, "an environment id cannot be blank",
+                   out)

@@ -15,7 +15,7 @@ from dsqn_sdk.format.errors import QSNNFormatError
 from dsqn_sdk.models import checkpoint_file
 
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
-from .params import FiniteFloat, QsnnCommand, comma_list, figure_formats, output_path, renamed_option
+from .params import ENV_ID, FiniteFloat, QsnnCommand, comma_list, figure_formats, output_path, renamed_option
 
 
 @contextmanager
@@ -97,7 +97,7 @@ def _print_report(report: dict[str, Any]) -> None:
 @click.option("--architecture", "arch", type=click.Path(dir_okay=False),
               help="architecture file (JSON or TOML) for a state_dict")
 @renamed_option("--arch", "--architecture", "arch", type=click.Path(dir_okay=False))
-@click.option("--env", "env_id", help="gymnasium environment id (if not in the checkpoint)")
+@click.option("--env", "env_id", type=ENV_ID, help="gymnasium environment id (if not in the checkpoint)")
 @click.option("--layer-sizes", help="e.g. 8,64,64,2 (checked against the weights)")
 @click.option("--T", "T_sim", type=int, help="ticks per environment step")
 @click.option("--beta", type=float, help="hidden-layer decay (overrides the checkpoint)")
@@ -250,7 +250,7 @@ def export_nir_cmd(source: str, output_arg: str | None, output: str | None, dt: 
 @click.option("-o", "--output", type=click.Path(dir_okay=False), help="output .qsnn (default: SOURCE with .qsnn)")
 @click.option("--T", "T_sim", type=int, help="ticks per environment step (required without metadata['qsnn'])")
 @click.option("--tick", "tick_s", type=float, help="tick duration in seconds")
-@click.option("--env", "env_id", help="gymnasium environment id (required without metadata['qsnn'])")
+@click.option("--env", "env_id", type=ENV_ID, help="gymnasium environment id (required without metadata['qsnn'])")
 @click.option("--feature-scale", help="per observation feature, e.g. 2.4,3,0.21,3")
 @click.option("--encoding", "generator", type=click.Choice(["poisson", "regular", "current"]),
               help="input encoding generator")

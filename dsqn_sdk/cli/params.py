@@ -30,6 +30,21 @@ class FiniteFloat(click.FloatRange):
         return number
 
 
+class EnvironmentId(click.ParamType):
+    """A gymnasium environment id: any non-blank text (whether gymnasium knows it is checked where the
+    environment is made)."""
+
+    name = "text"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        if not isinstance(value, str) or not value.strip():
+            self.fail("an environment id cannot be blank (e.g. CartPole-v0).", param, ctx)
+        return value.strip()
+
+
+ENV_ID = EnvironmentId()
+
+
 def episode_count(minimum: int = 1) -> click.IntRange:
     """The type of an option counting episodes: ``minimum`` .. MAX_EPISODES."""
     return click.IntRange(min=minimum, max=MAX_EPISODES)

@@ -14,7 +14,7 @@ from ..energy import EnergyEstimate
 from ..units import si as _si
 from ..env_vars import env_value
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
-from .params import backend_options_option, episode_count, figure_formats
+from .params import ENV_ID, backend_options_option, episode_count, figure_formats
 
 
 def _energy_cell(est: EnergyEstimate) -> str:
@@ -217,7 +217,8 @@ def _check_render(render: Path, model: str, num_envs: int, env_id: str | None) -
               help="write a video of the first episode to this .mp4 (gymnasium RecordVideo; needs "
                    "pip install 'dsqn-sdk[video]')")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON document instead of the table")
-@click.option("--env", "env_id", default=None, help="force another gymnasium env id than the file's (warns)")
+@click.option("--env", "env_id", type=ENV_ID, default=None,
+              help="force another gymnasium env id than the file's (warns)")
 @backend_options_option
 def run_cmd(model, backend, episodes, seed, realtime, num_envs, record, plot, plot_format, render, as_json, env_id,
             backend_options):

@@ -10,7 +10,7 @@ import click
 
 from ..dynamics import HIDDEN_RESET_KINDS
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
-from .params import QsnnCommand, comma_list, episode_count, option_names, renamed_option
+from .params import ENV_ID, QsnnCommand, comma_list, episode_count, option_names, renamed_option
 
 if TYPE_CHECKING:
     from ..training.loop import TrainConfig
@@ -54,7 +54,7 @@ def _preset_fields(ctx: click.Context, preset: str, fields: dict, resume) -> dic
 
 
 @click.command(name="train", cls=QsnnCommand, help="Train a DSQN with snnTorch on a gymnasium task (DQN, paper defaults).")
-@click.option("--env", "env_id", default=None,
+@click.option("--env", "env_id", type=ENV_ID, default=None,
               help="gymnasium id with a 1-D Box observation and Discrete actions (optional with --preset).")
 @click.option("--preset", default=None,
               help="A named recipe (--list-presets): its environment and settings; options you give win.")
