@@ -14,6 +14,8 @@ HUGE = "99999999999999999999"
     (["check", "cartpole", "--timeout", "nan"], "'--timeout': 'nan' is not a finite number"),
     (["import-nir", "{nir}", "-o", "{out}", "--timeout", "inf"], "'--timeout': 'inf' is not a finite number"),
     (["import-nir", "{nir}", "-o", "{out}", "--dt", "-1"], "'--dt': -1.0 is not in the range x>0"),
+    (["export-nir", "cartpole", "-o", "{out}", "--dt", "nan"], "'--dt': 'nan' is not a finite number"),
+    (["export-nir", "cartpole", "-o", "{out}", "--dt", "0"], "'--dt': 0.0 is not in the range x>0"),
     (["tune", "cartpole", "-o", "{out}", "--seconds-per-run", "nan", "--dry-run"], "is not a finite number"),
     (["bench", "cartpole", "--energy-window", "nan", "-o", "{out}"], "'--energy-window': 'nan' is not a finite"),
     (["run", "cartpole", "--episodes", HUGE], "'--episodes': 99999999999999999999 is not in the range"),

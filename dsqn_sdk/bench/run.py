@@ -234,7 +234,8 @@ def check_bench_inputs(backends: Sequence[str], episodes: int, warmup: int, wind
 
 
 def _check_backend_options(backend_options: dict[str, dict[str, Any]]) -> None:
-    from ..registry import BackendOptionError, check_backend_options, get_backend_class
+    from ..backend import BackendOptionError
+    from ..registry import check_backend_options, get_backend_class
 
     for name, options in backend_options.items():
         try:

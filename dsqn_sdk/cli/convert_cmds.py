@@ -193,7 +193,7 @@ def convert_cmd(source: str, output: str | None, arch: str | None, env_id: str |
 @click.argument("source", type=click.Path(dir_okay=False))
 @click.argument("output_arg", metavar="", required=False, type=click.Path(dir_okay=False))
 @click.option("-o", "--output", type=click.Path(dir_okay=False), help="output NIR file (default: SOURCE with .nir)")
-@click.option("--dt", type=float, default=1e-4, show_default=True,
+@click.option("--dt", type=FiniteFloat(min=0, min_open=True), default=1e-4, show_default=True,
               help="time step of the declared forward-Euler convention (snnTorch's importer assumes 1e-4)")
 @click.option("--weights", type=click.Choice(["float", "integer"]), default="float", show_default=True,
               help="float: W_int/scale (trained domain); integer: the int8 values")
@@ -224,8 +224,6 @@ def export_nir_cmd(source: str, output_arg: str | None, output: str | None, dt: 
     output = output_path(output_arg, output, str(Path(source).with_suffix(".nir")))
     with _one_line_errors(output):
         refuse_overwriting_inputs([("-o/--output", output)], [("SOURCE", source)])
-        if not (dt > 0 and dt < float("inf")):
-            raise click.BadParameter(f"--dt must be a positive finite number (got {dt})")
         model = read_qsnn_isolated(model_file(source))
         graph, report = export_nir(model, dt=dt, weights=weights, readout=readout, portable=portable,
                                    reader=reader)

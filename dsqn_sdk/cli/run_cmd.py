@@ -104,9 +104,9 @@ def require_available_backend(backend: str) -> None:
 def closed_loop_errors(backend: str):
     """Turn what a closed-loop run on ``backend`` can raise into one line and exit 1 or 2."""
     from ..atomic_write import OutputPathError
-    from ..backend import BackendError, BackendUnavailable, UnsupportedModel
+    from ..backend import BackendError, BackendOptionError, BackendUnavailable, UnsupportedModel
     from ..format import QSNNFormatError
-    from ..registry import BackendOptionError, UnknownBackend, list_backends
+    from ..registry import UnknownBackend, list_backends
     from ..runner import EnvMismatch
 
     try:

@@ -234,7 +234,8 @@ def _refuse_network_options(given: dict, layer_sizes, feature_scale) -> None:
         fail(f"--init-from takes the network and encoding from the checkpoint; drop {', '.join(fixed)}", EXIT_USAGE)
 
 
-def _check_outputs_and_budget(cfg: TrainConfig, output, seed_list: list[int], safetensors: bool, init_from, resume) -> None:
+def _check_outputs_and_budget(cfg: TrainConfig, output, seed_list: list[int], safetensors: bool, init_from,
+                              resume) -> None:
     """Exit 2 before training when an output cannot be written or would overwrite an input, or when a new
     run would exceed the training budget."""
     from ..training.budget import check_budget
@@ -256,7 +257,8 @@ def _check_outputs_and_budget(cfg: TrainConfig, output, seed_list: list[int], sa
         fail(str(exc), EXIT_USAGE)
 
 
-def _train(cfg: TrainConfig, output, seed_list: list[int], *, resume, safetensors: bool, jobs, quiet: bool) -> list[dict]:
+def _train(cfg: TrainConfig, output, seed_list: list[int], *, resume, safetensors: bool, jobs,
+           quiet: bool) -> list[dict]:
     """Train one run (or one per seed of ``seed_list``, in parallel); the summaries. A failure exits with
     its message: 2 for bad input, 1 for a checkpoint that cannot be written or a dead seed process, 130
     when interrupted (the last checkpoint is intact)."""

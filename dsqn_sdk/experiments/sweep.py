@@ -239,7 +239,8 @@ def check_sweep_inputs(spec: SweepSpec) -> None:
     if problem:
         raise SweepInputError(problem)
     if spec.backend_options:
-        from ..registry import BackendOptionError, check_backend_options, get_backend_class
+        from ..backend import BackendOptionError
+        from ..registry import check_backend_options, get_backend_class
 
         try:
             check_backend_options(spec.backend, get_backend_class(spec.backend), spec.backend_options)

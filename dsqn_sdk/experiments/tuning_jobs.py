@@ -150,7 +150,8 @@ def _tune(qmodel: QSNNModel, path: str, backend: str, journal: Path, layers, sca
 
 def _check_backend_options(backend: str, options: dict[str, Any]) -> None:
     """A TuningInputError, before any job runs, for an option the backend does not take or a bad value."""
-    from ..registry import BackendOptionError, check_backend_options, get_backend_class
+    from ..backend import BackendOptionError
+    from ..registry import check_backend_options, get_backend_class
 
     try:
         check_backend_options(backend, get_backend_class(backend), options)

@@ -49,6 +49,7 @@ from .report import (
     EnergyTally,
     deadline_stats,
     latency_stats,
+    Summary,
     spike_stats_from_total,
     summarise,
 )
@@ -180,8 +181,8 @@ def run_model(
     be = get_backend(backend, **(backend_options or {})) if isinstance(backend, str) else backend
     try:
         recording = record is not None or keep_traces
-        _check_env(make_env, qmodel, env_id, (episodes if keep_traces else min(num_envs, episodes)) if recording
-                   else None, episodes)
+        traced_at_once = (episodes if keep_traces else min(num_envs, episodes)) if recording else None
+        _check_env(make_env, qmodel, env_id, traced_at_once, episodes)
         be.prepare(qmodel)
         trace_attrs = _trace_attrs(qmodel, env_id, be.name, seed, model_path)
         control_interval = qmodel.metadata.timing.T_sim * qmodel.metadata.timing.tick_s if realtime else None
@@ -280,7 +281,7 @@ def _model_info(model: QSNNModel, model_path: str | None) -> ModelInfo:
 
 
 def _run_summary(logs: list[_EpisodeLog], reports: list[EpisodeReport], backend: str,
-                 pacer: RealtimePacer | None, wall_s: float):
+                 pacer: RealtimePacer | None, wall_s: float) -> Summary:
     """The run's summary over its episodes' logs (in episode order) and reports."""
     run_energy = EnergyTally()
     for log in logs:
