@@ -450,9 +450,10 @@ def vector_env_step_s(k: int, steps: int, seed: int = 0) -> float:
     """Median time of one step of the runner's K CartPole-v0 environments alone (gymnasium's own
     vectorised CartPole, random actions; finished sub-envs are started again untimed): the part of a
     closed-loop step that no backend can shorten."""
-    from dsqn_sdk.runner.environment import make_env_factory, make_vector_task
+    from dsqn_sdk.runner.environment import make_vector_task
+    from dsqn_sdk.tasks import env_factory
 
-    envs = make_vector_task("CartPole-v0", make_env_factory("CartPole-v0"), k)
+    envs = make_vector_task("CartPole-v0", env_factory("CartPole-v0"), k)
     rng = np.random.default_rng(seed)
     times = []
     try:

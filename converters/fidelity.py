@@ -27,13 +27,13 @@ reports both rewards.
 
 from __future__ import annotations
 
-import warnings
 from typing import Any
 
 import numpy as np
 
 from dsqn_sdk.encoding import Encoder
 from dsqn_sdk.format.model import QSNNModel
+from dsqn_sdk.tasks import make_env
 
 from .float_network import FloatNetwork
 from .float_reference import float_q_values
@@ -43,14 +43,6 @@ TIE_TOLERANCE = 1e-5
 EPISODE_SEED_OFFSET = 10_000
 """greedy episodes run as ``qsnn run --seed (seed + 10000)``: env seed seed + 10000 + i, encoding keys
 (seed + 10000, i, step), apart from the observation-collection episodes"""
-
-
-def _make_env(env_id: str):
-    import gymnasium as gym
-
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", category=DeprecationWarning)
-        return gym.make(env_id)
 
 
 def _float_episode(net: FloatNetwork, encoder: Encoder, timing_mode: str, env, seed: int, episode: int,
@@ -80,7 +72,7 @@ def tie_aware_actions(q: np.ndarray, tolerance: float) -> np.ndarray:
 def collect_observations(net: FloatNetwork, encoder: Encoder, timing_mode: str, n_observations: int,
                          seed: int = 0) -> list[tuple[np.ndarray, int, int]]:
     """(observation, episode, step) triples visited by the float greedy policy."""
-    env = _make_env(net.env_id)
+    env = make_env(net.env_id)
     out: list[tuple[np.ndarray, int, int]] = []
     try:
         episode = 0
@@ -148,7 +140,7 @@ def check_fidelity(net: FloatNetwork, model: QSNNModel, *, n_observations: int =
             potential_error_normalisation="divided by max |Q_float| over the observations; quantised readout "
                                           "divided by its scale")
         if episodes > 0:
-            env = _make_env(net.env_id)
+            env = make_env(net.env_id)
             try:
                 ep_seed = seed + EPISODE_SEED_OFFSET
                 float_rewards = [_float_episode(net, encoder, mode, env, ep_seed, i, ep_seed + i)[0]

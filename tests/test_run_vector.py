@@ -9,7 +9,8 @@ import pytest
 from conftest import random_model
 
 from dsqn_sdk.runner import EnvMismatch, run_model
-from dsqn_sdk.runner.environment import GymVectorTask, NativeVectorTask, make_env_factory, make_vector_task
+from dsqn_sdk.runner.environment import GymVectorTask, NativeVectorTask, make_vector_task
+from dsqn_sdk.tasks import env_factory
 
 
 @pytest.mark.slow
@@ -27,8 +28,8 @@ def test_64_episodes_vectorised_equal_64_single_runs(task, num_envs):
 def test_cartpole_uses_its_native_vector_env_and_acrobot_a_sync_vector_env():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
-        cart = make_vector_task("CartPole-v0", make_env_factory("CartPole-v0"), 3)
-        acro = make_vector_task("Acrobot-v1", make_env_factory("Acrobot-v1"), 3)
+        cart = make_vector_task("CartPole-v0", env_factory("CartPole-v0"), 3)
+        acro = make_vector_task("Acrobot-v1", env_factory("Acrobot-v1"), 3)
     try:
         assert isinstance(cart, NativeVectorTask)
         assert isinstance(acro, GymVectorTask)
@@ -36,14 +37,14 @@ def test_cartpole_uses_its_native_vector_env_and_acrobot_a_sync_vector_env():
         cart.close()
         acro.close()
     with pytest.raises(EnvMismatch, match="no vectorised implementation"):
-        make_vector_task("Acrobot-v1", make_env_factory("Acrobot-v1"), 3, mode="native")
+        make_vector_task("Acrobot-v1", env_factory("Acrobot-v1"), 3, mode="native")
 
 
 def test_a_native_sub_env_starts_where_the_single_env_starts():
     import gymnasium as gym
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
-        task = make_vector_task("CartPole-v0", make_env_factory("CartPole-v0"), 4)
+        task = make_vector_task("CartPole-v0", env_factory("CartPole-v0"), 4)
         single = gym.make("CartPole-v0")
     try:
         before = task.start([10, 11, 12, 13]).copy()

@@ -107,7 +107,7 @@ def closed_loop_errors(backend: str):
     from ..backend import BackendError, BackendOptionError, BackendUnavailable, UnsupportedModel
     from ..format import QSNNFormatError
     from ..registry import UnknownBackend, list_backends
-    from ..runner import EnvMismatch
+    from ..tasks import TaskError
 
     try:
         yield
@@ -120,7 +120,7 @@ def closed_loop_errors(backend: str):
         fail(f"{exc}; available here: {', '.join(usable) or 'none'} (see 'qsnn backends')", EXIT_USAGE)
     except (UnsupportedModel, BackendUnavailable) as exc:
         fail(str(exc), EXIT_INVALID)
-    except EnvMismatch as exc:
+    except TaskError as exc:   # an environment that cannot be made, or does not fit the model
         fail(str(exc), EXIT_USAGE)
     except OutputPathError as exc:   # an output path that cannot be written, or would overwrite an input
         fail(str(exc), EXIT_USAGE)

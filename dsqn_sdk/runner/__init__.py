@@ -4,7 +4,7 @@
 shell over it. Traces (``record=``) go to HDF5 (:mod:`.traces`); :func:`plot_run` draws them.
 """
 
-from .environment import EnvMismatch
+from ..tasks import EnvMismatch
 from .pacing import RealtimePacer
 from .plots import plot_run
 from .report import EpisodeReport, RunReport, Summary

@@ -1,4 +1,5 @@
-"""Gymnasium environments for a model: creation and the size check against the model's task."""
+"""Several environments stepped together for the vectorised closed loop (environments are made and checked
+by :mod:`dsqn_sdk.tasks`)."""
 
 from __future__ import annotations
 
@@ -7,49 +8,14 @@ from collections.abc import Callable
 import gymnasium as gym
 import numpy as np
 
-from ..format.model import QSNNModel
-
-
-class EnvMismatch(ValueError):
-    """The environment cannot be driven by the model (unknown id, or observation/action sizes differ)."""
-
-
-def make_env_factory(env_id: str) -> Callable[[], gym.Env]:
-    """A zero-argument constructor of ``env_id`` (raises :class:`EnvMismatch` for an unknown id)."""
-    try:
-        gym.spec(env_id)
-    except gym.error.Error as exc:
-        raise EnvMismatch(f"unknown gymnasium environment '{env_id}': {exc}") from None
-
-    def make() -> gym.Env:
-        return gym.make(env_id)
-    return make
-
-
-def check_env_matches(env: gym.Env, model: QSNNModel, env_id: str) -> None:
-    """Raise :class:`EnvMismatch` unless ``env``'s spaces fit the model's input and output sizes."""
-    obs_space, act_space = env.observation_space, env.action_space
-    n_obs = int(model.feature_scale.shape[0])
-    n_actions = model.output_size
-    if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
-        raise EnvMismatch(f"environment '{env_id}' has observation space {obs_space}; the model needs a flat Box")
-    if obs_space.shape[0] != n_obs:
-        raise EnvMismatch(f"environment '{env_id}' has {obs_space.shape[0]} observation features, the model "
-                          f"expects {n_obs} (input layer {model.input_size} = 2 x {n_obs})")
-    if not isinstance(act_space, gym.spaces.Discrete):
-        raise EnvMismatch(f"environment '{env_id}' has action space {act_space}; the model needs Discrete")
-    if int(act_space.n) != n_actions:
-        raise EnvMismatch(f"environment '{env_id}' has {int(act_space.n)} actions, the model's readout has "
-                          f"{n_actions} neurons")
-    if int(np.asarray(act_space.start)) != 0:
-        raise EnvMismatch(f"environment '{env_id}' numbers its actions from {act_space.start}; the model's "
-                          "action i is readout neuron i, from 0")
+from ..tasks import EnvMismatch, vector_start
 
 
 VECTOR_MODES = ("auto", "native", "sync", "async")
 """How ``run_model`` steps several environments: 'native' is the task's own vectorised implementation
 (gymnasium ``make_vec(..., vectorization_mode="vector_entry_point")``), usable when the runner knows how
-to start one of its sub-environments at a seeded episode start (see :data:`NATIVE_STARTS`); 'sync' and
+to start one of its sub-environments at a seeded episode start (a task's
+:attr:`~dsqn_sdk.tasks.Task.vector_start`); 'sync' and
 'async' are gymnasium's ``SyncVectorEnv`` / ``AsyncVectorEnv`` over copies of the single env; 'auto'
 takes 'native' when possible, 'sync' otherwise."""
 
@@ -107,32 +73,12 @@ class GymVectorTask(VectorTask):
         self.envs.close()
 
 
-def _start_cartpole(vector_env, scalar_env: gym.Env, j: int, seed: int) -> np.ndarray:
-    """Put sub-env j of gymnasium's CartPoleVectorEnv at the start ``CartPoleEnv.reset(seed)`` gives;
-    returns that start's observation. The unwrapped env is reset: ``gym.make``'s wrappers only check
-    and count steps, which the vector env does itself, and going through them more than doubles the
-    cost of a start."""
-    cartpole = scalar_env.unwrapped
-    obs, _ = cartpole.reset(seed=seed)
-    vector_env.state[:, j] = cartpole.state
-    vector_env.steps[j] = 0
-    vector_env.prev_done[j] = False   # no autoreset of this sub-env at the next step
-    return obs
-
-
-NATIVE_STARTS: dict[str, Callable] = {
-    "gymnasium.envs.classic_control.cartpole:CartPoleVectorEnv": _start_cartpole,
-}
-"""Vector entry points whose sub-envs the runner can start at a seeded single-env start (verified
-step for step equal to the single env), by entry point, with the function that does it."""
-
-
 class NativeVectorTask(VectorTask):
-    """The task's own vectorised implementation; sub-env episodes started through :data:`NATIVE_STARTS`."""
+    """The task's own vectorised implementation; sub-env episodes started by the task's ``vector_start``."""
 
     def __init__(self, env_id: str, make_env: Callable[[], gym.Env], k: int):
         self.envs = gym.make_vec(env_id, num_envs=k, vectorization_mode="vector_entry_point")
-        self._start_one = NATIVE_STARTS[gym.spec(env_id).vector_entry_point]
+        self._start_one = vector_start(env_id)
         self._scalar = make_env()
         # allocates the state; every episode start is then placed explicitly
         self._obs, _ = self.envs.reset(seed=0)
@@ -155,7 +101,7 @@ class NativeVectorTask(VectorTask):
 
 def native_vector_available(env_id: str) -> bool:
     """Whether ``env_id`` has a vector entry point whose sub-env episode starts the runner can place."""
-    return gym.spec(env_id).vector_entry_point in NATIVE_STARTS
+    return vector_start(env_id) is not None
 
 
 def make_vector_task(env_id: str, make_env: Callable[[], gym.Env], k: int, mode: str = "auto") -> VectorTask:

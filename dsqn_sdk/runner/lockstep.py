@@ -16,7 +16,7 @@ import numpy as np
 
 from ..encoding import Encoder
 from ..format.model import QSNNModel
-from .environment import check_env_matches, make_env_factory
+from ..tasks import check_env_matches, env_factory
 
 Choose = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """(slot indices, their rasters (B, T_sim, n_in)) -> their actions"""
@@ -26,7 +26,7 @@ def lockstep_episodes(model: QSNNModel, episode_of: np.ndarray, seed: int, choos
     """The return of each slot j: episode ``episode_of[j]`` of ``model``'s task (env seed seed + that),
     its actions from ``choose``; ``model`` gives the task and the encoding."""
     env_id = model.metadata.task.env_id
-    make_env = make_env_factory(env_id)
+    make_env = env_factory(env_id)
     encoder = Encoder.for_model(model)
     n = len(episode_of)
     with warnings.catch_warnings():

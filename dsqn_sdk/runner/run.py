@@ -39,7 +39,8 @@ from ..encoding import Encoder
 from ..format import QSNNModel, read_qsnn_isolated
 from ..models import model_file
 from ..registry import get_backend
-from .environment import VECTOR_MODES, EnvMismatch, VectorTask, check_env_matches, make_env_factory, make_vector_task
+from ..tasks import EnvMismatch, check_env_matches, env_factory
+from .environment import VECTOR_MODES, VectorTask, make_vector_task
 from .pacing import RealtimePacer
 from .video import check_video_support, first_episode_video
 from .report import (
@@ -171,7 +172,7 @@ def run_model(
     if env_id is not None and env_id != file_env:
         run_warnings.append(f"forcing environment '{env_id}'; the model was made for '{file_env}'")
     env_id = env_id or file_env
-    make_env = make_env_factory(env_id)
+    make_env = env_factory(env_id)
     if render is not None:
         if num_envs != 1:
             raise ValueError("a video (render=) records one environment: use num_envs=1")
