@@ -17,8 +17,8 @@ import torch
 from dsqn_sdk.training.agent import DQNAgent, encode_one
 from dsqn_sdk.training.batch_encoding import encoder_for
 from dsqn_sdk.training.budget import MIN_TICK_SECONDS
-from dsqn_sdk.training.loop import TrainConfig, resolve_config
-from dsqn_sdk.training.presets import make_env
+from dsqn_sdk.tasks import make_env
+from dsqn_sdk.training.config import TrainConfig, resolve_config
 
 
 def seconds_per_step(env_id: str, rounds: int, steps: int) -> tuple[float, int]:

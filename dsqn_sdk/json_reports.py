@@ -17,6 +17,7 @@ from .bench.report import BenchReport
 from .experiments.sweep import SweepResult
 from .format.model import TuningRecord
 from .runner.report import RunReport
+from .training.report import TrainReport
 
 
 class _Doc(BaseModel):
@@ -95,55 +96,6 @@ class ConformanceReport(_Doc):
     passed: bool
     counts: dict[str, int] = Field(description="cases per status: pass, fail, error, skip")
     results: list[ConformanceCase]
-
-
-class EvaluationRecord(_Doc):
-    """One greedy evaluation round during training (also how checkpoints store their evaluation history)."""
-
-    episode: int = Field(description="training episodes finished before it")
-    step: int = Field(description="env steps taken before it")
-    mean: float
-    std: float
-    wall_s: float
-    cpu_s: float
-
-    def to_dict(self) -> dict[str, float]:
-        return self.model_dump()
-
-    @classmethod
-    def from_stored(cls, row: dict | list) -> "EvaluationRecord":
-        """From a checkpoint: a dict, or the positional row [episode, step, mean, std, wall_s, cpu_s] of 0.1."""
-        if isinstance(row, dict):
-            return cls.model_validate(row)
-        return cls.model_validate(dict(zip(("episode", "step", "mean", "std", "wall_s", "cpu_s"), row)))
-
-
-class TrainReport(_Doc):
-    """``qsnn train --json`` (a list of these with ``--seeds``)."""
-
-    env_id: str
-    seed: int
-    episodes: int
-    steps: int
-    updates: int
-    wall_s: float
-    cpu_s: float
-    best_eval_mean: float | None
-    best_eval_episode: int
-    best_eval_step: int
-    first_solved: dict[str, float] | None = Field(description="the first evaluation at or above the task's "
-                                                              "reward threshold")
-    reward_threshold: float | None
-    last_eval: EvaluationRecord | None
-    recent_return_mean: float | None = Field(description="mean of the last 10 training returns")
-    output: str
-    last_checkpoint: str | None = Field(description="the resumable <stem>.last.pt; None for --method distill")
-    stopped_by_reward: bool
-    distill: dict[str, Any] | None = Field(None, description="with --method distill: the teacher (file, steps, "
-                                                             "best_eval_mean), lookahead, best_round, "
-                                                             "states_labelled and per-round records")
-    final_eval: dict[str, float] | None = Field(None, description="with --final-eval N: the best checkpoint "
-                                                                  "over N fresh seeds")
 
 
 class ConvertReport(_Doc):

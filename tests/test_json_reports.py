@@ -100,7 +100,7 @@ def test_a_renamed_field_fails_the_schema():
 
 
 def test_evaluation_records_read_the_positional_rows_of_older_checkpoints():
-    from dsqn_sdk.json_reports import EvaluationRecord
+    from dsqn_sdk.training.report import EvaluationRecord
 
     old = EvaluationRecord.from_stored([30.0, 2911.0, 200.0, 0.0, 45.1, 30.2])
     assert (old.episode, old.step, old.mean, old.cpu_s) == (30, 2911, 200.0, 30.2)

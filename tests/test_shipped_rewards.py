@@ -30,7 +30,7 @@ def test_every_shipped_model_has_a_floor_on_every_backend():
 
 
 def test_the_floor_seeds_are_none_of_the_training_or_tuning_seeds():
-    from dsqn_sdk.training.loop import EVAL_SEED_BASE, TRAIN_SEED_STRIDE
+    from dsqn_sdk.training.config import EVAL_SEED_BASE, TRAIN_SEED_STRIDE
 
     first, last = DOC["seed"], DOC["seed"] + DOC["episodes"] - 1
     assert last < 2**32

@@ -19,7 +19,8 @@ from dsqn_sdk.torch_dsqn import DSQNConfig, load_checkpoint
 from dsqn_sdk.training.agent import DQNAgent
 from dsqn_sdk.training.batch_encoding import batch_rasters, encoder_for
 from dsqn_sdk.training.checkpoints import write_checkpoint
-from dsqn_sdk.training.loop import TrainConfig, epsilon, eval_seeds, train
+from dsqn_sdk.training.config import TrainConfig, eval_seeds
+from dsqn_sdk.training.loop import epsilon, train
 from dsqn_sdk.training.replay import ReplayMemory
 
 SCALE = [2.4, 3.0, 0.21, 3.0]
@@ -251,8 +252,8 @@ def test_cli_resume_checks(tmp_path):
 
 
 def test_presets_paper_defaults_and_overrides():
-    from dsqn_sdk.training.loop import resolve_config
-    from dsqn_sdk.training.presets import make_env
+    from dsqn_sdk.training.config import resolve_config
+    from dsqn_sdk.tasks import make_env
 
     env = make_env("CartPole-v0")
     cfg, net_cfg = resolve_config(TrainConfig(env_id="CartPole-v0"), env)

@@ -13,7 +13,7 @@ from .errors import EXIT_INVALID, EXIT_USAGE, fail
 from .params import ENV_ID, QsnnCommand, comma_list, episode_count, option_names, renamed_option
 
 if TYPE_CHECKING:
-    from ..training.loop import TrainConfig
+    from ..training.config import TrainConfig
 
 
 def _terminate_like_ctrl_c() -> dict:
@@ -169,7 +169,7 @@ def _preset_fields(ctx: click.Context, preset: str, fields: dict, resume) -> dic
 @click.pass_context
 def train_cmd(ctx: click.Context, env_id, preset, output, seed, seeds, jobs, layer_sizes, feature_scale, resume,
               safetensors, as_json, quiet, final_eval, **opts) -> None:
-    from ..training.loop import RESUME_OVERRIDABLE, TrainConfig
+    from ..training.config import RESUME_OVERRIDABLE, TrainConfig
 
     given = {k: v for k, v in opts.items()
              if ctx.get_parameter_source(k) is not click.core.ParameterSource.DEFAULT}
@@ -206,8 +206,7 @@ def _train_config(ctx: click.Context, preset: str | None, fields: dict, resume) 
     from pydantic import ValidationError
 
     from ..format.errors import validation_summary
-    from ..training.loop import TrainConfig
-    from ..training.presets import TrainingInputError
+    from ..training.config import TrainConfig, TrainingInputError
 
     try:
         if preset is not None:
@@ -240,9 +239,10 @@ def _check_outputs_and_budget(cfg: TrainConfig, output, seed_list: list[int], sa
     run would exceed the training budget."""
     from ..training.budget import check_budget
     from ..training.checkpoints import check_run_outputs, check_writable
-    from ..training.loop import load_init_from, resolve_config
+    from ..tasks import TaskError, make_env
+    from ..training.config import TrainingInputError, resolve_config
+    from ..training.loop import load_init_from
     from ..training.parallel import seed_output
-    from ..training.presets import TrainingInputError, make_env
 
     outputs = [seed_output(output, s) for s in seed_list] if seed_list else [output]
     try:
@@ -253,7 +253,7 @@ def _check_outputs_and_budget(cfg: TrainConfig, output, seed_list: list[int], sa
             env = make_env(cfg.env_id)
             check_budget(resolve_config(load_init_from(cfg)[0] if cfg.init_from else cfg, env)[0])
             env.close()
-    except (TrainingInputError, OSError) as exc:
+    except (TrainingInputError, TaskError, OSError) as exc:
         fail(str(exc), EXIT_USAGE)
 
 
@@ -267,9 +267,10 @@ def _train(cfg: TrainConfig, output, seed_list: list[int], *, resume, safetensor
 
     import torch
 
+    from ..tasks import TaskError
+    from ..training.config import TrainingInputError
     from ..training.loop import train
     from ..training.parallel import train_seeds
-    from ..training.presets import TrainingInputError
 
     torch.set_num_threads(1)
     previous_handlers = _terminate_like_ctrl_c()
@@ -277,7 +278,7 @@ def _train(cfg: TrainConfig, output, seed_list: list[int], *, resume, safetensor
         if seed_list:
             return train_seeds(cfg, seed_list, output, safetensors=safetensors, jobs=jobs)
         return [train(cfg, output, resume=resume, safetensors=safetensors, progress=not quiet).summary]
-    except TrainingInputError as exc:
+    except (TrainingInputError, TaskError) as exc:
         fail(str(exc), EXIT_USAGE)
     except OSError as exc:  # a full disk or a quota while writing a checkpoint: the earlier files are intact
         fail(f"cannot write a checkpoint: {exc.strerror or exc}", EXIT_INVALID)

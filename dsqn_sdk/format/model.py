@@ -27,6 +27,8 @@ TIMING_MODES: tuple[str, ...] = get_args(TimingMode)
 RESET_KINDS: tuple[str, ...] = get_args(ResetKind)
 HIDDEN_RESET_KINDS: tuple[str, ...] = get_args(HiddenResetKind)
 Generator = Literal["poisson", "regular", "current"]
+"""the input encodings (spec 'Encoding'); how each turns rates into a raster: :mod:`dsqn_sdk.encoding`"""
+GENERATORS: tuple[str, ...] = get_args(Generator)
 
 
 class _Meta(BaseModel):

@@ -15,7 +15,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from .presets import TrainingInputError
+from .config import TrainingInputError
 
 MIN_TICK_SECONDS = 1e-6
 """A floor on one network tick of a training step, well below what a greedy acting step costs per tick
@@ -30,8 +30,8 @@ def least_seconds(cfg) -> float:
 def check_budget(cfg) -> None:
     """TrainingInputError (one line) if a limit of the resolved config ends the run before its first evaluation.
 
-    ``cfg`` is a :class:`~dsqn_sdk.training.loop.TrainConfig` with the task's defaults filled in
-    (:func:`~dsqn_sdk.training.loop.resolve_config`), so ``T_sim`` is known.
+    ``cfg`` is a :class:`~dsqn_sdk.training.config.TrainConfig` with the task's defaults filled in
+    (:func:`~dsqn_sdk.training.config.resolve_config`), so ``T_sim`` is known.
     """
     every = cfg.eval_every
     for value, option, why in ((cfg.max_episodes, "--max-episodes", ""),

@@ -97,7 +97,7 @@ def student_q(net: DSQN, encoder: Encoder, obs: np.ndarray, keys: list[tuple[int
 def play(env_id: str, seeds: list[int], policy: Callable[[np.ndarray, list[tuple[int, int, int]]], np.ndarray],
          eps: float, rng: np.random.Generator, key_seed: int, keep_states: bool) -> Episodes:
     """Episodes stepped side by side; ``policy(obs (B, n), keys) -> Q (B, A)``; epsilon-greedy with ``eps``."""
-    from .presets import make_env
+    from ..tasks import make_env
 
     envs = [make_env(env_id) for _ in seeds]
     obs = [env.reset(seed=int(s))[0] for env, s in zip(envs, seeds)]

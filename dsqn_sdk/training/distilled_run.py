@@ -14,13 +14,14 @@ from typing import Any, Callable
 
 import torch
 
+from ..tasks import make_env
 from ..torch_dsqn import DSQN
 from .agent import init_weights
 from .batch_encoding import encoder_for
 from .budget import Deadline, check_budget
 from .checkpoints import write_checkpoint, write_safetensors
 from .distill import DistillConfig, distill
-from .presets import TrainingInputError, make_env
+from .config import TrainingInputError, TrainResult, eval_seeds, resolve_config
 from .teacher import TeacherConfig, load_teacher, save_teacher, train_teacher
 
 
@@ -31,16 +32,12 @@ def teacher_path(output: str | Path) -> Path:
 
 
 def _select_seeds(cfg) -> Callable[[int], list[int]]:
-    from .loop import eval_seeds
-
     return lambda rnd: eval_seeds(cfg, rnd)
 
 
 def train_distilled(cfg, output: str | Path, *, safetensors: bool = False, progress: bool = True,
                     on_event: Callable[[str, dict], None] | None = None):
     """Teacher, lookahead labels (``cfg.lookahead`` > 0), DAgger rounds, best round -> ``output``."""
-    from .loop import TrainResult, resolve_config
-
     t0, c0 = time.perf_counter(), time.process_time()
     env = make_env(cfg.env_id)
     try:

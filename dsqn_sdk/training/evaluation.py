@@ -11,7 +11,7 @@ from ..encoding import Encoder
 from ..torch_dsqn import DSQN, load_checkpoint
 from .batch_encoding import encoder_for
 from .fast_forward import fast_q_values, supports_fast_path
-from .presets import make_env
+from ..tasks import make_env
 
 FINAL_EVAL_SEED_BASE = 2 * 10**9  # disjoint from training (seed * 1e6 + episode) and periodic evaluation (1e9 + ...)
 

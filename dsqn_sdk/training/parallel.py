@@ -20,7 +20,8 @@ def _run_one(cfg_dict: dict, output: str, safetensors: bool) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(1)
-    from .loop import TrainConfig, train
+    from .config import TrainConfig
+    from .loop import train
 
     result = train(TrainConfig.model_validate(cfg_dict), output, safetensors=safetensors, progress=False)
     return result.summary

@@ -1,6 +1,6 @@
 """Named training recipes (``qsnn train --preset NAME``): a task and the settings of one known run.
 
-A :class:`Recipe` fixes the environment and a set of :class:`~dsqn_sdk.training.loop.TrainConfig`
+A :class:`Recipe` fixes the environment and a set of :class:`~dsqn_sdk.training.config.TrainConfig`
 fields. Options a user gives explicitly win over the recipe's (:func:`apply_recipe` says which), except
 the environment, which a recipe fixes. A budget option given explicitly replaces the recipe's whole
 budget, since any one limit ends a run. Adding a recipe is one entry in :data:`RECIPES`.
@@ -21,7 +21,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
-from .presets import TrainingInputError
+from .config import TrainingInputError
 
 BUDGET_FIELDS = ("max_episodes", "max_steps", "time_limit_s", "cpu_limit_s")
 """the limits that end a run (the first one reached ends it)"""

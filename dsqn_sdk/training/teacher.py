@@ -180,20 +180,10 @@ def greedy_teacher_returns(net: DuelingMLP, env, seeds: list[int]) -> list[float
 
 
 def _teacher_env(env_id: str, episode_steps: int | None):
-    """The task (checked by :func:`.presets.make_env`), with the teacher's own time limit if one is set."""
-    import warnings
+    """The task (:func:`dsqn_sdk.tasks.make_env`), with the teacher's own time limit if one is set."""
+    from ..tasks import make_env
 
-    import gymnasium as gym
-
-    from .presets import make_env
-
-    env = make_env(env_id)
-    if episode_steps is None:
-        return env
-    env.close()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return gym.make(env_id, max_episode_steps=episode_steps)
+    return make_env(env_id) if episode_steps is None else make_env(env_id, max_episode_steps=episode_steps)
 
 
 def train_teacher(env_id: str, cfg: TeacherConfig, seed: int, *, deadline: Deadline | None = None,
