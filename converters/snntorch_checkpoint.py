@@ -24,13 +24,14 @@ import struct
 import tomllib
 import zipfile
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from dsqn_sdk.dynamics import HiddenResetKind, TimingMode
 from dsqn_sdk.format.errors import validation_summary
+from dsqn_sdk.format.model import Generator
 from dsqn_sdk.format.safety import MODEL_FILE_KINDS, check_json_text, model_file_kind
 from dsqn_sdk.format.validate import MAX_T_SIM
 from dsqn_sdk.input_files import (MAX_SOURCE_BYTES, MAX_TENSOR_ELEMENTS, UnsafeInputError, check_tensor,
@@ -72,7 +73,7 @@ class Architecture(BaseModel):
     reset_delay: bool | None = None
     beta_out: _Unit | None = None
     bias: bool | None = None
-    generator: Literal["poisson", "regular", "current"] | None = None
+    generator: Generator | None = None
     feature_scale: Annotated[list[_Positive], Field(max_length=MAX_LAYER_SIZE)] | None = None
     clip_max: _Positive | None = None
     timing_mode: TimingMode | None = None

@@ -15,12 +15,13 @@ The generator of a key (seed, episode, step) is
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
 
 import numpy as np
 
-from .format.model import QSNNModel
+from .format.model import GENERATORS, QSNNModel
 from .spikes import raster_to_spike_lists
 
 
@@ -31,6 +32,54 @@ def signed_split(obs: np.ndarray) -> np.ndarray:
     out[..., 0::2] = np.maximum(x, 0.0)
     out[..., 1::2] = np.maximum(-x, 0.0)
     return out
+
+
+@dataclass(frozen=True)
+class RasterRule:
+    """How one generator turns rates into a raster: the one formula every encoding path uses."""
+
+    name: str
+    stochastic: bool
+    """needs one U[0, 1) draw per tick and channel (``uniforms``, the raster's shape)"""
+    analog: bool
+    """the raster carries the rates themselves, not spikes (no spike-list form)"""
+    raster: Callable[[np.ndarray, int, np.ndarray | None], np.ndarray]
+    """(rates (..., 2n) float64, T_sim, uniforms (..., T_sim, 2n) or None) -> float32 raster (..., T_sim, 2n)"""
+
+
+def _poisson(p: np.ndarray, T: int, uniforms: np.ndarray | None) -> np.ndarray:
+    return (uniforms < p[..., None, :]).astype(np.float32)   # spike iff u < p
+
+
+def _regular(p: np.ndarray, T: int, uniforms: np.ndarray | None) -> np.ndarray:
+    t = np.arange(T, dtype=np.float64)[:, None]
+    q = p[..., None, :]
+    return (np.floor((t + 1) * q) > np.floor(t * q)).astype(np.float32)
+
+
+def _current(p: np.ndarray, T: int, uniforms: np.ndarray | None) -> np.ndarray:
+    return np.ascontiguousarray(np.broadcast_to(p.astype(np.float32)[..., None, :], p.shape[:-1] + (T, p.shape[-1])))
+
+
+RASTER_RULES: dict[str, RasterRule] = {rule.name: rule for rule in (
+    RasterRule("poisson", stochastic=True, analog=False, raster=_poisson),
+    RasterRule("regular", stochastic=False, analog=False, raster=_regular),
+    RasterRule("current", stochastic=False, analog=True, raster=_current),
+)}
+"""generator name (the format's :data:`~dsqn_sdk.format.model.GENERATORS`) -> its rule"""
+if set(RASTER_RULES) != set(GENERATORS):   # a generator the format names must have its rule here
+    raise ImportError(f"encodings without a raster rule: {sorted(set(GENERATORS) ^ set(RASTER_RULES))}")
+
+SPIKE_GENERATORS: frozenset[str] = frozenset(name for name, rule in RASTER_RULES.items() if not rule.analog)
+"""the generators whose rasters are spikes (a backend that only takes spike lists supports these)"""
+
+
+def raster_rule(generator: str) -> RasterRule:
+    """The rule of ``generator``; ValueError naming the known ones otherwise."""
+    try:
+        return RASTER_RULES[generator]
+    except KeyError:
+        raise ValueError(f"unknown generator {generator!r}; the encodings are {', '.join(GENERATORS)}") from None
 
 
 _FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
@@ -74,6 +123,15 @@ class Encoder:
                    clip_max=float(enc.clip_max), T_sim=model.T_sim)
 
     @property
+    def rule(self) -> RasterRule:
+        return raster_rule(self.generator)
+
+    @property
+    def stochastic(self) -> bool:
+        """Whether the rasters depend on the (seed, episode, step) key."""
+        return self.rule.stochastic
+
+    @property
     def n_inputs(self) -> int:
         return 2 * int(self.feature_scale.shape[0])
 
@@ -92,17 +150,10 @@ class Encoder:
             fast = self._regular_compiled(obs, 1)
             if fast is not None:
                 return fast[0]
+        rule = self.rule
         p = self.rates(obs)
-        T = self.T_sim
-        if self.generator == "poisson":
-            u = key_rng(seed, episode, step).random((T, p.shape[-1]))
-            return (u < p).astype(np.float32)
-        if self.generator == "regular":
-            t = np.arange(T, dtype=np.float64)[:, None]
-            return (np.floor((t + 1) * p) > np.floor(t * p)).astype(np.float32)
-        if self.generator == "current":
-            return np.broadcast_to(p.astype(np.float32), (T, p.shape[-1])).copy()
-        raise ValueError(f"unknown generator {self.generator!r}")
+        u = key_rng(seed, episode, step).random((self.T_sim, p.shape[-1])) if rule.stochastic else None
+        return rule.raster(p, self.T_sim, u)
 
     def rasters(self, obs: np.ndarray, seed: int, episodes: np.ndarray, steps: np.ndarray) -> np.ndarray:
         """float32 rasters (B, T_sim, 2n) for B observations; row b equals
@@ -111,21 +162,16 @@ class Encoder:
             fast = self._regular_compiled(obs, 2)
             if fast is not None:
                 return fast
+        rule = self.rule
         p = self.rates(obs)
-        T = self.T_sim
         if p.ndim != 2:
             raise ValueError(f"rasters() takes observations of shape (B, n), got {np.shape(obs)}")
-        if self.generator == "poisson":
-            out = np.empty((p.shape[0], T, p.shape[1]), dtype=np.float32)
+        u = None
+        if rule.stochastic:
+            u = np.empty((p.shape[0], self.T_sim, p.shape[1]))
             for b in range(p.shape[0]):
-                out[b] = key_rng(seed, episodes[b], steps[b]).random((T, p.shape[1])) < p[b]
-            return out
-        if self.generator == "regular":
-            t = np.arange(T, dtype=np.float64)[None, :, None]
-            return (np.floor((t + 1) * p[:, None, :]) > np.floor(t * p[:, None, :])).astype(np.float32)
-        if self.generator == "current":
-            return np.ascontiguousarray(np.broadcast_to(p.astype(np.float32)[:, None, :], (p.shape[0], T, p.shape[1])))
-        raise ValueError(f"unknown generator {self.generator!r}")
+                u[b] = key_rng(seed, episodes[b], steps[b]).random((self.T_sim, p.shape[1]))
+        return rule.raster(p, self.T_sim, u)
 
     def _regular_compiled(self, obs: np.ndarray, ndim: int) -> np.ndarray | None:
         """The regular rasters (B, T_sim, 2n) of ``obs`` ((n,) for ndim 1, (B, n) for 2) from the compiled
@@ -141,6 +187,6 @@ class Encoder:
 
     def spike_lists(self, obs: np.ndarray, seed: int = 0, episode: int = 0, step: int = 0) -> dict[int, list[int]]:
         """py-spinnaker2 style spike lists for one observation and key (not for ``current``)."""
-        if self.generator == "current":
-            raise ValueError("the 'current' generator injects analog values and has no spike-list form")
+        if self.rule.analog:
+            raise ValueError(f"the {self.generator!r} generator injects analog values and has no spike-list form")
         return raster_to_spike_lists(self.raster(obs, seed, episode, step))

@@ -13,7 +13,7 @@ The equations: :mod:`dsqn_sdk.dynamics` (timing mode ``snntorch``).
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, Literal
+from typing import Any
 
 import torch
 import torch.nn as nn
@@ -21,6 +21,8 @@ import torch.nn.functional as F
 from pydantic import BaseModel, ConfigDict, Field
 
 import snntorch as snn
+
+from .format.model import Generator
 
 from .dynamics import HiddenResetKind, TimingMode
 
@@ -42,7 +44,7 @@ class DSQNConfig(BaseModel):
     reset_delay: bool = True
     beta_out: float = 1.0
     bias: bool = False
-    generator: Literal["poisson", "regular", "current"] = "regular"
+    generator: Generator = "regular"
     feature_scale: list[float] = Field(description="per observation feature, divides before clipping")
     clip_max: float = 1.0
     timing_mode: TimingMode = "snntorch"

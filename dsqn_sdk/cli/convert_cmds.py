@@ -12,6 +12,7 @@ import click
 from dsqn_sdk.atomic_write import OutputPathError, refuse_overwriting_inputs
 from dsqn_sdk.dynamics import HIDDEN_RESET_KINDS, TIMING_MODES
 from dsqn_sdk.format.errors import QSNNFormatError
+from dsqn_sdk.format.model import GENERATORS
 from dsqn_sdk.models import checkpoint_file
 
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
@@ -115,11 +116,11 @@ def _print_report(report: dict[str, Any]) -> None:
               help="floor (the paper's formula, the default) or round half to even")
 @click.option("--timing", "timing_mode", type=click.Choice(TIMING_MODES),
               help="timing mode written into the file (default: the checkpoint's)")
-@click.option("--encoding", "generator", type=click.Choice(["poisson", "regular", "current"]),
+@click.option("--encoding", "generator", type=click.Choice(GENERATORS),
               help="input encoding generator (default: the checkpoint's)")
 @click.option("--target", type=click.Choice(["spinnaker2"]),
               help="convert for a chip: spinnaker2 clips weights to [-127, 127] and implies --timing spinnaker2")
-@renamed_option("--generator", "--encoding", "generator", type=click.Choice(["poisson", "regular", "current"]))
+@renamed_option("--generator", "--encoding", "generator", type=click.Choice(GENERATORS))
 @click.option("--name", "model_name", help="model name stored in the file")
 @click.option("--check-observations", type=int, default=300, show_default=True,
               help="observations for the fidelity check (0 skips it)")
@@ -250,9 +251,9 @@ def export_nir_cmd(source: str, output_arg: str | None, output: str | None, dt: 
 @click.option("--tick", "tick_s", type=float, help="tick duration in seconds")
 @click.option("--env", "env_id", type=ENV_ID, help="gymnasium environment id (required without metadata['qsnn'])")
 @click.option("--feature-scale", help="per observation feature, e.g. 2.4,3,0.21,3")
-@click.option("--encoding", "generator", type=click.Choice(["poisson", "regular", "current"]),
+@click.option("--encoding", "generator", type=click.Choice(GENERATORS),
               help="input encoding generator")
-@renamed_option("--generator", "--encoding", "generator", type=click.Choice(["poisson", "regular", "current"]))
+@renamed_option("--generator", "--encoding", "generator", type=click.Choice(GENERATORS))
 @click.option("--timing", "timing_mode", type=click.Choice(TIMING_MODES), help="timing mode")
 @click.option("--dt", type=FiniteFloat(min=0, min_open=True),
               help="dt of the graph's convention (default: metadata, else snnTorch's 1e-4)")

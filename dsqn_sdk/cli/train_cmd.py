@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 import click
 
 from ..dynamics import HIDDEN_RESET_KINDS
+from ..format.model import GENERATORS
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
 from .params import ENV_ID, QsnnCommand, comma_list, episode_count, option_names, renamed_option
 
@@ -81,7 +82,7 @@ def _preset_fields(ctx: click.Context, preset: str, fields: dict, resume) -> dic
 @click.option("--init", type=click.Choice(["gain", "default"]), default="gain", show_default=True,
               help="gain: W ~ N(0, gain/sqrt(fan_in)); default: PyTorch Linear init.")
 @click.option("--init-gain", type=float, default=2.0, show_default=True, help="The gain of --init gain.")
-@click.option("--encoding", "generator", type=click.Choice(["regular", "poisson", "current"]), default="regular",
+@click.option("--encoding", "generator", type=click.Choice(GENERATORS), default="regular",
               show_default=True, help="Input generator (dsqn_sdk.encoding).")
 @click.option("--feature-scale", default=None, help="Per observation feature divisor, comma list (default per task).")
 @click.option("--clip-max", type=float, default=1.0, show_default=True,

@@ -87,7 +87,7 @@ class DistillResult:
 def student_q(net: DSQN, encoder: Encoder, obs: np.ndarray, keys: list[tuple[int, int, int]] | None,
               generator: torch.Generator | None) -> torch.Tensor:
     """Q (B, A) of the student; ``keys`` (seed, episode, step) per row give the deployment rasters."""
-    if keys is not None and encoder.generator == "poisson":
+    if keys is not None and encoder.stochastic:
         raster = torch.from_numpy(np.stack([encoder.raster(o, *k) for o, k in zip(obs, keys)]))
     else:
         raster = batch_rasters(encoder, obs, generator)
