@@ -38,6 +38,7 @@ import dataclasses
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 from .backend import Backend
 from .format import QSNNModel, TuningRecord, utc_now
@@ -261,3 +262,28 @@ def _record(layers: tuple[int, ...], selections: list[Selection], best: Selectio
              f"return of its network over {s.select_episodes} selection episodes (env seeds {selection_seed(s.seed)}..); "
              f"{s.pairs} antithetic pairs x {s.episodes} episodes per iteration, sigma {s.sigma:g}, lr {s.lr:g}, "
              f"seed {s.seed}; iteration 0 is the input")
+
+
+# ----------------------------------------------------------------------------- qsnn finetune --json
+class _Report(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class FinetuneSelection(_Report):
+    iteration: int = Field(description="evolution-strategy iteration (0: the input)")
+    mean_return: float = Field(description="mean return of that iteration's network over the selection set")
+
+
+class FinetuneReport(_Report):
+    """``qsnn finetune --json``."""
+
+    model: str
+    output: str
+    backend: str
+    selections: list[FinetuneSelection]
+    chosen_iteration: int = Field(description="the iteration whose network was written (0: no iteration beat "
+                                              "the input)")
+    input_mean_return: float
+    chosen_mean_return: float = Field(description="on the selection set, which took part in the choice: "
+                                                  "optimistic; evaluate on fresh seeds with qsnn run")
+    record: TuningRecord = Field(description="the run, as stored in /provenance@tuning_json")

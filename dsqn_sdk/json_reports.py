@@ -1,6 +1,9 @@
-"""The JSON documents the ``qsnn`` commands print with ``--json``: one pydantic model each.
+"""The JSON documents the ``qsnn`` commands print with ``--json``, gathered: one pydantic model each.
 
-:data:`REPORTS` maps each command to its model; ``Model.model_json_schema()`` is its JSON Schema (the
+Each model lives with its subsystem (``dsqn_sdk.format.report``, ``dsqn_sdk.registry``,
+``dsqn_sdk.conformance``, ``dsqn_sdk.training.report``, ``dsqn_converters.report``, ``dsqn_sdk.runner.report``,
+``dsqn_sdk.tuning``, ``dsqn_sdk.finetune``, ``dsqn_sdk.platform_table.report``, ``dsqn_sdk.experiments.sweep``);
+this module only gathers them. :data:`REPORTS` maps each command to its model; ``Model.model_json_schema()`` is its JSON Schema (the
 documentation's "JSON reports" page is generated from these). Top-level fields are closed
 (``extra="forbid"``): a renamed or removed field fails the test that loads every command's output
 into its model. Fields are added in any release and renamed or removed only in a minor release (see
@@ -9,73 +12,22 @@ the version policy).
 
 from __future__ import annotations
 
-from typing import Any
+from pydantic import BaseModel, ConfigDict, Field
 
-from pydantic import BaseModel, ConfigDict, Field, RootModel
+from dsqn_converters.report import ConvertReport, ExportNirReport, ImportNirReport
 
 from .bench.report import BenchReport
 from .experiments.sweep import SweepResult
+from .finetune import FinetuneReport, FinetuneSelection
 from .format.model import TuningRecord
-from .runner.report import RunReport
-from .training.report import TrainReport
+from .format.report import CheckReport, InspectReport, Issue
+from .registry import BackendEntry, BackendsReport
+from .runner.report import RunAllReport, RunReport
+from .training.report import EvaluationRecord, TrainReport
 
 
 class _Doc(BaseModel):
     model_config = ConfigDict(extra="forbid")
-
-
-class Issue(_Doc):
-    """One problem found in a .qsnn file."""
-
-    code: str = Field(description="error code, QSNN-E001 ... QSNN-E026 (see the format specification)")
-    path: str = Field(description="HDF5 path of the offending item, e.g. /network/layers/0/threshold")
-    message: str
-    hint: str = Field(description="what to do about it")
-
-
-class CheckReport(_Doc):
-    """``qsnn check --json`` (and ``qsnn inspect --json`` for an invalid file)."""
-
-    file: str
-    valid: bool
-    issues: list[Issue]
-
-
-class InspectReport(_Doc):
-    """``qsnn inspect --json`` for a valid file: the file's summary (``dsqn_sdk.format.summary.summarize``)."""
-
-    file: str
-    format_version: str
-    producer: dict[str, Any]
-    created_utc: str | None
-    model: dict[str, Any]
-    content_sha256: str | None
-    task: dict[str, Any]
-    layer_sizes: list[int]
-    layers: list[dict[str, Any]] = Field(description="per layer: index, name, op, shapes, reset, lambda, scale, "
-                                                     "thresholds (integer and float domain), beta, bias, weight "
-                                                     "statistics")
-    quantization: dict[str, Any]
-    timing: dict[str, Any]
-    encoding: dict[str, Any]
-    decoding: dict[str, Any]
-    provenance: dict[str, Any]
-    unknown_items: list[str] = Field(description="optional items this reader does not know (kept on rewrite)")
-
-
-class BackendEntry(_Doc):
-    """One registered backend."""
-
-    name: str
-    target: str = Field(description="the entry point, module:Class")
-    distribution: str
-    available: bool
-    reason: str | None = Field(description="why it is unavailable (None when available)")
-    description: str
-
-
-BackendsReport = RootModel[list[BackendEntry]]
-"""``qsnn backends --json``: a list of entries"""
 
 
 class ConformanceCase(_Doc):
@@ -98,47 +50,6 @@ class ConformanceReport(_Doc):
     results: list[ConformanceCase]
 
 
-class ConvertReport(_Doc):
-    """``qsnn convert --json``."""
-
-    source: str
-    output: str | None
-    settings: dict[str, Any] = Field(description="lambda, max_mode, rounding, timing_mode, generator, T_sim, "
-                                                 "env_id, layer_sizes")
-    layers: list[dict[str, Any]] = Field(description="per layer: name, shape, max_abs_weight, max_used, scale, "
-                                                     "clipped_fraction, zero_fraction, threshold_float, "
-                                                     "threshold_int, spiking, lambda")
-    warnings: list[str]
-    notes: list[str]
-    fidelity: dict[str, Any] | None = Field(description="the fidelity check (status, action_agreement, "
-                                                        "potential_error_max, ...); None with "
-                                                        "--check-observations 0")
-    plots: list[str] | None = Field(None, description="with --plot: the figure files written")
-
-
-class ExportNirReport(_Doc):
-    """``qsnn export-nir --json``."""
-
-    source: str
-    output: str
-    convention: dict[str, Any] = Field(description="the declared NIR convention: name, dt, tau, r, v_leak, ...")
-    lost: list[str] = Field(description="what NIR cannot express (kept in the graph's metadata['qsnn'])")
-    portable: bool = Field(description="written with --portable or --reader: only what the tested NIR readers share")
-    corrections: list[str] = Field(description="the --reader library's documented corrections applied to the graph")
-
-
-class ImportNirReport(_Doc):
-    """``qsnn import-nir --json``."""
-
-    source: str
-    output: str
-    value_sources: dict[str, str] = Field(description="per setting: where its value came from (metadata, "
-                                                      "option, graph, 'writer LIB' for --writer, or assumed)")
-    restored_from_metadata: bool
-    notes: list[str]
-    lost: list[str] = Field(description="what the graph held that the .qsnn file cannot")
-
-
 class TuneValidation(_Doc):
     episodes: int
     input_mean_return: float
@@ -153,32 +64,6 @@ class TuneReport(_Doc):
     backend: str
     sweeps: list[TuningRecord] = Field(description="one per tuned layer, as stored in /provenance@tuning_json")
     validation: TuneValidation | None = Field(None, description="with --validate N")
-
-
-class FinetuneSelection(_Doc):
-    iteration: int = Field(description="evolution-strategy iteration (0: the input)")
-    mean_return: float = Field(description="mean return of that iteration's network over the selection set")
-
-
-class FinetuneReport(_Doc):
-    """``qsnn finetune --json``."""
-
-    model: str
-    output: str
-    backend: str
-    selections: list[FinetuneSelection]
-    chosen_iteration: int = Field(description="the iteration whose network was written (0: no iteration beat "
-                                              "the input)")
-    input_mean_return: float
-    chosen_mean_return: float = Field(description="on the selection set, which took part in the choice: "
-                                                  "optimistic; evaluate on fresh seeds with qsnn run")
-    record: TuningRecord = Field(description="the run, as stored in /provenance@tuning_json")
-
-
-class RunAllReport(_Doc):
-    """``qsnn run --json`` without a MODEL: every shipped model."""
-
-    runs: list[RunReport]
 
 
 REPORTS: dict[str, type[BaseModel]] = {
@@ -197,3 +82,8 @@ REPORTS: dict[str, type[BaseModel]] = {
     "sweep": SweepResult,
 }
 """command -> the model of its ``--json`` document"""
+
+__all__ = ["REPORTS", "BackendEntry", "BackendsReport", "BenchReport", "CheckReport", "ConformanceCase",
+           "ConformanceReport", "ConvertReport", "EvaluationRecord", "ExportNirReport", "FinetuneReport",
+           "FinetuneSelection", "ImportNirReport", "InspectReport", "Issue", "RunAllReport", "RunReport",
+           "SweepResult", "TrainReport", "TuneReport", "TuneValidation"]

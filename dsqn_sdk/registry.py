@@ -14,7 +14,7 @@ import typing
 from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
 
-from pydantic import ConfigDict, TypeAdapter, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, RootModel, TypeAdapter, ValidationError
 
 from .backend import Backend, BackendError, BackendOptionError, BackendUnavailable
 from .env_vars import env_value
@@ -229,3 +229,23 @@ def get_backend(name: str, **options: object) -> Backend:
         raise
     except ValueError as exc:   # the constructor refuses a value of the right type
         raise InvalidBackendOption(f"backend '{name}': {exc}") from None
+
+
+# ----------------------------------------------------------------------------- qsnn backends --json
+class _Report(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class BackendEntry(_Report):
+    """One registered backend."""
+
+    name: str
+    target: str = Field(description="the entry point, module:Class")
+    distribution: str
+    available: bool
+    reason: str | None = Field(description="why it is unavailable (None when available)")
+    description: str
+
+
+BackendsReport = RootModel[list[BackendEntry]]
+"""``qsnn backends --json``: a list of entries"""

@@ -76,7 +76,7 @@ def finetune_cmd(model: str, output: str, backend: str, layers: str | None, iter
         write_qsnn(result.model, output)
     start = result.selections[0]
     if as_json:
-        from ..json_reports import FinetuneReport, FinetuneSelection
+        from ..finetune import FinetuneReport, FinetuneSelection
 
         report = FinetuneReport(
             model=model, output=output, backend=backend,

@@ -326,3 +326,9 @@ def summarise(episodes: Sequence[EpisodeReport], *, latencies: Sequence[float],
         energy_per_episode=per_episode, energy_per_inference_all=per_inf, spikes_per_inference=spikes,
         deadline=deadline, wall_time_s=wall_time_s,
         env_steps_per_s=total_steps / wall_time_s if wall_time_s > 0 else 0.0)
+
+
+class RunAllReport(_Report):
+    """``qsnn run --json`` without a MODEL: every shipped model."""
+
+    runs: list[RunReport]
