@@ -16,6 +16,8 @@ from pathlib import Path
 
 import gymnasium as gym
 
+from ..tasks import TaskError, env_factory
+
 INSTALL_HINT = 'pip install "dsqn-sdk[video]" (moviepy and pygame)'
 _PREFIX = "episode"
 
@@ -31,8 +33,8 @@ def check_video_support(env_id: str) -> None:
     except ImportError:
         raise VideoUnavailable(f"a video needs moviepy: {INSTALL_HINT}") from None
     try:
-        env = gym.make(env_id, render_mode="rgb_array")
-    except gym.error.Error as exc:
+        env = env_factory(env_id, render_mode="rgb_array")()
+    except (TaskError, gym.error.Error) as exc:
         raise VideoUnavailable(f"cannot make '{env_id}' with rgb_array rendering: {exc}") from None
     try:
         env.reset(seed=0)
@@ -47,9 +49,10 @@ def check_video_support(env_id: str) -> None:
 
 def recording_env_factory(env_id: str, folder: Path) -> Callable[[], gym.Env]:
     """Environments of ``env_id`` whose first episode is recorded into ``folder``."""
+    make_rendering = env_factory(env_id, render_mode="rgb_array")
+
     def make() -> gym.Env:
-        env = gym.make(env_id, render_mode="rgb_array")
-        return gym.wrappers.RecordVideo(env, video_folder=str(folder), name_prefix=_PREFIX,
+        return gym.wrappers.RecordVideo(make_rendering(), video_folder=str(folder), name_prefix=_PREFIX,
                                         episode_trigger=lambda index: index == 0, disable_logger=True)
     return make
 

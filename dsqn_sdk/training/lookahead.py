@@ -17,7 +17,6 @@ in ``env.unwrapped.state`` (CartPole, Acrobot, MountainCar, Pendulum).
 from __future__ import annotations
 
 import itertools
-import warnings
 from typing import Callable
 
 import numpy as np
@@ -37,13 +36,11 @@ class SimulatorLookahead:
     """Depth-limited search through a private copy of ``env_id`` (see the module docstring)."""
 
     def __init__(self, env_id: str, depth: int, gamma: float):
-        import gymnasium as gym
+        from ..tasks import env_factory
 
         if not 1 <= depth <= MAX_LOOKAHEAD_DEPTH:
             raise ValueError(f"lookahead depth must be 1..{MAX_LOOKAHEAD_DEPTH} (got {depth})")
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            self.sim = gym.make(env_id).unwrapped
+        self.sim = env_factory(env_id)().unwrapped
         self.sim.reset(seed=0)
         if not has_settable_state(self.sim):
             raise LookaheadUnsupported(f"{env_id} keeps no settable state in env.unwrapped.state; "
