@@ -36,7 +36,7 @@ from typing import Callable
 
 import numpy as np
 
-from .nir_bridge import SNNTORCH_DT
+from .nir_common import SNNTORCH_DT
 
 LIBRARIES = ("snntorch", "spikingjelly", "norse", "spyx", "rockpool")
 """libraries that run exported graphs (rockpool: the CubaLIF graph of --reader rockpool; its from_nir fails on
@@ -475,7 +475,7 @@ def export_agreement(library: str, model, rasters: np.ndarray, *, corrected: boo
 
     ``portable=False`` exports a model that is not portable (e.g. subtract reset) as is, with a LIF readout.
     """
-    from .nir_bridge import export_nir
+    from .nir_export import export_nir
 
     if portable:
         graph, _ = export_nir(model, reader=library if corrected else None, portable=True)
@@ -523,7 +523,7 @@ def import_agreement(library: str, rasters: np.ndarray, *, sizes=(8, 64, 64, 2),
     With ``path`` the graph goes through a file (nir.write, then the safe reader), as a user's would.
     ``correction`` replaces the library's :data:`IMPORT_CORRECTIONS` entry (to show what it corrects).
     """
-    from .nir_bridge import import_nir
+    from .nir_import import import_nir
     from .nir_reading import read_nir_file
 
     net = BUILDERS[library](dsqn_weights(sizes, seed), beta, threshold, beta_out)
@@ -557,7 +557,7 @@ def export_model(library: str, task: str):
 def rockpool_default_spikes_agreement(model, rasters: np.ndarray) -> Agreement:
     """The --reader rockpool export run with rockpool's default max_spikes_per_dt (floor(v/threshold) spikes
     per step, each subtracting the threshold) instead of 1."""
-    from .nir_bridge import export_nir
+    from .nir_export import export_nir
 
     graph, _ = export_nir(model, reader="rockpool")
     ours = _run_rockpool(graph, np.ascontiguousarray(rasters, dtype=np.float32), SNNTORCH_DT, max_spikes_per_dt=None)

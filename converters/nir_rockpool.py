@@ -41,8 +41,8 @@ READING = {"reset": "subtract", "reset_delay": False, "fires_on": ">=", "timing_
 """how ``import_nir(writer='rockpool')`` reads a rockpool file, where an option does not say otherwise"""
 SYNAPSE_DECAY_EXPONENT = 32
 """export: the CubaLIF synapse decays by e**-32 per step (dt / tau_syn = 32: instantaneous, weights scaled back)"""
-_INTEGRATOR_TAU_FACTOR = 1e12  # as nir_bridge.INTEGRATOR_TAU_FACTOR: tau >= dt x 1e12 is beta = 1
-_NEVER_FIRES = 1e29  # thresholds at or above this are a readout that never fires (nir_bridge: 1e30)
+_INTEGRATOR_TAU_FACTOR = 1e12  # as nir_common.INTEGRATOR_TAU_FACTOR: tau >= dt x 1e12 is beta = 1
+_NEVER_FIRES = 1e29  # thresholds at or above this are a readout that never fires (nir_export: 1e30)
 
 
 # ----------------------------------------------------------------------------- import

@@ -42,7 +42,7 @@ def _rockpool_loads(task: str) -> str:
     """Why rockpool's from_nir cannot run the portable export without --reader rockpool (its error, one line)."""
     from rockpool.nn.modules.torch.nir import from_nir
 
-    from dsqn_converters.nir_bridge import export_nir
+    from dsqn_converters.nir_export import export_nir
 
     graph, _ = export_nir(interop.zero_reset_shipped_model(task), portable=True)
     try:

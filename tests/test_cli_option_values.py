@@ -35,7 +35,7 @@ def test_a_value_no_run_can_use_is_a_usage_error(args, words, tmp_path):
     nir_file = tmp_path / "m.nir"
     out = tmp_path / "out"
     if "{nir}" in args:
-        from dsqn_converters.nir_bridge import export_nir, write_nir_atomic
+        from dsqn_converters.nir_export import export_nir, write_nir_atomic
         from dsqn_sdk.format import read_qsnn
 
         write_nir_atomic(export_nir(read_qsnn(shipped_model_path("cartpole")))[0], str(nir_file))

@@ -15,7 +15,8 @@ from convert_helpers import exact_float_network
 
 import snntorch as snn
 from dsqn_converters import ConversionError, quantize_network
-from dsqn_converters.nir_bridge import export_nir, import_nir, read_nir, write_nir_atomic
+from dsqn_converters.nir_export import export_nir, write_nir_atomic
+from dsqn_converters.nir_import import import_nir, read_nir
 from dsqn_sdk.cli.main import cli
 from dsqn_sdk.format import read_qsnn, write_qsnn
 from dsqn_sdk.registry import get_backend

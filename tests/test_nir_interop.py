@@ -21,7 +21,7 @@ from convert_helpers import exact_float_network, output_args
 
 from dsqn_converters import ConversionError, quantize_network
 from dsqn_converters import nir_interop as interop
-from dsqn_converters.nir_bridge import export_nir, portability_problems
+from dsqn_converters.nir_export import export_nir, portability_problems
 from dsqn_sdk.cli.main import cli
 from dsqn_sdk.format import read_qsnn, write_qsnn
 
@@ -174,7 +174,8 @@ def test_rockpool_export_through_a_file_runs_in_rockpool_as_in_the_emulator(tmp_
 def test_cli_reader_and_writer_choices_are_the_bridge_lists():
     import click
 
-    from dsqn_converters.nir_bridge import READERS, WRITERS
+    from dsqn_converters.nir_export import READERS
+    from dsqn_converters.nir_import import WRITERS
 
     export, imp = (cli.get_command(click.Context(cli), name) for name in ("export-nir", "import-nir"))
     reader = next(p for p in export.params if p.name == "reader")
@@ -257,7 +258,7 @@ def test_train_and_convert_with_zero_reset_make_a_portable_model(tmp_path):
 def test_snntorch_integrator_readout_is_refused_naming_the_node_and_the_cause():
     """snnTorch exports a beta = 1 Leaky as tau = r = inf; the gain r dt / tau is NaN, and the error says why."""
     _need("snntorch")
-    from dsqn_converters.nir_bridge import import_nir
+    from dsqn_converters.nir_import import import_nir
     from dsqn_converters.nir_reading import NIRReadError
 
     net = interop.build_snntorch(interop.dsqn_weights((8, 16, 2)), 0.8, 0.5, 1.0)

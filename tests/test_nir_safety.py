@@ -14,7 +14,8 @@ from click.testing import CliRunner
 from convert_helpers import exact_float_network, output_args
 
 from dsqn_converters import quantize_network
-from dsqn_converters.nir_bridge import export_nir, import_nir, write_nir_atomic
+from dsqn_converters.nir_export import export_nir, write_nir_atomic
+from dsqn_converters.nir_import import import_nir
 from dsqn_converters.nir_reading import NIR_ERROR_CODES, NIRReadError, nir_error, read_nir_file
 from dsqn_sdk.cli.main import cli
 from dsqn_sdk.format.errors import ERROR_CODES

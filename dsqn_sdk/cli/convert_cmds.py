@@ -212,7 +212,7 @@ def export_nir_cmd(source: str, output_arg: str | None, output: str | None, dt: 
                    readout: str | None, portable: bool, reader: str | None, as_json: bool) -> None:
     """Export a .qsnn file (or a shipped model by name) to a NIR graph; lists what NIR cannot express (kept in
     metadata['qsnn'])."""
-    from dsqn_converters.nir_bridge import export_nir, write_nir_atomic
+    from dsqn_converters.nir_export import export_nir, write_nir_atomic
     from dsqn_sdk.format import read_qsnn_isolated
     from dsqn_sdk.models import model_file
 
@@ -283,7 +283,7 @@ def import_nir_cmd(source: str, output_arg: str | None, output: str | None, T_si
     The file is scanned before any data is read (no links out of the file, no external storage,
     size caps) and read in a child process with a time limit.
     """
-    from dsqn_converters.nir_bridge import import_nir, read_nir
+    from dsqn_converters.nir_import import import_nir, read_nir
     from ..input_files import file_sha256
     from dsqn_sdk.format import write_qsnn
 

@@ -1,23 +1,9 @@
-"""NIR bridge: .qsnn -> NIR graph and NIR graph -> .qsnn, with declared conventions.
+"""NIR import: a NIR graph -> a .qsnn model, in the convention of :mod:`dsqn_converters.nir_common`.
 
-NIR describes neurons as continuous-time ODEs and has no dt, tick count, reset
-mode, encoding, decoding or quantisation scale. This bridge therefore:
-
-* **declares its discrete-time convention** (snnTorch's, forward Euler with step
-  ``dt``): a layer with decay beta is a NIR ``LIF``/``LI`` with
-  ``tau = dt / (1 - beta)``, ``r = tau / dt``, ``v_leak = 0`` (so one Euler step is
-  ``v <- beta v + I``); beta = 1 is ``IF``/``I`` with ``r = 1 / dt``. The default
-  ``dt = 1e-4`` is the value snnTorch's exporter and importer hard-code.
-* **keeps what NIR cannot express** under the graph's ``metadata["qsnn"]``:
-  ``json`` holds the complete .qsnn metadata (quantisation with lambda and scales,
-  timing mode, T_sim, tick, reset kinds, reset_delay, encoding with feature
-  scales, decoding, task, provenance) plus the convention; a few readable keys
-  sit next to it. Import restores all of it, so .qsnn -> NIR -> .qsnn is exact.
-* **reports what is lost** for readers that ignore that metadata (every NIR
-  reader: NIR calls metadata non-normative) instead of dropping it silently.
-
-Weights are exported in the float domain by default (W_int / scale_k, threshold
-and bias likewise), or as the int8 integer-domain arrays with ``weights='integer'``.
+A graph written by :func:`dsqn_converters.nir_export.export_nir` carries ``metadata['qsnn']``, from which
+everything NIR lacks is restored exactly; any other graph is read with documented defaults, each one
+reported (:class:`NIRImportReport`). Files are read safely by :func:`read_nir`
+(:mod:`dsqn_converters.nir_reading`).
 """
 
 from __future__ import annotations
@@ -36,30 +22,12 @@ from dsqn_sdk.format.model import Metadata, QSNNModel, Quantization
 from dsqn_sdk.format.safety import check_json_text
 
 from .float_network import ConversionError, FloatLayer, FloatNetwork
+from .nir_common import BRIDGE_FORMAT, BRIDGE_VERSION, INTEGRATOR_TAU_FACTOR, SNNTORCH_DT
 from .nir_reading import DEFAULT_TIMEOUT_S, NIRReadError, nir_error, read_nir_file
 from .quantize import CONVERTER_NAME, quantize_network
 
-SNNTORCH_DT = 1e-4
-"""the dt snnTorch's NIR export and import assume (snntorch/export_nir.py, import_nir.py)"""
-BRIDGE_FORMAT = "qsnn-nir-bridge"
-BRIDGE_VERSION = 1
-READOUT_NEVER_FIRES = 1e30
-"""v_threshold given to a readout exported as LIF (for importers without LI/I); it never fires"""
-INTEGRATOR_TAU_FACTOR = 1e12
-"""readout 'lif' mode: beta = 1 is exported as tau = dt * 1e12 (beta = 1 - 1e-12), as LIF cannot hold tau = inf"""
-
-
-@dataclass
-class NIRExportReport:
-    """What an export did and what a reader that ignores metadata['qsnn'] loses."""
-
-    convention: dict[str, Any]
-    lost: list[str] = field(default_factory=list)
-    corrections: list[str] = field(default_factory=list)
-    """reader-specific changes applied to the graph (export_nir's ``reader``)"""
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"convention": self.convention, "lost": list(self.lost), "corrections": list(self.corrections)}
+WRITERS = ("rockpool", "spyx")
+"""libraries whose own NIR files import_nir reads in their own convention (``writer``); see docs/nir.md"""
 
 
 @dataclass
@@ -77,288 +45,6 @@ class NIRImportReport:
                 "notes": list(self.notes), "lost": list(self.lost)}
 
 
-def convention(dt: float) -> dict[str, Any]:
-    return {"name": "snntorch-forward-euler", "dt": float(dt), "tau": "dt / (1 - beta)", "r": "tau / dt",
-            "v_leak": 0.0, "step": "v <- (1 - dt/tau) v + (dt/tau) r I  (= beta v + I)",
-            "beta_1": "IF / I with r = 1 / dt", "spike": "v > v_threshold (strict)"}
-
-
-# ----------------------------------------------------------------------------- export
-def _per_neuron(value: np.ndarray, n: int) -> np.ndarray:
-    return np.broadcast_to(np.asarray(value, dtype=np.float32), (n,)).astype(np.float32).copy()
-
-
-READERS = ("snntorch", "spikingjelly", "norse", "spyx", "rockpool")
-"""libraries with a reader-specific correction (export_nir's ``reader``); see docs/nir.md"""
-WRITERS = ("rockpool", "spyx")
-"""libraries whose own NIR files import_nir reads in their own convention (``writer``); see docs/nir.md"""
-
-
-def _spyx_problems(model: QSNNModel) -> list[str]:
-    """spyx reads every LIF as snnTorch's subtract reset with the one-tick reset delay, whatever v_reset says."""
-    problems = []
-    zero = [str(k) for k, layer in enumerate(model.layers) if layer.meta.reset == "zero"]
-    if zero:
-        problems.append(f"reset 'zero' (layers {', '.join(zero)}): spyx always subtracts the threshold")
-    if not model.metadata.timing.reset_delay:
-        problems.append("reset_delay=False: spyx resets from the previous tick's membrane (reset_delay=True)")
-    if model.metadata.timing.mode == "spinnaker2":
-        problems.append("timing mode 'spinnaker2' has no NIR reading")
-    return problems
-
-
-def portability_problems(model: QSNNModel, reader: str | None = None) -> list[str]:
-    """What in ``model`` the NIR readers do not share (empty: the model exports portably).
-
-    snnTorch, spikingjelly and norse run NIR's LIF as reset-to-zero at once, one tick per
-    step, with one threshold and one decay per layer. ``reader='spyx'``: what spyx cannot
-    run (it reads every LIF as subtract reset with a one-tick delay); ``reader='rockpool'``:
-    what rockpool cannot (it runs the spinnaker2 timing's subtract-reset neuron).
-    """
-    if reader == "spyx":
-        return _spyx_problems(model)
-    if reader == "rockpool":
-        from .nir_rockpool import rockpool_problems
-
-        return rockpool_problems(model)
-    problems = []
-    subtract = [str(k) for k, layer in enumerate(model.layers) if layer.meta.reset == "subtract"]
-    if subtract:
-        problems.append(f"reset 'subtract' (layers {', '.join(subtract)}): NIR's LIF resets to v_reset")
-    if model.metadata.timing.reset_delay:
-        problems.append("reset_delay=True (the reset lands one tick after the spike): NIR resets at once")
-    if model.metadata.timing.mode == "spinnaker2":
-        problems.append("timing mode 'spinnaker2' (one tick of delay per projection) has no NIR reading")
-    for k, layer in enumerate(model.layers):
-        for name, value in (("beta", layer.beta), ("threshold", layer.threshold if layer.meta.spiking else None)):
-            if value is not None and np.unique(np.asarray(value)).size > 1:
-                problems.append(f"layer {k}: per-neuron {name} (snnTorch's and spikingjelly's readers take one "
-                                "value per layer)")
-    return problems
-
-
-def export_nir(model: QSNNModel, *, dt: float = SNNTORCH_DT, weights: str = "float", readout: str = "li",
-               portable: bool = False, reader: str | None = None):
-    """(nir.NIRGraph, NIRExportReport) for ``model``.
-
-    ``weights``: 'float' (W_int / scale, the trained domain) or 'integer' (int8 as stored).
-    ``readout``: 'li' (NIR ``LI``, or ``I`` for beta = 1: exact) or 'lif' (a ``LIF`` that never
-    fires, for importers such as snnTorch's that read no LI/I node).
-    ``portable``: write only what every tested NIR reader runs the same (float weights, LIF
-    readout, beta = 1 as a LIF with a huge tau); refuse a model that needs more
-    (:func:`portability_problems`) with a ConversionError naming each problem.
-    ``reader``: one of :data:`READERS` (implies ``portable``): also apply that library's
-    documented correction (norse: the input gain r folded into the weights, since it ignores
-    ``r``; spikingjelly: thresholds one float32 step up, since it fires on ``>=``; rockpool:
-    every LIF as a CubaLIF its from_nir reads, see :mod:`dsqn_converters.nir_rockpool`).
-    """
-    import nir
-
-    _check_export_options(dt, weights, readout, reader)
-    portable = portable or reader is not None
-    if portable:
-        _refuse_unportable(model, reader)
-        weights, readout = "float", "lif"
-    scales = [float(s) for s in model.metadata.quantization.scale]
-    nodes: dict[str, Any] = {"input": nir.Input(input_type={"input": np.array([model.input_size])})}
-    edges: list[tuple[str, str]] = []
-    prev = "input"
-    report = NIRExportReport(convention=convention(dt))
-    for k, layer in enumerate(model.layers):
-        scale = np.float32(scales[k]) if weights == "float" else np.float32(1.0)
-        synapse, neuron = f"fc{k}", f"lif{k}" if layer.meta.spiking else "readout"
-        nodes[synapse] = _synapse_node(layer, weights, scale)
-        if layer.meta.spiking:
-            nodes[neuron] = _spiking_node(layer, k, dt, scale, portable)
-        else:
-            nodes[neuron] = _readout_node(layer, dt, readout, report)
-        edges += [(prev, synapse), (synapse, neuron)]
-        prev = neuron
-    nodes["output"] = nir.Output(output_type={"output": np.array([model.output_size])})
-    edges.append((prev, "output"))
-    graph = nir.NIRGraph(nodes=nodes, edges=edges,
-                         metadata={"qsnn": _bridge_metadata(model, dt, weights, readout, portable)})
-    if reader is not None:
-        report.corrections = _apply_reader_correction(graph, reader, dt)
-    report.lost += _export_losses(model, dt, weights)
-    report.lost = [f"{item} (kept in metadata['qsnn'])" for item in report.lost]
-    return graph, report
-
-
-def _check_export_options(dt: float, weights: str, readout: str, reader: str | None) -> None:
-    if not dt > 0:
-        raise ConversionError(f"dt must be > 0, got {dt}")
-    if weights not in ("float", "integer"):
-        raise ConversionError(f"weights must be 'float' or 'integer', got {weights!r}")
-    if readout not in ("li", "lif"):
-        raise ConversionError(f"readout must be 'li' or 'lif', got {readout!r}")
-    if reader is not None and reader not in READERS:
-        raise ConversionError(f"reader must be one of {', '.join(READERS)}, got {reader!r}")
-
-
-def _refuse_unportable(model: QSNNModel, reader: str | None) -> None:
-    """A ConversionError naming every :func:`portability_problems` of ``model`` and how to avoid them."""
-    problems = portability_problems(model, reader)
-    if problems:
-        fix = _PORTABLE_FIX.get(reader, "convert the checkpoint with qsnn convert --reset zero "
-                                "--no-reset-delay --timing snntorch")
-        raise ConversionError(f"not portable to {reader or 'NIR readers'}: {'; '.join(problems)}. To fix, "
-                              f"{fix}, or export without --portable (the loss is then reported)")
-
-
-def _synapse_node(layer, weights: str, scale: np.float32):
-    """The layer's NIR ``Linear`` (``Affine`` with a bias): weights and bias divided by ``scale``."""
-    import nir
-
-    if weights == "float":
-        w = (layer.weight.astype(np.float32) / scale).astype(np.float32)
-    else:
-        w = layer.weight.astype(np.int8).copy()
-    if layer.bias is not None:
-        return nir.Affine(weight=w, bias=(layer.bias / scale).astype(np.float32))
-    return nir.Linear(weight=w)
-
-
-def _spiking_node(layer, k: int, dt: float, scale: np.float32, portable: bool):
-    """A spiking layer's NIR ``IF`` (beta = 1, unless ``portable``) or ``LIF``, thresholds divided by
-    ``scale``."""
-    import nir
-
-    n = layer.n_out
-    beta = _per_neuron(layer.beta, n).astype(np.float64)
-    thr = (_per_neuron(layer.threshold, n) / scale).astype(np.float32)
-    if np.all(beta == 1.0) and not portable:
-        return nir.IF(r=np.full(n, 1.0 / dt, np.float32), v_threshold=thr, v_reset=np.zeros(n, np.float32))
-    if np.any(beta == 1.0) and not np.all(beta == 1.0):
-        raise ConversionError("a layer mixing beta = 1 and beta < 1 neurons has no NIR node", layer=str(k))
-    tau = _tau(beta, dt)
-    return nir.LIF(tau=tau.astype(np.float32), r=(tau / dt).astype(np.float32), v_leak=np.zeros(n, np.float32),
-                   v_threshold=thr, v_reset=np.zeros(n, np.float32))
-
-
-def _readout_node(layer, dt: float, readout: str, report: NIRExportReport):
-    """The readout's NIR ``I`` (beta = 1) or ``LI``, or, for ``readout='lif'``, a ``LIF`` that never fires
-    (what that costs goes to ``report.lost``)."""
-    import nir
-
-    n = layer.n_out
-    beta = _per_neuron(layer.beta, n).astype(np.float64)
-    if readout == "li":
-        if np.all(beta == 1.0):
-            return nir.I(r=np.full(n, 1.0 / dt, np.float32))
-        tau = dt / (1.0 - beta)
-        return nir.LI(tau=tau.astype(np.float32), r=(tau / dt).astype(np.float32), v_leak=np.zeros(n, np.float32))
-    tau = _tau(beta, dt)
-    report.lost.append(f"readout exported as a LIF with v_threshold={READOUT_NEVER_FIRES:g} (it never fires) "
-                       "for importers without LI/I nodes; the readout potential is that LIF's membrane")
-    if np.any(beta >= 1.0):
-        report.lost.append(f"readout beta = 1 (integrator) exported as tau = dt x {INTEGRATOR_TAU_FACTOR:g} "
-                           "(beta = 1 - 1e-12 in float64, 1.0 in float32), since LIF cannot hold tau = inf")
-    return nir.LIF(tau=tau, r=tau / dt, v_leak=np.zeros(n), v_threshold=np.full(n, READOUT_NEVER_FIRES),
-                   v_reset=np.zeros(n))
-
-
-def _tau(beta: np.ndarray, dt: float) -> np.ndarray:
-    """NIR time constants (float64) of the decay factors ``beta``: dt / (1 - beta), and for beta = 1 (an
-    integrator, which a LIF cannot hold) dt x INTEGRATOR_TAU_FACTOR."""
-    one = beta >= 1.0
-    return np.where(one, dt * INTEGRATOR_TAU_FACTOR, dt / np.where(one, 1.0, 1.0 - beta))
-
-
-def _bridge_metadata(model: QSNNModel, dt: float, weights: str, readout: str, portable: bool) -> dict[str, Any]:
-    """The graph's metadata['qsnn']: the whole .qsnn metadata as JSON (what :func:`import_nir` restores
-    exactly) and its main fields as NIR-readable values."""
-    meta = model.metadata
-    record = {
-        "format": BRIDGE_FORMAT, "version": BRIDGE_VERSION, "convention": convention(dt), "weights_domain": weights,
-        "readout_node": readout, "portable": portable, "qsnn_metadata": json.loads(meta.model_dump_json(by_alias=True)),
-        "feature_scale": [float(v) for v in model.feature_scale],
-        "layers": [{"name": layer.meta.name, "reset": layer.meta.reset, "spiking": layer.meta.spiking,
-                    "op": layer.meta.op, "op_version": layer.meta.op_version,
-                    "beta": np.asarray(layer.beta, np.float64).tolist(),
-                    "threshold": np.asarray(layer.threshold, np.float64).tolist() if layer.meta.spiking else None,
-                    "bias": None if layer.bias is None else np.asarray(layer.bias, np.float64).tolist()}
-                   for layer in model.layers],
-    }
-    return {
-        "json": json.dumps(record, sort_keys=True), "format": BRIDGE_FORMAT, "version": BRIDGE_VERSION,
-        "dt": float(dt), "weights_domain": weights, "T_sim": int(meta.timing.T_sim),
-        "tick_s": float(meta.timing.tick_s), "timing_mode": meta.timing.mode,
-        "reset": ",".join(layer.meta.reset for layer in model.layers),
-        "reset_delay": bool(meta.timing.reset_delay), "env_id": meta.task.env_id,
-        "generator": meta.encoding.generator, "lambda": np.asarray(meta.quantization.lam, dtype=np.float64),
-        "scale": np.asarray([float(s) for s in meta.quantization.scale], dtype=np.float64),
-    }
-
-
-def _export_losses(model: QSNNModel, dt: float, weights: str) -> list[str]:
-    """What of ``model`` NIR's nodes cannot express (all of it is kept in metadata['qsnn'])."""
-    meta = model.metadata
-    lost = []
-    subtract = [str(k) for k, layer in enumerate(model.layers) if layer.meta.reset == "subtract"]
-    if subtract:
-        lost.append(f"reset 'subtract' (layers {', '.join(subtract)}) has no NIR field: NIR's LIF resets to "
-                    "v_reset, exported as 0, so a reader that ignores metadata['qsnn'] runs reset-to-zero")
-    if meta.timing.reset_delay:
-        lost.append("reset timing: reset_delay=True (snnTorch resets one tick after the spike) has no NIR "
-                    "field; NIR's LIF resets at once")
-    if meta.timing.mode == "spinnaker2":
-        lost.append("timing mode 'spinnaker2' (one tick of delay per projection, T_sim + n_layers ticks) is "
-                    "not expressed as NIR Delay nodes")
-    lost.append(f"T_sim={meta.timing.T_sim} and tick_s={meta.timing.tick_s:g}: NIR has no tick count or "
-                f"tick; the dynamics use dt={dt:g} as declared")
-    lost.append(f"encoding (signed two-neuron split, {meta.encoding.generator} generator, feature_scale, "
-                f"clip_max={meta.encoding.clip_max:g}) and decoding (argmax of the final readout membrane) "
-                "have no NIR node; NIR's Input holds only a shape")
-    lost.append("quantisation (lambda, scale per layer, rounding, clipping) is not NIR: "
-                + ("weights are float W_int/scale" if weights == "float" else
-                   "weights are the int8 values, thresholds in the integer domain"))
-    lost.append(f"task ({meta.task.env_id}, action labels) and provenance have no NIR field")
-    return lost
-
-
-_PORTABLE_FIX = {
-    "spyx": "convert the checkpoint with the default subtract reset and reset delay",
-    "rockpool": "convert the checkpoint with qsnn convert --timing spinnaker2 (the default subtract reset)",
-}
-
-
-def _apply_reader_correction(graph, reader: str, dt: float) -> list[str]:
-    """Change ``graph`` in place for one reader's documented deviation from NIR; what was changed."""
-    import nir
-
-    if reader == "rockpool":
-        from .nir_rockpool import write_for_rockpool
-
-        return write_for_rockpool(graph, dt)
-
-    pairs = [(a, b) for a, b in graph.edges if isinstance(graph.nodes[b], nir.LIF)]
-    if reader == "norse":  # norse ignores r: an NIR-equivalent graph with r = 1 and r folded into the weights
-        for lin_key, lif_key in pairs:
-            lin, lif = graph.nodes[lin_key], graph.nodes[lif_key]
-            r = np.asarray(lif.r, dtype=np.float64)
-            lin.weight = (np.asarray(lin.weight, np.float64) * r[:, None]).astype(np.float32)
-            if isinstance(lin, nir.Affine):
-                lin.bias = (np.asarray(lin.bias, np.float64) * r).astype(np.float32)
-            lif.r = np.ones_like(np.asarray(lif.r))
-        return ["norse ignores r: r folded into the weights (W' = r W, r = 1; the same NIR equations); "
-                "run with norse.torch.from_nir(graph, dt=<the export's dt>)"]
-    if reader == "spyx":
-        return ["spyx subtracts the threshold whatever v_reset says, from the previous tick's membrane (the .qsnn "
-                "subtract reset with reset_delay), and its spikes leave each layer one tick late: run "
-                "spyx.nir.from_nir(graph, x, dt=<the export's dt>) on T_sim + (spiking layers) ticks, the last "
-                "ones empty, and read the readout at the end"]
-    if reader == "spikingjelly":  # fires on v >= threshold where NIR says v > threshold
-        for _, lif_key in pairs:
-            lif = graph.nodes[lif_key]
-            if np.all(np.asarray(lif.v_threshold) < READOUT_NEVER_FIRES):
-                lif.v_threshold = np.nextafter(np.asarray(lif.v_threshold, np.float32), np.float32(np.inf))
-        return ["spikingjelly fires on v >= threshold: thresholds raised by one float32 step so that it fires "
-                "exactly when v > threshold"]
-    return []
-
-
-# ----------------------------------------------------------------------------- import
 _LINEAR = ("Linear", "Affine")
 _NEURON = ("LIF", "IF", "LI", "I")
 
@@ -416,7 +102,6 @@ def _chain(graph) -> list[tuple[str, str]]:
 def _vec(x: Any, n: int) -> np.ndarray:
     return np.broadcast_to(np.asarray(x, dtype=np.float64).reshape(-1) if np.size(x) > 1
                            else np.asarray(x, dtype=np.float64).reshape(()), (n,)).copy()
-
 
 
 def _numeric(value: Any, node: str, name: str) -> np.ndarray:
@@ -524,7 +209,7 @@ class _BridgeLayer(BaseModel):
 
 
 class _BridgeRecord(BaseModel):
-    """The JSON record export_nir writes under metadata['qsnn']['json'], validated before any use."""
+    """The JSON record nir_export.export_nir writes under metadata['qsnn']['json'], validated before any use."""
 
     model_config = ConfigDict(extra="forbid")
 
@@ -611,7 +296,7 @@ def import_nir(graph, *, T_sim: int | None = None, tick_s: float | None = None, 
                writer: str | None = None) -> tuple[QSNNModel, NIRImportReport]:
     """A NIR graph -> (QSNNModel, NIRImportReport).
 
-    With ``metadata['qsnn']`` (written by :func:`export_nir`) everything NIR lacks is
+    With ``metadata['qsnn']`` (written by :func:`dsqn_converters.nir_export.export_nir`) everything NIR lacks is
     restored and the integer weights are recovered exactly; options given here
     override it (and are reported). Without it, ``T_sim`` and ``env_id`` are
     required; the rest takes the documented defaults, each listed as 'assumed'
@@ -860,20 +545,10 @@ def _restore_integer_model(net: FloatNetwork, rec: dict[str, Any], weights_domai
     return model
 
 
-# ----------------------------------------------------------------------------- files
+
 def read_nir(path: str, *, timeout_s: float | None = DEFAULT_TIMEOUT_S):
     """The NIR graph in ``path``, read safely (container scan, then a time-limited child process).
 
     See :mod:`dsqn_converters.nir_reading`; every failure is a NIRReadError with a code.
     """
     return read_nir_file(path, timeout_s=timeout_s)
-
-
-def write_nir_atomic(graph, path: str) -> None:
-    """``nir.write`` into memory, then one atomic write (:mod:`dsqn_sdk.atomic_write`): no half-written file,
-    and a full disk is one clean error with the old file intact."""
-    import nir
-
-    from dsqn_sdk.atomic_write import write_via_buffer
-
-    write_via_buffer(path, lambda buffer: nir.write(buffer, graph))
