@@ -15,13 +15,17 @@ from __future__ import annotations
 
 import argparse
 import platform
+import sys
 import warnings
 from datetime import datetime, timezone
 from importlib.metadata import version
 from pathlib import Path
 from tempfile import TemporaryDirectory
 
-from dsqn_converters import nir_interop as interop
+# the interop harness is test support code (tests/support/nir_interop.py), not part of the installed packages
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from support import nir_interop as interop  # noqa: E402
 
 TASKS = ("cartpole", "acrobot")
 NOT_TESTED = {

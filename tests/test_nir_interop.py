@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from convert_helpers import exact_float_network, output_args
+from support import nir_interop as interop
 
 from dsqn_converters import ConversionError, quantize_network
-from dsqn_converters import nir_interop as interop
 from dsqn_converters.nir_export import export_nir, portability_problems
 from dsqn_sdk.cli.main import cli
 from dsqn_sdk.format import read_qsnn, write_qsnn

@@ -1,7 +1,7 @@
 """Run a NIR graph in the SNN libraries that read NIR, and compare them with the emulator.
 
-This is the library side of the interop matrix (``scripts/nir_interop_matrix.py`` and
-``tests/test_nir_interop.py``). Each library is driven through its own public NIR API
+This is the harness of the interop matrix (``scripts/nir_interop_matrix.py`` and
+``tests/test_nir_interop.py``), test support code outside the installed packages. Each library is driven through its own public NIR API
 (snnTorch ``import_from_nir``/``export_to_nir``, spikingjelly ``nir_exchange``,
 norse ``from_nir``/``to_nir``, spyx ``from_nir``/``to_nir``, rockpool ``from_nir``/``to_nir``), on the
 same input spike rasters, and the readout's final membrane is taken from that library's own
@@ -36,7 +36,7 @@ from typing import Callable
 
 import numpy as np
 
-from .nir_common import SNNTORCH_DT
+from dsqn_converters.nir_common import SNNTORCH_DT
 
 LIBRARIES = ("snntorch", "spikingjelly", "norse", "spyx", "rockpool")
 """libraries that run exported graphs (rockpool: the CubaLIF graph of --reader rockpool; its from_nir fails on
@@ -78,7 +78,7 @@ TIE_TOLERANCE = 1e-5
 
 def compare(library: str, direction: str, ours: np.ndarray, reference: np.ndarray) -> Agreement:
     """Actions (argmax, ties within TIE_TOLERANCE x max|Q| to the lowest index on both sides) and readouts."""
-    from .fidelity import tie_aware_actions
+    from dsqn_converters.fidelity import tie_aware_actions
 
     ours, reference = np.asarray(ours, np.float64), np.asarray(reference, np.float64)
     scale = float(np.max(np.abs(reference))) or 1.0
@@ -475,7 +475,7 @@ def export_agreement(library: str, model, rasters: np.ndarray, *, corrected: boo
 
     ``portable=False`` exports a model that is not portable (e.g. subtract reset) as is, with a LIF readout.
     """
-    from .nir_export import export_nir
+    from dsqn_converters.nir_export import export_nir
 
     if portable:
         graph, _ = export_nir(model, reader=library if corrected else None, portable=True)
@@ -523,8 +523,8 @@ def import_agreement(library: str, rasters: np.ndarray, *, sizes=(8, 64, 64, 2),
     With ``path`` the graph goes through a file (nir.write, then the safe reader), as a user's would.
     ``correction`` replaces the library's :data:`IMPORT_CORRECTIONS` entry (to show what it corrects).
     """
-    from .nir_import import import_nir
-    from .nir_reading import read_nir_file
+    from dsqn_converters.nir_import import import_nir
+    from dsqn_converters.nir_reading import read_nir_file
 
     net = BUILDERS[library](dsqn_weights(sizes, seed), beta, threshold, beta_out)
     graph = net.graph
@@ -557,7 +557,7 @@ def export_model(library: str, task: str):
 def rockpool_default_spikes_agreement(model, rasters: np.ndarray) -> Agreement:
     """The --reader rockpool export run with rockpool's default max_spikes_per_dt (floor(v/threshold) spikes
     per step, each subtracting the threshold) instead of 1."""
-    from .nir_export import export_nir
+    from dsqn_converters.nir_export import export_nir
 
     graph, _ = export_nir(model, reader="rockpool")
     ours = _run_rockpool(graph, np.ascontiguousarray(rasters, dtype=np.float32), SNNTORCH_DT, max_spikes_per_dt=None)
@@ -568,8 +568,8 @@ def zero_reset_shipped_model(task: str):
     """The shipped ``task`` checkpoint (cartpole, acrobot) converted with reset zero and no reset delay."""
     from importlib.resources import files
 
-    from .convert import convert_checkpoint
-    from .snntorch_checkpoint import Architecture
+    from dsqn_converters.convert import convert_checkpoint
+    from dsqn_converters.snntorch_checkpoint import Architecture
 
     source = files("dsqn_sdk.models") / f"{task}.pt"
     model, _, _ = convert_checkpoint(str(source), arch=Architecture(reset="zero", reset_delay=False))
