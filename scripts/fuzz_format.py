@@ -2,7 +2,7 @@
 """Long fuzz run of the .qsnn reader: mutate the valid v1.0 fixtures, read each result.
 
 Every case must end in a model or a QSNNFormatError. The mutations include resource bombs
-(``dsqn_sdk.format.mutations.BOMBS``: fill-only gzip datasets, 10^6 tiny chunks, huge chunks,
+(``BOMBS`` of tests/support/format_mutations.py: fill-only gzip datasets, 10^6 tiny chunks, huge chunks,
 hundreds of datasets, thousands of attributes, JSON records and nesting, long strings). Anything
 else is counted:
 ``crash`` (another exception, or the reader's last-resort 'internal reader
@@ -35,7 +35,11 @@ from pathlib import Path
 
 from dsqn_sdk.format import QSNNFormatError, check_file, read_qsnn, write_qsnn
 from dsqn_sdk.format.io import INTERNAL_ERROR_PREFIX
-from dsqn_sdk.format.mutations import KINDS, mutate
+
+# the mutations are test support code (tests/support/format_mutations.py), not part of the installed format core
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from support.format_mutations import KINDS, mutate  # noqa: E402
 
 FIXTURES = Path(__file__).resolve().parents[1] / "tests" / "fixtures" / "v1.0" / "valid"
 

@@ -8,10 +8,10 @@ from pathlib import Path
 
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from support.format_mutations import KINDS, mutate
 
 from dsqn_sdk.format import QSNNFormatError, read_qsnn, write_qsnn
 from dsqn_sdk.format.io import INTERNAL_ERROR_PREFIX
-from dsqn_sdk.format.mutations import KINDS, mutate
 
 BASES = sorted((Path(__file__).parent / "fixtures" / "v1.0" / "valid").glob("*.qsnn"))
 

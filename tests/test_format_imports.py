@@ -18,7 +18,7 @@ def _loaded_after(code: str) -> list[str]:
 
 def test_format_core_imports_nothing_heavy():
     assert _loaded_after("import dsqn_sdk.format, dsqn_sdk.format.check, dsqn_sdk.format.schema, "
-                         "dsqn_sdk.format.summary, dsqn_sdk.format.build, dsqn_sdk.format.mutations") == []
+                         "dsqn_sdk.format.summary, dsqn_sdk.format.build") == []
 
 
 def test_probe_would_see_a_heavy_import():

@@ -1,12 +1,12 @@
 """Run a NIR graph in the SNN libraries that read NIR, and compare them with the emulator.
 
 This is the harness of the interop matrix (``scripts/nir_interop_matrix.py`` and
-``tests/test_nir_interop.py``), test support code outside the installed packages. Each library is driven through its own public NIR API
-(snnTorch ``import_from_nir``/``export_to_nir``, spikingjelly ``nir_exchange``,
-norse ``from_nir``/``to_nir``, spyx ``from_nir``/``to_nir``, rockpool ``from_nir``/``to_nir``), on the
-same input spike rasters, and the readout's final membrane is taken from that library's own
-state or record. A library that is not
-installed is reported as such (:func:`library_status`), never faked.
+``tests/test_nir_interop.py``): test support code, not part of the installed packages. Each library is
+driven through its own public NIR API (snnTorch ``import_from_nir``/``export_to_nir``, spikingjelly
+``nir_exchange``, norse ``from_nir``/``to_nir``, spyx ``from_nir``/``to_nir``, rockpool
+``from_nir``/``to_nir``), on the same input spike rasters, and the readout's final membrane is taken from
+that library's own state or record. A library that is not installed is reported as such
+(:func:`library_status`), never faked.
 
 How each library reads NIR's LIF (``tau dv/dt = (v_leak - v) + r I``, forward Euler
 at ``dt``), and the correction that makes it agree with NIR (export_nir's ``reader``):

@@ -1,4 +1,5 @@
-"""Mutations of a .qsnn file for fuzzing readers (used by tests/test_format_fuzz.py and scripts/fuzz_format.py).
+"""Mutations of a .qsnn file for fuzzing readers (used by tests/test_format_fuzz.py and scripts/fuzz_format.py;
+test support code, not part of the installed format core).
 
 Each mutation edits a file in place, driven by a ``random.Random`` so a case
 is reproducible from its seed. Structured mutations (attributes, datasets,
