@@ -11,6 +11,8 @@
 * Temporary names are short (the target name is cut to 64 characters), so a target name up to the
   file system's limit (255 bytes) works.
 * :func:`refuse_overwriting_inputs` refuses an output that resolves to one of the command's inputs.
+* :func:`durable_append` appends one whole line and fsyncs it (the experiment journal), and
+  :func:`check_writable_folder` creates an output folder and proves it writable before a long run.
 
 It imports only the standard library.
 """
@@ -22,6 +24,7 @@ import io
 import os
 import re
 import secrets
+import tempfile
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -170,6 +173,11 @@ def write_bytes_atomic(target: str | os.PathLike[str], data: bytes | bytearray |
     return target
 
 
+def write_text_atomic(target: str | os.PathLike[str], text: str) -> Path:
+    """:func:`write_bytes_atomic` for UTF-8 text; return the target."""
+    return write_bytes_atomic(target, text.encode("utf-8"))
+
+
 def write_via_buffer(target: str | os.PathLike[str], write: Callable[[io.BytesIO], object]) -> Path:
     """Let ``write`` fill an in-memory buffer, then write it atomically: a writer library never sees the disk
     fail (a full disk is one clean :class:`OSError`, never a crash inside the library)."""
@@ -203,3 +211,34 @@ def refuse_overwriting_inputs(outputs: Iterable[tuple[str, str | os.PathLike[str
             raise OutputPathError(f"{role} {path} is the same file as the {seen[key]}; it would be overwritten "
                                   "(choose another output path)")
         seen[key] = f"{role} {path}"
+
+
+def durable_append(path: str | os.PathLike[str], line: bytes) -> None:
+    """Append one complete line with a single ``write`` on an O_APPEND descriptor, then fsync.
+
+    A process killed during the call leaves at most a torn last line, which the journal reader ignores.
+    """
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        view = memoryview(line)
+        while view:
+            written = os.write(fd, view)
+            view = view[written:]
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def check_writable_folder(folder: str | os.PathLike[str]) -> Path:
+    """Create ``folder`` if needed and prove it writable with a probe file; raise OSError naming it if not."""
+    path = Path(folder)
+    if path.exists() and not path.is_dir():
+        raise NotADirectoryError(f"output folder {path} exists and is not a folder")
+    path.mkdir(parents=True, exist_ok=True)
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".write-probe.", dir=path)
+    except OSError as exc:
+        raise PermissionError(f"output folder {path} is not writable: {exc.strerror or exc}") from None
+    os.close(fd)
+    os.unlink(probe)
+    return path

@@ -30,8 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from ..atomic_write import check_writable_folder, write_text_atomic
 from ..energy import EnergyEstimate, paper_duration_s
-from ..experiments.atomic import atomic_write_text, check_writable_folder
 from ..experiments.engine import JOURNAL_NAME, backend_problem, run_grid
 from ..experiments.executors import Executor
 from ..experiments.jobs import Job
@@ -287,5 +287,5 @@ def run_bench(model: str | os.PathLike[str], backends: Sequence[str] = ("emulato
         machine={"cpu": _cpu_name(), "cpu_count": os.cpu_count(), "platform": platform.platform(),
                  "load_average_1_5_15": list(os.getloadavg())})
     if out_dir is not None:
-        atomic_write_text(out / RESULT_NAME, report.to_json())
+        write_text_atomic(out / RESULT_NAME, report.to_json())
     return report

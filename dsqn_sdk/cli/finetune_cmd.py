@@ -45,7 +45,7 @@ def finetune_cmd(model: str, output: str, backend: str, layers: str | None, iter
     MODEL is a .qsnn file or a shipped name. The run is recorded in the output's
     /provenance@tuning_json. Evaluate the result on fresh seeds with 'qsnn run'.
     """
-    from ..experiments import check_writable_folder
+    from ..atomic_write import check_writable_folder
     from ..finetune import FinetuneInputError, FinetuneSettings, finetune_weights
     from ..format import write_qsnn
     from ..runner import resolve_model

@@ -50,7 +50,8 @@ def sweep_cmd(model: str, lambdas: str, max_modes: str, roundings: str, tune: bo
     (cartpole, acrobot, cartpole-poisson, cartpole-nir, acrobot-ft). A killed sweep
     resumes from OUT/journal.jsonl when the same command is run again.
     """
-    from ..experiments import check_executor_options, check_writable_folder, make_executor
+    from ..atomic_write import check_writable_folder
+    from ..experiments import check_executor_options, make_executor
     from ..experiments.sweep import SweepCheckpointError, SweepInputError, SweepSpec, check_sweep_inputs, run_sweep
 
     style = output_style(as_json, markdown, as_csv)

@@ -50,7 +50,8 @@ def tune_cmd(model: str, output: str | None, backend: str, layers: str | None, s
     MODEL is a .qsnn file or a shipped name. Each sweep is recorded in the output's
     /provenance@tuning_json.
     """
-    from ..experiments import check_executor_options, check_writable_folder, make_executor
+    from ..atomic_write import check_writable_folder
+    from ..experiments import check_executor_options, make_executor
     from ..experiments.tuning_jobs import TuningJobError, tune_on_engine
     from ..format import write_qsnn
     from ..runner import resolve_model

@@ -6,7 +6,6 @@ disk, so a killed run resumes with the same command and ends with the result of 
 """
 
 from ..input_files import file_sha256
-from .atomic import atomic_write_bytes, atomic_write_text, check_writable_folder
 from .engine import JOURNAL_NAME, GridError, GridResult, run_grid
 from .executors import (
     EXECUTORS,
@@ -24,7 +23,6 @@ from .journal import Journal, JournalError
 
 __all__ = [
     "EXECUTORS", "JOURNAL_NAME", "Executor", "ExecutorError", "ExecutorOptionError", "GridError", "GridResult",
-    "Job", "JobRecord", "Journal", "JournalError", "LocalExecutor", "RayExecutor", "atomic_write_bytes",
-    "atomic_write_text", "canonical_json", "check_executor_options", "check_ray_address", "check_writable_folder",
-    "execute_job", "file_sha256", "make_executor", "run_grid",
+    "Job", "JobRecord", "Journal", "JournalError", "LocalExecutor", "RayExecutor", "canonical_json",
+    "check_executor_options", "check_ray_address", "execute_job", "file_sha256", "make_executor", "run_grid",
 ]

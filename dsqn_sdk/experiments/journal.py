@@ -17,7 +17,7 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
-from .atomic import atomic_write_bytes, durable_append
+from ..atomic_write import durable_append, write_bytes_atomic
 from .jobs import JobRecord
 
 
@@ -61,4 +61,4 @@ class Journal:
 
     def compact(self, records: Iterable[JobRecord]) -> None:
         """Replace the file, atomically, with exactly ``records`` in the given order."""
-        atomic_write_bytes(self.path, b"".join(r.to_line() for r in records))
+        write_bytes_atomic(self.path, b"".join(r.to_line() for r in records))

@@ -6,8 +6,7 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from ..atomic_write import write_via_buffer
-from .atomic import check_writable_folder
+from ..atomic_write import check_writable_folder, write_via_buffer
 
 
 def _pyplot():

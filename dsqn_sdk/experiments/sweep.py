@@ -26,7 +26,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from .atomic import atomic_write_text, check_writable_folder
+from ..atomic_write import check_writable_folder, write_text_atomic
 from .engine import JOURNAL_NAME, backend_problem, run_grid
 from .executors import Executor
 from ..input_files import file_sha256
@@ -256,5 +256,5 @@ def run_sweep(spec: SweepSpec, out_dir: str | os.PathLike[str], executor: Execut
     jobs = sweep_jobs(spec, out)
     grid = run_grid(jobs, out / JOURNAL_NAME, executor, progress=progress, description="sweep")
     result = _summarise(spec, jobs[0].params["checkpoint_sha256"], grid.records)
-    atomic_write_text(out / RESULT_NAME, result.to_json())
+    write_text_atomic(out / RESULT_NAME, result.to_json())
     return result
