@@ -15,13 +15,17 @@ from __future__ import annotations
 
 import argparse
 import platform
+import sys
 import warnings
 from datetime import datetime, timezone
 from importlib.metadata import version
 from pathlib import Path
 from tempfile import TemporaryDirectory
 
-from dsqn_converters import nir_interop as interop
+# the interop harness is test support code (tests/support/nir_interop.py), not part of the installed packages
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from support import nir_interop as interop  # noqa: E402
 
 TASKS = ("cartpole", "acrobot")
 NOT_TESTED = {
@@ -42,7 +46,7 @@ def _rockpool_loads(task: str) -> str:
     """Why rockpool's from_nir cannot run the portable export without --reader rockpool (its error, one line)."""
     from rockpool.nn.modules.torch.nir import from_nir
 
-    from dsqn_converters.nir_bridge import export_nir
+    from dsqn_converters.nir_export import export_nir
 
     graph, _ = export_nir(interop.zero_reset_shipped_model(task), portable=True)
     try:
