@@ -12,7 +12,7 @@ float32 arithmetic in the same order, so they agree exactly:
 Pick one with ``EmulatorBackend(engine=...)`` or the environment variable
 ``QSNN_EMULATOR_ENGINE`` (``numba`` | ``numpy``).
 
-Timing modes (equations: :mod:`dsqn_sdk.dynamics`; normative: spec "Neuron dynamics"): ``snntorch`` runs
+Timing modes (equations: :mod:`dsqn_sdk.neurons`; normative: spec "Neuron dynamics"): ``snntorch`` runs
 T_sim ticks and all layers update in the same tick, exactly as snnTorch's ``Leaky``;
 ``spinnaker2`` follows py-spinnaker2's ``lif_no_delay`` — each projection
 (input included) adds one tick, so it runs T_sim + n_layers ticks.
@@ -45,9 +45,9 @@ from dsqn_sdk.energy import (
     minimum_window_s,
     spinnaker2_model_energy,
 )
-from dsqn_sdk.dynamics import RESET_KINDS, TIMING_MODES
 from dsqn_sdk.env_vars import env_value
 from dsqn_sdk.format.model import QSNNModel
+from dsqn_sdk.neurons import RESET_KINDS, TIMING_MODES
 from dsqn_sdk.spikes import InputLike, SpikeInputError, check_raster_values, spike_lists_to_raster
 
 MAX_NEURONS_PER_LAYER = 4096
@@ -65,7 +65,7 @@ the same exact integer sums."""
 FLOAT32 = np.dtype(np.float32)
 
 RESET_CODES = {kind: code for code, kind in enumerate(RESET_KINDS)}
-"""the kernels' integer codes: subtract 0, zero 1, none 2 (the order of dsqn_sdk.dynamics.RESET_KINDS)"""
+"""the kernels' integer codes: subtract 0, zero 1, none 2 (the order of dsqn_sdk.neurons.RESET_KINDS)"""
 MODE_CODES = {mode: code for code, mode in enumerate(TIMING_MODES)}
 
 HOST_ENERGY_UNAVAILABLE = EnergyEstimate.unavailable(

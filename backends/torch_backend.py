@@ -1,7 +1,7 @@
 """Torch baseline backend: the .qsnn neuron dynamics as batched torch tensor operations.
 
 The GPU baseline of the design card. It runs on CUDA when available, else on
-the CPU, and implements both timing modes of :mod:`dsqn_sdk.dynamics` (normative: spec
+the CPU, and implements both timing modes of :mod:`dsqn_sdk.neurons` (normative: spec
 "Neuron dynamics") with its own code (it does not import the emulator):
 
 * ``snntorch``: T_sim ticks; every layer updates in the same tick with
@@ -44,8 +44,8 @@ from dsqn_sdk.backend import (
 )
 from dsqn_sdk.decoding import decode_action
 from dsqn_sdk.energy import EnergyCounter, EnergyWindow, NvmlCounter, RaplCounter
-from dsqn_sdk.dynamics import TIMING_MODES
 from dsqn_sdk.format.model import QSNNModel
+from dsqn_sdk.neurons import TIMING_MODES
 from dsqn_sdk.spikes import InputLike, SpikeInputError, as_raster, check_raster_values
 
 MAX_NEURONS_PER_LAYER = 4096

@@ -60,7 +60,7 @@ def spinnaker2_float_q(net: FloatNetwork, rasters: np.ndarray) -> np.ndarray:
     As the reference emulator (py-spinnaker2 ``lif_no_delay``): every projection,
     the input's included, delays by one tick, so with L layers the run lasts
     T_sim + L ticks; the equations are the ``spinnaker2`` timing mode of
-    :mod:`dsqn_sdk.dynamics`, here in float64 on the float weights.
+    :mod:`dsqn_sdk.neurons`, here in float64 on the float weights.
     """
     x_in = np.asarray(rasters, dtype=np.float64)
     B, T, n_in = x_in.shape

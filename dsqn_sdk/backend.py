@@ -13,9 +13,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from .dynamics import RESET_KINDS
 from .energy import EnergyEstimate
 from .format.model import QSNNModel
+from .neurons import RESET_KINDS
 from .spikes import InputLike
 
 RECORDABLE = frozenset({"spikes", "output_trace"})

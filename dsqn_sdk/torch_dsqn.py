@@ -7,7 +7,7 @@ layers has the same state_dict shape and converts the same way.
 Forward pass per environment step, with all state zeroed first:
 for t in 0..T-1: x_t = raster[:, t]; for each layer k: I = fc_k(x); s, mem_k = lif_k(I, mem_k); x = s.
 The readout ``Leaky`` (beta_out, reset 'none') never spikes; Q = its membrane at t = T-1.
-The equations: :mod:`dsqn_sdk.dynamics` (timing mode ``snntorch``).
+The equations: :mod:`dsqn_sdk.neurons` (timing mode ``snntorch``).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 import snntorch as snn
 
-from .dynamics import HiddenResetKind, TimingMode
+from .neurons import HiddenResetKind, TimingMode
 
 CHECKPOINT_FORMAT = "dsqn-checkpoint"
 CHECKPOINT_VERSION = 1

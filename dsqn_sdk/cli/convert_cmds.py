@@ -10,9 +10,9 @@ from typing import Any
 import click
 
 from dsqn_sdk.atomic_write import OutputPathError, refuse_overwriting_inputs
-from dsqn_sdk.dynamics import HIDDEN_RESET_KINDS, TIMING_MODES
 from dsqn_sdk.format.errors import QSNNFormatError
 from dsqn_sdk.models import checkpoint_file
+from dsqn_sdk.neurons import HIDDEN_RESET_KINDS, TIMING_MODES
 
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
 from .params import ENV_ID, FiniteFloat, QsnnCommand, comma_list, figure_formats, output_path, renamed_option

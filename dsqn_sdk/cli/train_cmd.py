@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 
 import click
 
-from ..dynamics import HIDDEN_RESET_KINDS
+from ..neurons import HIDDEN_RESET_KINDS
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
 from .params import ENV_ID, QsnnCommand, comma_list, episode_count, option_names, renamed_option
 

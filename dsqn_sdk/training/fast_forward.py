@@ -11,7 +11,7 @@ same numbers come out layer by layer instead:
    ``Q = sum_t beta_out^(T-1-t) (W s_t + b)``, i.e. one matrix product.
 
 The recurrence is snnTorch ``Leaky`` with reset_delay True or False, the ``snntorch`` timing mode of
-:mod:`dsqn_sdk.dynamics` (the reset flag detached, as in snnTorch; without the delay the spike of the
+:mod:`dsqn_sdk.neurons` (the reset flag detached, as in snnTorch; without the delay the spike of the
 immediate reset carries the surrogate gradient, as in snnTorch), with the ATan surrogate
 ``dS/dU = (alpha/2) / (1 + (pi alpha U / 2)^2)``, alpha = 2.
 tests/test_training_fast_path.py checks outputs and gradients against the modules.

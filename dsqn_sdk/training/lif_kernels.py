@@ -1,7 +1,7 @@
 """Numba kernels for the LIF recurrence of the fast path (forward and its exact adjoint).
 
 Arrays are (T, M) float32 with M = batch x neurons contiguous; every operation is float32,
-in the same order as snnTorch ``Leaky``: the ``snntorch`` timing mode of :mod:`dsqn_sdk.dynamics`.
+in the same order as snnTorch ``Leaky``: the ``snntorch`` timing mode of :mod:`dsqn_sdk.neurons`.
 :func:`lif_forward` / :func:`lif_backward`: reset_delay=True, where s_{t-1} is the reset flag r;
 :func:`lif_forward_no_delay` / :func:`lif_backward_no_delay`: reset_delay=False (the reset in the
 tick of the spike).
@@ -63,7 +63,7 @@ def lif_backward(mems, spikes, grad_spikes, out, beta, thr, k, half_alpha, zero_
 def lif_forward_no_delay(mems, spikes, resets, beta, thr, zero_reset):
     """reset_delay=False, in place: ``mems`` holds I_t on entry and u_t (before the reset) on exit.
 
-    snnTorch ``Leaky(reset_delay=False)``, the ``snntorch`` timing mode of :mod:`dsqn_sdk.dynamics`:
+    snnTorch ``Leaky(reset_delay=False)``, the ``snntorch`` timing mode of :mod:`dsqn_sdk.neurons`:
     r_t = [v_{t-1} > thr] (into ``resets``); u_t = (beta v + I) - r thr  |  beta ((1 - r) v) + I;
     s_t = [u_t > thr] (into ``spikes``); v_t = u_t - (s - r) thr  |  u_t - (s - r) u_t.
     """

@@ -36,8 +36,8 @@ import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from ..dynamics import HiddenResetKind
 from ..json_reports import EvaluationRecord as Evaluation
+from ..neurons import HiddenResetKind
 from ..torch_dsqn import DSQNConfig
 from .lookahead import MAX_LOOKAHEAD_DEPTH
 from .agent import DQNAgent, encode_one

@@ -1,7 +1,7 @@
 """An example dsqn-sdk backend: the .qsnn neuron dynamics in a plain per-tick NumPy loop.
 
 Written only against dsqn-sdk's public API. It follows the equations of
-:mod:`dsqn_sdk.dynamics` (normative: spec/qsnn-format.md, "Neuron dynamics"):
+:mod:`dsqn_sdk.neurons` (normative: spec/qsnn-format.md, "Neuron dynamics"):
 
 * ``snntorch`` mode, T_sim ticks, all layers in the same tick; snnTorch
   ``Leaky`` order: the reset flag comes from the membrane stored at the end
