@@ -47,7 +47,7 @@ from dsqn_sdk.energy import (
 )
 from dsqn_sdk.env_vars import env_value
 from dsqn_sdk.format.model import QSNNModel
-from dsqn_sdk.neurons import RESET_KINDS, TIMING_MODES
+from dsqn_sdk.neurons import RESET_KINDS, TIMING_MODES, lif_step_snntorch, lif_step_spinnaker2, readout_step
 from dsqn_sdk.spikes import InputLike, SpikeInputError, check_raster_values, spike_lists_to_raster
 
 MAX_NEURONS_PER_LAYER = 4096
@@ -234,36 +234,13 @@ class RawRun:
 
 
 # ----------------------------------------------------------------------------- NumPy engine
-def _lif_snntorch(v, current, thr, beta, reset, reset_delay):
-    """One tick of snnTorch's Leaky on (B, n) float32 state, same operations in the same order."""
-    r = (v > thr).astype(np.float32)  # reset flag from the stored membrane (snnTorch mem_reset)
-    if reset == 0:
-        u = beta * v + current - r * thr
-    elif reset == 1:
-        u = beta * ((np.float32(1) - r) * v) + current
-    else:
-        u = beta * v + current
-    s = u > thr
-    if not reset_delay and reset != 2:
-        d = s.astype(np.float32) - r  # snnTorch: do_reset = spk - reset
-        u = u - d * thr if reset == 0 else u - d * u
-    return u, s
-
-
-def _lif_spinnaker2(v, current, thr, beta, reset):
-    """One tick of lif_no_delay: decay, integrate, strict threshold, immediate reset."""
-    u = beta * v + current
-    s = u > thr
-    if reset == 0:
-        u = u - s.astype(np.float32) * thr
-    elif reset == 1:
-        u = np.where(s, np.float32(0), u)
-    return u, s
-
-
 def run_numpy(plan: EmulatorPlan, rasters: np.ndarray, record: frozenset[str]) -> RawRun:
-    """Reference per-tick loop, vectorised over the batch. ``rasters``: float32 (B, T_sim, n_in)."""
+    """Reference per-tick loop, vectorised over the batch. ``rasters``: float32 (B, T_sim, n_in).
+
+    The neurons are :mod:`dsqn_sdk.neurons`' step functions; this loop computes the currents and wires
+    the layers (which spikes a layer reads, how many ticks) as the specification orders them."""
     B = rasters.shape[0]
+    resets = [RESET_KINDS[code] for code in plan.resets]
     L, T, ticks, sizes = plan.n_layers, plan.T_sim, plan.ticks, plan.sizes
     v = [np.zeros((B, n), np.float32) for n in sizes[1:]]
     counts = np.zeros((B, plan.n_counts), np.int64)
@@ -293,10 +270,10 @@ def run_numpy(plan: EmulatorPlan, rasters: np.ndarray, record: frozenset[str]) -
             for k in range(L):
                 cur = drive(k, x)
                 if k == L - 1:
-                    v[k] = plan.betas[k] * v[k] + cur
+                    v[k] = readout_step(v[k], cur, plan.betas[k])
                     break
-                v[k], s = _lif_snntorch(v[k], cur, plan.thresholds[k], plan.betas[k], plan.resets[k],
-                                        plan.reset_delay)
+                v[k], s = lif_step_snntorch(v[k], cur, plan.thresholds[k], plan.betas[k], resets[k],
+                                            plan.reset_delay)
                 x = s.astype(np.float32)
                 counts[:, 3 + k] += np.count_nonzero(s, axis=1)
                 if rec_spikes:
@@ -306,9 +283,9 @@ def run_numpy(plan: EmulatorPlan, rasters: np.ndarray, record: frozenset[str]) -
             currents = [drive(k, inputs[k]) for k in range(L)]
             for k in range(L):
                 if k == L - 1:
-                    v[k] = plan.betas[k] * v[k] + currents[k]
+                    v[k] = readout_step(v[k], currents[k], plan.betas[k])
                     break
-                v[k], s = _lif_spinnaker2(v[k], currents[k], plan.thresholds[k], plan.betas[k], plan.resets[k])
+                v[k], s = lif_step_spinnaker2(v[k], currents[k], plan.thresholds[k], plan.betas[k], resets[k])
                 held[k] = s.astype(np.float32)
                 counts[:, 3 + k] += np.count_nonzero(s, axis=1)
                 if rec_spikes:
