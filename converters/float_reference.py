@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from dsqn_sdk.neurons import lif_step_spinnaker2, readout_step
+
 from .float_network import FloatNetwork
 
 
@@ -60,7 +62,7 @@ def spinnaker2_float_q(net: FloatNetwork, rasters: np.ndarray) -> np.ndarray:
     As the reference emulator (py-spinnaker2 ``lif_no_delay``): every projection,
     the input's included, delays by one tick, so with L layers the run lasts
     T_sim + L ticks; the equations are the ``spinnaker2`` timing mode of
-    :mod:`dsqn_sdk.neurons`, here in float64 on the float weights.
+    :mod:`dsqn_sdk.neurons`, whose step functions it runs here in float64 on the float weights.
     """
     x_in = np.asarray(rasters, dtype=np.float64)
     B, T, n_in = x_in.shape
@@ -75,16 +77,13 @@ def spinnaker2_float_q(net: FloatNetwork, rasters: np.ndarray) -> np.ndarray:
             cur = inputs[k] @ np.asarray(layer.weight, dtype=np.float64).T
             currents.append(cur if layer.bias is None else cur + layer.bias)
         for k, layer in enumerate(net.layers):
-            v[k] = np.asarray(layer.beta, dtype=np.float64) * v[k] + currents[k]
+            beta = np.asarray(layer.beta, dtype=np.float64)
             if not layer.spiking:
+                v[k] = readout_step(v[k], currents[k], beta)
                 continue
             thr = np.asarray(layer.threshold, dtype=np.float64)
-            s = (v[k] > thr).astype(np.float64)
-            if layer.reset == "subtract":
-                v[k] = v[k] - s * thr
-            elif layer.reset == "zero":
-                v[k] = v[k] * (1.0 - s)
-            held[k] = s
+            v[k], s = lif_step_spinnaker2(v[k], currents[k], thr, beta, layer.reset)
+            held[k] = s.astype(np.float64)
     return v[-1]
 
 
