@@ -1,7 +1,8 @@
 """An example dsqn-sdk backend: the .qsnn neuron dynamics in a plain per-tick NumPy loop.
 
-Written only against dsqn-sdk's public API. It follows the equations of
-:mod:`dsqn_sdk.neurons` (normative: spec/qsnn-format.md, "Neuron dynamics"):
+Written only against dsqn-sdk's public API. The neurons themselves are the SDK's step functions
+(:mod:`dsqn_sdk.neurons`; normative: spec/qsnn-format.md, "Neuron dynamics"), which every engine
+of the SDK wraps; what this module adds is the wiring of a tick:
 
 * ``snntorch`` mode, T_sim ticks, all layers in the same tick; snnTorch
   ``Leaky`` order: the reset flag comes from the membrane stored at the end
@@ -24,6 +25,7 @@ from dsqn_sdk.backend import Backend, Capabilities, InferResult, OpCounts, check
 from dsqn_sdk.decoding import decode_action
 from dsqn_sdk.energy import EnergyEstimate
 from dsqn_sdk.format.model import QSNNModel
+from dsqn_sdk.neurons import lif_step_snntorch, lif_step_spinnaker2, readout_step
 from dsqn_sdk.spikes import InputLike, SpikeInputError, as_raster
 
 __version__ = "0.1.0"
@@ -92,35 +94,11 @@ class ExampleBackend(Backend):
                 if p["bias"] is not None:
                     cur = cur + p["bias"]
                 if k == L - 1:
-                    v[k] = p["beta"] * v[k] + cur
+                    v[k] = readout_step(v[k], cur, p["beta"])
                 elif self.mode == "snntorch":
-                    v[k], spikes[k + 1][t] = self._leaky(v[k], cur, p)
+                    v[k], spikes[k + 1][t] = lif_step_snntorch(v[k], cur, p["thr"], p["beta"], p["reset"],
+                                                               self.reset_delay)
                 else:
-                    v[k], spikes[k + 1][t] = self._lif_no_delay(v[k], cur, p)
+                    v[k], spikes[k + 1][t] = lif_step_spinnaker2(v[k], cur, p["thr"], p["beta"], p["reset"])
             trace[t] = v[-1]
         return v[-1].copy(), spikes, trace
-
-    def _leaky(self, v, cur, p):
-        thr, beta, reset = p["thr"], p["beta"], p["reset"]
-        was_above = (v > thr).astype(np.float32)
-        if reset == "subtract":
-            u = beta * v + cur - was_above * thr
-        elif reset == "zero":
-            u = beta * ((1 - was_above) * v) + cur
-        else:  # none
-            u = beta * v + cur
-        spk = (u > thr).astype(np.float32)
-        if not self.reset_delay and reset != "none":
-            late = spk - was_above
-            u = u - late * thr if reset == "subtract" else u - late * u
-        return u, spk
-
-    @staticmethod
-    def _lif_no_delay(v, cur, p):
-        u = p["beta"] * v + cur
-        spk = u > p["thr"]
-        if p["reset"] == "subtract":
-            u = u - spk * p["thr"]
-        elif p["reset"] == "zero":
-            u = np.where(spk, np.float32(0), u)
-        return u, spk.astype(np.float32)
