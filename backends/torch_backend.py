@@ -1,8 +1,9 @@
 """Torch baseline backend: the .qsnn neuron dynamics as batched torch tensor operations.
 
 The GPU baseline of the design card. It runs on CUDA when available, else on
-the CPU, and implements both timing modes of :mod:`dsqn_sdk.neurons` (normative: spec
-"Neuron dynamics") with its own code (it does not import the emulator):
+the CPU, and runs both timing modes of :mod:`dsqn_sdk.neurons` (normative: spec
+"Neuron dynamics") on torch tensors: the neurons are that package's step functions, the batching,
+the currents and the wiring of a tick are this module's own (it does not import the emulator):
 
 * ``snntorch``: T_sim ticks; every layer updates in the same tick with
   snnTorch ``Leaky`` arithmetic (reset flag from the stored membrane,
@@ -45,7 +46,7 @@ from dsqn_sdk.backend import (
 from dsqn_sdk.decoding import decode_action
 from dsqn_sdk.energy import EnergyCounter, EnergyWindow, NvmlCounter, RaplCounter
 from dsqn_sdk.format.model import QSNNModel
-from dsqn_sdk.neurons import TIMING_MODES
+from dsqn_sdk.neurons import TIMING_MODES, lif_step_snntorch, lif_step_spinnaker2, readout_step
 from dsqn_sdk.spikes import InputLike, SpikeInputError, as_raster, check_raster_values
 
 MAX_NEURONS_PER_LAYER = 4096
@@ -165,7 +166,7 @@ class TorchBackend(Backend):
                 cur = self._current(k, inp)
                 p = self._layers[k]
                 if k == L - 1:
-                    v[k] = p["beta"] * v[k] + cur
+                    v[k] = readout_step(v[k], cur, p["beta"])
                     break
                 if self._mode == "snntorch":
                     v[k], spk = self._leaky_snntorch(v[k], cur, p)
@@ -183,32 +184,13 @@ class TorchBackend(Backend):
         return v[-1], events, n_spk, spikes, trace
 
     def _leaky_snntorch(self, v, cur, p):
-        """snnTorch Leaky: reset flag from the stored membrane; optional immediate reset (reset_delay=False)."""
-        torch = self._torch
-        thr, beta, reset = p["thr"], p["beta"], p["reset"]
-        r = (v > thr).to(torch.float32)
-        if reset == "subtract":
-            u = beta * v + cur - r * thr
-        elif reset == "zero":
-            u = beta * ((1.0 - r) * v) + cur
-        else:
-            u = beta * v + cur
-        spk = u > thr
-        if not self._reset_delay and reset != "none":
-            d = spk.to(torch.float32) - r
-            u = u - d * thr if reset == "subtract" else u - d * u
-        return u, spk
+        """snnTorch Leaky (timing mode ``snntorch``): :func:`dsqn_sdk.neurons.lif_step_snntorch` on tensors."""
+        return lif_step_snntorch(v, cur, p["thr"], p["beta"], p["reset"], self._reset_delay)
 
     def _lif_no_delay(self, v, cur, p):
-        """py-spinnaker2 lif_no_delay: decay and integrate, strict threshold, immediate reset."""
-        torch = self._torch
-        u = p["beta"] * v + cur
-        spk = u > p["thr"]
-        if p["reset"] == "subtract":
-            u = u - spk.to(torch.float32) * p["thr"]
-        elif p["reset"] == "zero":
-            u = torch.where(spk, torch.zeros_like(u), u)
-        return u, spk
+        """py-spinnaker2 lif_no_delay (timing mode ``spinnaker2``): :func:`dsqn_sdk.neurons.lif_step_spinnaker2`
+        on tensors."""
+        return lif_step_spinnaker2(v, cur, p["thr"], p["beta"], p["reset"])
 
     # ---------------------------------------------------------------- API
     def _execute(self, rasters: np.ndarray, record: frozenset[str]):

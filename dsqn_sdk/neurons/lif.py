@@ -32,19 +32,19 @@ Array = TypeVar("Array")
 __all__ = ["lif_step_snntorch", "lif_step_spinnaker2", "readout_step"]
 
 
-def _is_numpy(x: object) -> bool:
-    return isinstance(x, (np.ndarray, np.generic))
+_NUMPY_TYPES = (np.ndarray, np.generic)
+"""what NumPy's own operations handle; anything else is taken for a torch tensor"""
 
 
 def _as_numbers(mask, like):
     """A boolean mask as 0/1 in the dtype of ``like`` (NumPy ``astype``, torch ``to``)."""
-    return mask.astype(like.dtype) if _is_numpy(mask) else mask.to(like.dtype)
+    return mask.astype(like.dtype) if isinstance(mask, _NUMPY_TYPES) else mask.to(like.dtype)
 
 
 def _zeroed_where(mask, u):
     """``u`` with the entries where ``mask`` is set replaced by +0 (a select, not ``u·(1 − s)``, which
     would give NaN for an infinite ``u`` and −0 for a negative one)."""
-    if _is_numpy(u):
+    if isinstance(u, _NUMPY_TYPES):
         return np.where(mask, u.dtype.type(0), u)
     return u.masked_fill(mask, 0)
 
@@ -72,7 +72,7 @@ def lif_step_snntorch(v: Array, current: Array, threshold, beta, reset: ResetKin
     if reset == "subtract":
         u = beta * v + current - r * threshold
     elif reset == "zero":
-        u = beta * ((1 - r) * v) + current
+        u = beta * ((1.0 - r) * v) + current
     elif reset == "none":
         u = beta * v + current
     else:
