@@ -27,3 +27,8 @@ def test_probe_would_see_a_heavy_import():
 
 def test_format_cli_imports_nothing_heavy():
     assert _loaded_after("import dsqn_sdk.cli.format_cmds") == []
+
+
+def test_neurons_import_nothing_heavy():
+    """dsqn_sdk.neurons, the one home of the neuron dynamics, needs only NumPy and the format core."""
+    assert _loaded_after("import dsqn_sdk.neurons, dsqn_sdk.neurons.lif") == []
