@@ -7,7 +7,8 @@ float32 arithmetic in the same order, so they agree exactly:
   each active input adds the row of weights it feeds, analog input adds
   x·w for its nonzero inputs in input order; batches of at least
   ``PARALLEL_MIN_BATCH`` go through a prange kernel on ``batch_threads`` threads;
-* ``numpy``: a plain per-tick NumPy loop, the fallback and the cross-check.
+* ``numpy``: a plain per-tick NumPy loop around the step functions of
+  :mod:`dsqn_sdk.neurons`, the fallback and the cross-check.
 
 Pick one with ``EmulatorBackend(engine=...)`` or the environment variable
 ``QSNN_EMULATOR_ENGINE`` (``numba`` | ``numpy``).
