@@ -7,12 +7,13 @@ float32 arithmetic in the same order, so they agree exactly:
   each active input adds the row of weights it feeds, analog input adds
   x·w for its nonzero inputs in input order; batches of at least
   ``PARALLEL_MIN_BATCH`` go through a prange kernel on ``batch_threads`` threads;
-* ``numpy``: a plain per-tick NumPy loop, the fallback and the cross-check.
+* ``numpy``: a plain per-tick NumPy loop around the step functions of
+  :mod:`dsqn_sdk.neurons`, the fallback and the cross-check.
 
 Pick one with ``EmulatorBackend(engine=...)`` or the environment variable
 ``QSNN_EMULATOR_ENGINE`` (``numba`` | ``numpy``).
 
-Timing modes (equations: :mod:`dsqn_sdk.dynamics`; normative: spec "Neuron dynamics"): ``snntorch`` runs
+Timing modes (equations: :mod:`dsqn_sdk.neurons`; normative: spec "Neuron dynamics"): ``snntorch`` runs
 T_sim ticks and all layers update in the same tick, exactly as snnTorch's ``Leaky``;
 ``spinnaker2`` follows py-spinnaker2's ``lif_no_delay`` — each projection
 (input included) adds one tick, so it runs T_sim + n_layers ticks.
@@ -45,9 +46,9 @@ from dsqn_sdk.energy import (
     minimum_window_s,
     spinnaker2_model_energy,
 )
-from dsqn_sdk.dynamics import RESET_KINDS, TIMING_MODES
 from dsqn_sdk.env_vars import env_value
 from dsqn_sdk.format.model import QSNNModel
+from dsqn_sdk.neurons import RESET_KINDS, TIMING_MODES, lif_step_snntorch, lif_step_spinnaker2, readout_step
 from dsqn_sdk.spikes import InputLike, SpikeInputError, check_raster_values, spike_lists_to_raster
 
 MAX_NEURONS_PER_LAYER = 4096
@@ -65,7 +66,7 @@ the same exact integer sums."""
 FLOAT32 = np.dtype(np.float32)
 
 RESET_CODES = {kind: code for code, kind in enumerate(RESET_KINDS)}
-"""the kernels' integer codes: subtract 0, zero 1, none 2 (the order of dsqn_sdk.dynamics.RESET_KINDS)"""
+"""the kernels' integer codes: subtract 0, zero 1, none 2 (the order of dsqn_sdk.neurons.RESET_KINDS)"""
 MODE_CODES = {mode: code for code, mode in enumerate(TIMING_MODES)}
 
 HOST_ENERGY_UNAVAILABLE = EnergyEstimate.unavailable(
@@ -234,36 +235,13 @@ class RawRun:
 
 
 # ----------------------------------------------------------------------------- NumPy engine
-def _lif_snntorch(v, current, thr, beta, reset, reset_delay):
-    """One tick of snnTorch's Leaky on (B, n) float32 state, same operations in the same order."""
-    r = (v > thr).astype(np.float32)  # reset flag from the stored membrane (snnTorch mem_reset)
-    if reset == 0:
-        u = beta * v + current - r * thr
-    elif reset == 1:
-        u = beta * ((np.float32(1) - r) * v) + current
-    else:
-        u = beta * v + current
-    s = u > thr
-    if not reset_delay and reset != 2:
-        d = s.astype(np.float32) - r  # snnTorch: do_reset = spk - reset
-        u = u - d * thr if reset == 0 else u - d * u
-    return u, s
-
-
-def _lif_spinnaker2(v, current, thr, beta, reset):
-    """One tick of lif_no_delay: decay, integrate, strict threshold, immediate reset."""
-    u = beta * v + current
-    s = u > thr
-    if reset == 0:
-        u = u - s.astype(np.float32) * thr
-    elif reset == 1:
-        u = np.where(s, np.float32(0), u)
-    return u, s
-
-
 def run_numpy(plan: EmulatorPlan, rasters: np.ndarray, record: frozenset[str]) -> RawRun:
-    """Reference per-tick loop, vectorised over the batch. ``rasters``: float32 (B, T_sim, n_in)."""
+    """Reference per-tick loop, vectorised over the batch. ``rasters``: float32 (B, T_sim, n_in).
+
+    The neurons are :mod:`dsqn_sdk.neurons`' step functions; this loop computes the currents and wires
+    the layers (which spikes a layer reads, how many ticks) as the specification orders them."""
     B = rasters.shape[0]
+    resets = [RESET_KINDS[code] for code in plan.resets]
     L, T, ticks, sizes = plan.n_layers, plan.T_sim, plan.ticks, plan.sizes
     v = [np.zeros((B, n), np.float32) for n in sizes[1:]]
     counts = np.zeros((B, plan.n_counts), np.int64)
@@ -293,10 +271,10 @@ def run_numpy(plan: EmulatorPlan, rasters: np.ndarray, record: frozenset[str]) -
             for k in range(L):
                 cur = drive(k, x)
                 if k == L - 1:
-                    v[k] = plan.betas[k] * v[k] + cur
+                    v[k] = readout_step(v[k], cur, plan.betas[k])
                     break
-                v[k], s = _lif_snntorch(v[k], cur, plan.thresholds[k], plan.betas[k], plan.resets[k],
-                                        plan.reset_delay)
+                v[k], s = lif_step_snntorch(v[k], cur, plan.thresholds[k], plan.betas[k], resets[k],
+                                            plan.reset_delay)
                 x = s.astype(np.float32)
                 counts[:, 3 + k] += np.count_nonzero(s, axis=1)
                 if rec_spikes:
@@ -306,9 +284,9 @@ def run_numpy(plan: EmulatorPlan, rasters: np.ndarray, record: frozenset[str]) -
             currents = [drive(k, inputs[k]) for k in range(L)]
             for k in range(L):
                 if k == L - 1:
-                    v[k] = plan.betas[k] * v[k] + currents[k]
+                    v[k] = readout_step(v[k], currents[k], plan.betas[k])
                     break
-                v[k], s = _lif_spinnaker2(v[k], currents[k], plan.thresholds[k], plan.betas[k], plan.resets[k])
+                v[k], s = lif_step_spinnaker2(v[k], currents[k], plan.thresholds[k], plan.betas[k], resets[k])
                 held[k] = s.astype(np.float32)
                 counts[:, 3 + k] += np.count_nonzero(s, axis=1)
                 if rec_spikes:
