@@ -105,6 +105,48 @@ def stage_record(layer: int, scales: Sequence[float], means: Sequence[float], *,
              f"env seeds {seed}..{seed + episodes - 1}")
 
 
+def tuning_request(model: QSNNModel, layers: Sequence[int] | None, scales: Sequence[float], episodes: int
+                   ) -> tuple[list[int], list[float]]:
+    """The layers (default: the hidden ones, first to last) and the sorted candidate scales (1 always among
+    them) of a request, checked with :func:`check_tuning_request`."""
+    layers = list(hidden_layers(model) if layers is None else layers)
+    scales = sorted({float(s) for s in scales} | {1.0})
+    check_tuning_request(model, layers, scales, episodes)
+    return layers, scales
+
+
+StageEvaluator = Callable[[QSNNModel, list[tuple[int, float]], int, list[float]], list[float]]
+"""``(model as tuned so far, [(layer, chosen scale), ...] so far, layer, scales) -> mean return per scale``:
+how one stage's candidates are run (in process, or as engine jobs)."""
+
+
+def sequential_search(model: QSNNModel, layers: Sequence[int], scales: Sequence[float], evaluate: StageEvaluator,
+                      *, backend: str, episodes: int, seed: int,
+                      on_stage: Callable[[TuningRecord], None] | None = None
+                      ) -> tuple[QSNNModel, list[TuningRecord]]:
+    """The paper's sequential search (module docstring), whoever runs the candidates.
+
+    For each layer in ``layers`` (a request from :func:`tuning_request`), ``evaluate`` gives the mean
+    return of every candidate scale on the model tuned so far; the stage's record (:func:`stage_record`)
+    chooses the scale, which is applied before the next layer. ``on_stage(record)`` is called after each
+    stage. Returns (tuned model, one record per layer); the tuned model's provenance lists ``model``'s
+    earlier tuning records and then these.
+    """
+    current = model
+    applied: list[tuple[int, float]] = []
+    records: list[TuningRecord] = []
+    for k in layers:
+        means = evaluate(current, list(applied), k, list(scales))
+        record = stage_record(k, scales, means, backend=backend, episodes=episodes, seed=seed)
+        applied.append((k, record.chosen))
+        current = with_threshold_scale(current, k, record.chosen)
+        records.append(record)
+        if on_stage is not None:
+            on_stage(record)
+    current.metadata.provenance.tuning = [*model.metadata.provenance.tuning, *records]
+    return current, records
+
+
 def tune_thresholds(model: QSNNModel | str, backend: str | Backend = "emulator", *, layers: Sequence[int] | None = None,
                     scales: Sequence[float] = DEFAULT_SCALES, episodes: int = 5, seed: int = 0,
                     progress: Callable[[int, float, float], None] | None = None,
@@ -115,30 +157,27 @@ def tune_thresholds(model: QSNNModel | str, backend: str | Backend = "emulator",
     ``progress(layer, scale, mean_return)`` is called for each candidate once its layer's sweep
     has run. ``backend_options`` go to the backend's constructor when ``backend`` is a name. Raises
     :class:`TuningInputError` for a bad request, and the backend's errors as they come. ``model`` is a
-    :class:`QSNNModel`, a .qsnn path or a shipped name.
+    :class:`QSNNModel`, a .qsnn path or a shipped name. The candidates of a stage run in this process, in
+    lock-step on one backend; :func:`dsqn_sdk.experiments.tuning_jobs.tune_on_engine` runs the same
+    :func:`sequential_search` with the candidates as journaled engine jobs.
     """
     model, _ = resolve_model(model)
-    layers = list(hidden_layers(model) if layers is None else layers)
-    scales = sorted({float(s) for s in scales} | {1.0})
-    check_tuning_request(model, layers, scales, episodes)
+    layers, scales = tuning_request(model, layers, scales, episodes)
     be = get_backend(backend, **(backend_options or {})) if isinstance(backend, str) else backend
-    current = model
-    records: list[TuningRecord] = []
+
+    def evaluate(current: QSNNModel, _applied: list[tuple[int, float]], k: int, scales: list[float]) -> list[float]:
+        means = lockstep_mean_returns([with_threshold_scale(current, k, s) for s in scales], be,
+                                      episodes=episodes, seed=seed)
+        if progress is not None:
+            for s, mean in zip(scales, means):
+                progress(k, s, mean)
+        return means
+
     try:
-        for k in layers:
-            means = lockstep_mean_returns([with_threshold_scale(current, k, s) for s in scales], be,
-                                          episodes=episodes, seed=seed)
-            if progress is not None:
-                for s, mean in zip(scales, means):
-                    progress(k, s, mean)
-            record = stage_record(k, scales, means, backend=be.name, episodes=episodes, seed=seed)
-            current = with_threshold_scale(current, k, record.chosen)
-            records.append(record)
+        return sequential_search(model, layers, scales, evaluate, backend=be.name, episodes=episodes, seed=seed)
     finally:
         if isinstance(backend, str):
             be.close()
-    current.metadata.provenance.tuning = [*model.metadata.provenance.tuning, *records]
-    return current, records
 
 
 def lockstep_mean_returns(variants: Sequence[QSNNModel], backend: Backend, *, episodes: int, seed: int = 0
@@ -194,9 +233,7 @@ def plan_tuning(model: QSNNModel, backend: str | Backend = "emulator", *, layers
                 seconds_per_run: float = SECONDS_PER_RUN, backend_options: dict[str, object] | None = None
                 ) -> TuningPlan:
     """Count the runs a sweep needs on ``backend`` (no backend dependency is needed: nothing runs)."""
-    layers = list(hidden_layers(model) if layers is None else layers)
-    scales = sorted({float(s) for s in scales} | {1.0})
-    check_tuning_request(model, layers, scales, episodes)
+    layers, scales = tuning_request(model, layers, scales, episodes)
     if not (math.isfinite(seconds_per_run) and seconds_per_run >= 0):
         raise TuningInputError(f"seconds per run must be a finite number >= 0, got {seconds_per_run:g}")
     if isinstance(backend, str):

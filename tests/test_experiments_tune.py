@@ -124,3 +124,38 @@ def test_a_bad_backend_option_is_refused_before_the_first_evaluation(tmp_path, o
                                    "--backend-opt", "engine=fortran"])
     assert res.exit_code == 2 and "option engine='fortran'" in res.output and "failed:" not in res.output
     assert not (tmp_path / "t.qsnn").exists()
+
+
+def test_cli_reads_the_model_file_once(tmp_path, monkeypatch, detuned):
+    """One parse of the file and one hash of its bytes: the tune's jobs (in this process) and the
+    validation use the model already read, in every stage."""
+    import importlib
+
+    import dsqn_sdk.format
+    import dsqn_sdk.input_files
+    from dsqn_sdk.format import write_qsnn
+
+    source = tmp_path / "detuned.qsnn"
+    write_qsnn(detuned, source)
+    for name in ("dsqn_sdk.cli.tune_cmd", "dsqn_sdk.experiments.tuning_jobs", "dsqn_sdk.runner.run"):
+        importlib.import_module(name)
+    calls: dict[str, list[str]] = {}
+    originals = {"read_qsnn": dsqn_sdk.format.read_qsnn, "read_qsnn_isolated": dsqn_sdk.format.read_qsnn_isolated,
+                 "file_sha256": dsqn_sdk.input_files.file_sha256}
+
+    def counting(name, fn):
+        def wrapper(path, *args, **kwargs):
+            calls.setdefault(name, []).append(os.fspath(path))
+            return fn(path, *args, **kwargs)
+        return wrapper
+
+    for module in [m for n, m in sys.modules.items() if n.startswith("dsqn_sdk") and m is not None]:
+        for name, fn in originals.items():
+            if getattr(module, name, None) is fn:  # every binding of a reader, wherever it was imported to
+                monkeypatch.setattr(module, name, counting(name, fn))
+    res = CliRunner().invoke(cli, ["tune", str(source), "-o", str(tmp_path / "t.qsnn"), "--scales", "0.5",
+                                   "--episodes", "1", "--validate", "1", "--json"])
+    assert res.exit_code == 0, res.output
+    reads = [p for name in ("read_qsnn", "read_qsnn_isolated") for p in calls.get(name, []) if p == str(source)]
+    assert len(reads) == 1, calls  # (the output is read back once by the atomic writer: not the input)
+    assert [p for p in calls.get("file_sha256", []) if p == str(source)] == [str(source)], calls

@@ -51,6 +51,7 @@ def tune_cmd(model: str, output: str | None, backend: str, layers: str | None, s
     /provenance@tuning_json.
     """
     from ..experiments import check_executor_options, check_writable_folder, make_executor
+    from ..experiments.model_inputs import open_model_file
     from ..experiments.tuning_jobs import TuningJobError, tune_on_engine
     from ..format import write_qsnn
     from ..runner import resolve_model
@@ -76,7 +77,7 @@ def tune_cmd(model: str, output: str | None, backend: str, layers: str | None, s
         _print_plan(plan, as_json)
         return
     with closed_loop_errors(backend), experiment_errors():
-        qmodel, path = resolve_model(model)
+        source = open_model_file(model)  # read once: the tune and the validation use this model and hash
         require_available_backend(backend)
         check_executor_options(executor, workers=workers, ray_address=ray_address)
         check_output_path(output)   # its folder must exist, as for every command's output file
@@ -85,7 +86,7 @@ def tune_cmd(model: str, output: str | None, backend: str, layers: str | None, s
             check_writable_folder(plot_dir)
         try:
             with make_executor(executor, workers=workers, ray_address=ray_address) as ex:
-                tuned, records = tune_on_engine(path, backend, journal=journal or f"{output}.journal.jsonl",
+                tuned, records = tune_on_engine(source, backend, journal=journal or f"{output}.journal.jsonl",
                                                 layers=layer_list, scales=scale_list, episodes=episodes, seed=seed,
                                                 executor=ex, progress=not as_json, on_stage=stage_done,
                                                 backend_options=backend_options)
@@ -94,7 +95,7 @@ def tune_cmd(model: str, output: str | None, backend: str, layers: str | None, s
         except TuningJobError as exc:
             fail(str(exc), EXIT_INVALID)
         write_qsnn(tuned, output)
-        held_out = (holdout_returns([qmodel, tuned], backend, episodes=validate, seed=seed,
+        held_out = (holdout_returns([source.model, tuned], backend, episodes=validate, seed=seed,
                                     backend_options=backend_options) if validate else None)
         if plot_dir:
             from ..experiments.plots import plot_tuning

@@ -1,7 +1,9 @@
 """Threshold tuning as engine jobs: the paper's sequential search, each stage's candidates in parallel.
 
-Same search as :func:`dsqn_sdk.tuning.tune_thresholds` (same candidates, seeds, choice rule and
-records): stages are the hidden layers in order; within a stage every candidate scale is one job
+The search itself is :func:`dsqn_sdk.tuning.sequential_search`, the one that
+:func:`dsqn_sdk.tuning.tune_thresholds` runs in process (same candidates, seeds, choice rule and
+records); here each stage's candidates are engine jobs. Stages are the hidden layers in order;
+within a stage every candidate scale is one job
 (the model with the earlier stages' chosen scales applied and this layer's thresholds x the
 candidate, run for ``episodes`` greedy episodes on env seeds ``seed ..``). A stage waits for the one
 before it, since its jobs depend on that stage's choice. Every finished candidate is journaled, so a
@@ -11,6 +13,9 @@ The task has a batched form, :func:`evaluate_candidates`: each worker gets a con
 stage's candidates (all of them with one worker) and runs them in lock-step through
 :func:`dsqn_sdk.tuning.lockstep_mean_returns` on one backend, so on SpiNNaker2 one chip run serves
 many candidates x episodes, as in the library tune.
+
+The model is read once, at the start (:mod:`.model_inputs`): jobs that run in this process (one
+local worker) take it from memory; worker processes read the file and check its hash.
 
 The tuning records' ``created_utc`` is the time each record is made; everything else in the records,
 the journal and the tuned model is the same for an interrupted and an uninterrupted tune.
@@ -26,12 +31,13 @@ from typing import Any
 
 from ..format import QSNNModel, TuningRecord, read_qsnn, write_qsnn
 from ..input_files import file_sha256
-from ..tuning import (DEFAULT_SCALES, TuningInputError, check_tuning_request, hidden_layers, lockstep_mean_returns,
-                      stage_record, with_threshold_scale)
+from ..tuning import (DEFAULT_SCALES, TuningInputError, lockstep_mean_returns, sequential_search, tuning_request,
+                      with_threshold_scale)
 from .engine import run_grid
 from .executors import Executor
 from .jobs import Job, JobRecord, canonical_json
 from .journal import Journal
+from .model_inputs import ModelFile, held_in_memory, job_model, open_model_file
 
 TASK = "dsqn_sdk.experiments.tuning_jobs:evaluate_candidate"
 
@@ -69,9 +75,7 @@ def _stage_means(calls: list[dict[str, Any]]) -> list[float]:
     from ..registry import get_backend
 
     first = calls[0]
-    if file_sha256(first["model_path"]) != first["model_sha256"]:
-        raise TuningJobError(f"{first['model_path']} changed since the tune started (its SHA-256 differs)")
-    model = read_qsnn(first["model_path"])
+    model = job_model(first["model_path"], first["model_sha256"], TuningJobError, "tune")
     for k, s in first["applied"]:
         model = with_threshold_scale(model, int(k), s)
     variants = [with_threshold_scale(model, first["layer"], call["scale"]) for call in calls]
@@ -93,58 +97,52 @@ def stage_jobs(sha: str, model_path: str, backend: str, applied: list[tuple[int,
                 params={**params, "scale": s}) for s in scales]
 
 
-def tune_on_engine(model: QSNNModel | str | os.PathLike[str], backend: str = "emulator", *,
+def tune_on_engine(model: QSNNModel | ModelFile | str | os.PathLike[str], backend: str = "emulator", *,
                    journal: str | os.PathLike[str], layers: Sequence[int] | None = None,
                    scales: Sequence[float] = DEFAULT_SCALES, episodes: int = 5, seed: int = 0,
                    executor: Executor | None = None, progress: bool = False,
                    on_stage: Callable[[TuningRecord], None] | None = None,
                    backend_options: dict[str, Any] | None = None) -> tuple[QSNNModel, list[TuningRecord]]:
-    """Tune ``model`` (a model or a .qsnn path) with every candidate a job; returns (tuned model, records).
+    """Tune ``model`` with every candidate a job; returns (tuned model, records).
 
-    Raises :class:`~dsqn_sdk.tuning.TuningInputError` for a bad request before any job runs, and
+    ``model`` is a model, a .qsnn path or shipped name, or a :class:`~.model_inputs.ModelFile` already
+    read (as ``qsnn tune`` passes it, so the file is read once). Raises
+    :class:`~dsqn_sdk.tuning.TuningInputError` for a bad request before any job runs, and
     :class:`TuningJobError` naming the layer and scale of a candidate that failed.
     """
     with tempfile.TemporaryDirectory(prefix="qsnn-tune-") as scratch:
-        if isinstance(model, QSNNModel):
+        if isinstance(model, ModelFile):
+            source = model
+        elif isinstance(model, QSNNModel):
             path = str(write_qsnn(model, Path(scratch) / "input.qsnn"))
-            qmodel = read_qsnn(path)
+            source = ModelFile(read_qsnn(path), path, file_sha256(path))
         else:  # a path or a shipped name, read in the isolated reader as every untrusted file is
-            from ..runner import resolve_model
-
-            qmodel, resolved = resolve_model(model)
-            path = str(resolved)
-        return _tune(qmodel, path, backend, Path(journal), layers, scales, episodes, seed, executor, progress,
-                     on_stage, backend_options)
+            source = open_model_file(model)
+        with held_in_memory(source):
+            return _tune(source, backend, Path(journal), layers, scales, episodes, seed, executor, progress,
+                         on_stage, backend_options)
 
 
-def _tune(qmodel: QSNNModel, path: str, backend: str, journal: Path, layers, scales, episodes: int, seed: int,
+def _tune(source: ModelFile, backend: str, journal: Path, layers, scales, episodes: int, seed: int,
           executor, progress: bool, on_stage, backend_options) -> tuple[QSNNModel, list[TuningRecord]]:
-    layers = list(hidden_layers(qmodel) if layers is None else layers)
-    scales = sorted({float(s) for s in scales} | {1.0})
-    check_tuning_request(qmodel, layers, scales, episodes)
+    layers, scales = tuning_request(source.model, layers, scales, episodes)
     if backend_options:
         _check_backend_options(backend, backend_options)
-    sha = file_sha256(path)
-    applied: list[tuple[int, float]] = []
     all_records: list[JobRecord] = []
-    tuned, records = qmodel, []
-    for k in layers:
-        grid = run_grid(stage_jobs(sha, path, backend, applied, k, scales, episodes, seed, backend_options),
-                        journal, executor,
-                        progress=progress, description=f"tune layer {k}")
-        all_records += grid.records
+
+    def evaluate(_current: QSNNModel, applied: list[tuple[int, float]], k: int, scales: list[float]) -> list[float]:
+        grid = run_grid(stage_jobs(source.sha256, source.path, backend, applied, k, scales, episodes, seed,
+                                   backend_options),
+                        journal, executor, progress=progress, description=f"tune layer {k}")
+        all_records.extend(grid.records)
         if grid.failed:
             _drop_if_nothing_finished(journal)
             raise TuningJobError(_failure_message(k, grid.failed))
-        means = [r.result["mean_return"] for r in grid.records]
-        record = stage_record(k, scales, means, backend=backend, episodes=episodes, seed=seed)
-        applied.append((k, record.chosen))
-        tuned = with_threshold_scale(tuned, k, record.chosen)
-        records.append(record)
-        if on_stage is not None:
-            on_stage(record)
+        return [r.result["mean_return"] for r in grid.records]
+
+    tuned, records = sequential_search(source.model, layers, scales, evaluate, backend=backend, episodes=episodes,
+                                       seed=seed, on_stage=on_stage)
     Journal(journal).compact(all_records)  # the stages in order, as an uninterrupted tune leaves it
-    tuned.metadata.provenance.tuning = [*qmodel.metadata.provenance.tuning, *records]
     return tuned, records
 
 
