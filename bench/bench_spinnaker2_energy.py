@@ -30,8 +30,8 @@ def main() -> None:
     fake_spinnaker2.install(None)
     from dsqn_converters import convert_checkpoint
 
-    from dsqn_sdk.bench import run_bench
-    from dsqn_sdk.bench.report import si
+    from dsqn_sdk.platform_table import run_bench
+    from dsqn_sdk.platform_table.report import si
     from dsqn_sdk.format import write_qsnn
     from dsqn_sdk.models import shipped_model_path
 

@@ -13,7 +13,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, RootModel
 
-from .bench.report import BenchReport
+from .platform_table.report import BenchReport
 from .experiments.sweep import SweepResult
 from .format.model import TuningRecord
 from .runner.report import RunReport

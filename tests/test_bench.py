@@ -8,7 +8,7 @@ import pytest
 from click.testing import CliRunner
 
 import fake_spinnaker2
-from dsqn_sdk.bench import BenchInputError, run_bench, sustained_measurement
+from dsqn_sdk.platform_table import BenchInputError, run_bench, sustained_measurement
 from dsqn_sdk.cli.main import cli
 from dsqn_sdk.energy import EnergyCounter, RaplCounter
 from dsqn_sdk.models import shipped_model_path

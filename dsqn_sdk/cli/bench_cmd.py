@@ -1,4 +1,4 @@
-"""``qsnn bench``: a thin shell over :func:`dsqn_sdk.bench.run_bench` (the platform table)."""
+"""``qsnn bench``: a thin shell over :func:`dsqn_sdk.platform_table.run_bench` (the platform table)."""
 
 from __future__ import annotations
 
@@ -40,7 +40,7 @@ def bench_cmd(model: str, backends: str, episodes: int, seed: int, warmup: int, 
     sustained replay minus an idle baseline), modelled (CPU seconds x --core-power; the SpiNNaker2
     chip model) or unavailable with the reason.
     """
-    from ..bench import BenchInputError, check_bench_inputs, plot_bench, run_bench
+    from ..platform_table import BenchInputError, check_bench_inputs, plot_bench, run_bench
     from ..experiments import check_writable_folder
 
     style = output_style(as_json, markdown, as_csv)

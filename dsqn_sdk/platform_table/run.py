@@ -43,7 +43,7 @@ DEVICE_MODEL_BACKENDS = frozenset({"spinnaker2"})
 """backends whose energy is their device's, reported by the backend's chip model, not the host's"""
 DEFAULT_WARMUP = 50
 RESULT_NAME = "bench.json"
-TASK = "dsqn_sdk.bench.run:bench_backend"
+TASK = "dsqn_sdk.platform_table.run:bench_backend"
 _progress_bar = None  # the bench's progress bar while jobs run in this process
 
 
