@@ -69,6 +69,7 @@ import ipaddress
 import itertools
 import math
 import statistics
+import sys
 import threading
 import time
 from collections.abc import Callable, Collection, Sequence
@@ -283,7 +284,14 @@ class SpiNNaker2Backend(Backend):
             timing_modes=frozenset({"spinnaker2"}), generators=frozenset({"poisson", "regular"}),
             batch=True, probes=frozenset({"latency", "energy-model"}),
             max_neurons_per_layer=USABLE_PES * self.max_atoms_per_core, weight_range=WEIGHT_RANGE,
-            deterministic=True)
+            deterministic=True, device_energy=True)
+
+    def platform_description(self) -> str:
+        where = f"chip at {self.eth_ip}" if self.eth_ip else "py-spinnaker2 Brian2 simulator"
+        module = sys.modules.get("spinnaker2")
+        version = getattr(module, "__version__", None) or ("no version (not an installed package)"
+                                                           if getattr(module, "__file__", None) is None else "?")
+        return f"SpiNNaker2 ({where}); py-spinnaker2 {version}"
 
     # ---------------------------------------------------------------- checks
     def check(self, model: QSNNModel) -> list[str]:

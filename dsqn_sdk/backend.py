@@ -52,6 +52,10 @@ class Capabilities:
     max_layers: int | None = None
     weight_range: tuple[int, int] = (-128, 127)
     deterministic: bool = True
+    device_energy: bool = False
+    """the energy figures it reports are those of its own device (a chip's calibrated model), which is
+    not the host that runs the SDK: ``qsnn bench`` then takes them as the headline, with the paper's
+    modelled latency beside the measured one, and does not replay inferences to measure the host"""
 
     def problems(self, model: QSNNModel) -> list[str]:
         """Reasons this backend cannot run ``model`` (empty when it can)."""
@@ -145,6 +149,15 @@ class Backend(ABC):
     def check(self, model: QSNNModel) -> list[str]:
         """Reasons this backend cannot run ``model`` (empty when it can)."""
         return self.capabilities.problems(model)
+
+    def platform_description(self) -> str | None:
+        """The device this backend runs on, in words, for reports (``qsnn bench``'s provenance ``device``).
+
+        None (the default): the host, which the report names itself (the CUDA device in the backend's
+        ``device`` attribute, else the host CPU). A backend with a device of its own (a chip, a board)
+        says which, and through what software.
+        """
+        return None
 
     def prepare(self, model: QSNNModel) -> None:
         """Check ``model`` and get ready to run it; raise :class:`UnsupportedModel` if it cannot."""

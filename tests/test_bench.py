@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import pytest
 from click.testing import CliRunner
 
 import fake_spinnaker2
-from dsqn_sdk.platform_table import BenchInputError, run_bench, sustained_measurement
+from dsqn_backends.emulator import EmulatorBackend
 from dsqn_sdk.cli.main import cli
 from dsqn_sdk.energy import EnergyCounter, RaplCounter
 from dsqn_sdk.models import shipped_model_path
+from dsqn_sdk.platform_table import BenchInputError, run_bench, sustained_measurement
 
 
 class FakeClock:
@@ -155,6 +157,42 @@ def test_spinnaker2_row_reproduces_the_papers_energy_per_inference(tmp_path, mon
     assert row.latency.modelled_per_inference.value == pytest.approx(paper_s)
     assert head.power.value == pytest.approx(0.334)
     assert "py-spinnaker2" in row.provenance["device"]
+
+
+class ChipBackend(EmulatorBackend):
+    """A third-party chip backend: the emulator's numbers, declared as a device's own energy model."""
+
+    name = "thirdpartychip"
+
+    @property
+    def capabilities(self):
+        return dataclasses.replace(super().capabilities, device_energy=True)
+
+    def platform_description(self) -> str:
+        return "ThirdPartyChip board 7 (driver 0.1)"
+
+
+def test_a_third_party_backend_declaring_device_energy_gets_the_device_treatment(monkeypatch):
+    """Capabilities(device_energy=True) and platform_description(), not the name 'spinnaker2', decide:
+    the backend's reported energy is the headline, no host replay, a modelled latency, its own device."""
+    from importlib.metadata import EntryPoint
+
+    import dsqn_sdk.registry as registry
+
+    listed = registry.entry_points
+    ours = EntryPoint(name=ChipBackend.name, value=f"{__name__}:ChipBackend", group=registry.GROUP)
+    monkeypatch.setattr(registry, "entry_points", lambda group: [*listed(group=group), ours])
+    row = run_bench("cartpole", [ChipBackend.name], episodes=1, warmup=1, window_s=0.2).rows[0]
+    assert row.status == "ok", row.error
+    assert [f.role for f in row.energy] == ["headline"] + ["reported by the backend"] * (len(row.energy) - 1)
+    assert row.headline.per_inference.kind == "modelled" and row.headline.power.unit == "W"
+    assert row.provenance["device"] == "ThirdPartyChip board 7 (driver 0.1)"
+    assert row.provenance["replayed_inferences"] == 0
+    assert row.latency.modelled_per_inference is not None
+    plain = run_bench("cartpole", ["emulator"], episodes=1, warmup=1, window_s=0.2).rows[0]
+    roles = [f.role for f in plain.energy]  # the host's measured and modelled figures, one the headline
+    assert roles[0] == "headline" and len({"measured", "host model"} & set(roles[1:])) == 1
+    assert plain.latency.modelled_per_inference is None and "(host CPU)" in plain.provenance["device"]
 
 
 def test_cli_outputs_csv_markdown_json_and_log_scale_plots(tmp_path):

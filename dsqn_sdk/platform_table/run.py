@@ -8,8 +8,9 @@ Per backend, in one job (see :func:`bench_backend`):
 3. energy. For a backend whose device is the host (emulator, torch on CPU or CUDA) episode 0's input
    rasters are replayed in a sustained window (:mod:`.measure`): *measured* with NVML (CUDA) or RAPL
    (CPU) where the counter is readable, minus an idle baseline; else *unavailable* with the reason,
-   and beside it a *modelled* figure from process CPU seconds x a per-core power. For SpiNNaker2
-   the backend's paper-calibrated chip model is the headline (the host replay would time a Python
+   and beside it a *modelled* figure from process CPU seconds x a per-core power. For a backend
+   whose capabilities declare ``device_energy`` (SpiNNaker2: its paper-calibrated chip model) the
+   energy it reports is the headline and nothing is replayed (the host replay would time a Python
    simulator or the host link, not the chip).
 
 Rows are journaled like any experiment, so an interrupted bench resumes with the finished backends
@@ -39,8 +40,6 @@ from ..input_files import file_sha256
 from .measure import DEFAULT_CORE_POWER_W, DEFAULT_WINDOW_S, PowerFigure, host_counter, sustained_measurement
 from .report import BenchReport, BenchRow, EnergyFigures, Figure, LatencyFigures, ratios
 
-DEVICE_MODEL_BACKENDS = frozenset({"spinnaker2"})
-"""backends whose energy is their device's, reported by the backend's chip model, not the host's"""
 DEFAULT_WARMUP = 50
 RESULT_NAME = "bench.json"
 TASK = "dsqn_sdk.platform_table.run:bench_backend"
@@ -82,12 +81,10 @@ def _cpu_name() -> str:
 
 
 def _device(be) -> str:
-    if be.name == "spinnaker2":
-        where = f"chip at {be.eth_ip}" if getattr(be, "eth_ip", None) else "py-spinnaker2 Brian2 simulator"
-        module = sys.modules.get("spinnaker2")
-        version = getattr(module, "__version__", None) or ("no version (not an installed package)"
-                                                           if getattr(module, "__file__", None) is None else "?")
-        return f"SpiNNaker2 ({where}); py-spinnaker2 {version}"
+    """The backend's own description of its device (:meth:`Backend.platform_description`), else the host's."""
+    described = be.platform_description()
+    if described is not None:
+        return described
     device = getattr(be, "device", None)
     if device is not None and str(device).startswith("cuda"):
         import torch
@@ -141,10 +138,11 @@ def bench_backend(*, model_sha256: str, backend: str, episodes: int, seed: int, 
         idle = np.zeros((model.T_sim, model.input_size), dtype=np.float32)
         for _ in range(warmup):
             be.infer(idle)
+        device_energy = be.capabilities.device_energy
         run = run_model(model, be, episodes=episodes, seed=seed, progress=lambda _ep: _tick())
-        rasters = [] if backend in DEVICE_MODEL_BACKENDS else _episode_rasters(model, be, seed)
+        rasters = [] if device_energy else _episode_rasters(model, be, seed)
         steps_mean = run.summary.total_steps / episodes
-        latency = _latency(run, warmup, model)
+        latency = _latency(run, warmup, model, device_energy)
         energy = _energy(be, model, run, rasters, steps_mean, window_s, core_power_w)
         device = _device(be)
     finally:
@@ -175,12 +173,12 @@ def _episode_rasters(model, be, seed: int) -> list[np.ndarray]:
     return [encoder.raster(obs, seed, 0, step) for step, obs in enumerate(recorded.traces.episodes[0].observation)]
 
 
-def _latency(run, warmup: int, model) -> LatencyFigures:
+def _latency(run, warmup: int, model, device_energy: bool) -> LatencyFigures:
     lat = run.summary.latency_s
     basis = f"perf_counter around each infer call as the backend reports it, after {warmup} warm-up inferences"
     per_episode = float(np.mean([e.latency_s.mean * e.steps for e in run.episodes]))
     modelled = None
-    if run.backend in DEVICE_MODEL_BACKENDS:
+    if device_energy:
         sim = model.T_sim * model.metadata.timing.tick_s
         modelled = _seconds(paper_duration_s(sim), "modelled", "paper: host round trip + T_sim x tick",
                             f"10 ms + {model.T_sim} x {model.metadata.timing.tick_s:g} s (Arfa, Vogginger, Mayr 2025)")
@@ -195,7 +193,7 @@ def _latency(run, warmup: int, model) -> LatencyFigures:
 
 def _energy(be, model, run, rasters, steps_mean: float, window_s: float, core_power_w: float) -> list[EnergyFigures]:
     reported = [e for e in run.summary.energy_per_inference_all]
-    if be.name in DEVICE_MODEL_BACKENDS:
+    if be.capabilities.device_energy:
         duration = paper_duration_s(model.T_sim * model.metadata.timing.tick_s)
         out = []
         for est in sorted(reported, key=lambda e: (e.value is None, "paper-calibrated" not in e.method)):
