@@ -13,9 +13,9 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, RootModel
 
-from .platform_table.report import BenchReport
 from .experiments.sweep import SweepResult
 from .format.model import TuningRecord
+from .platform_table.report import BenchReport
 from .runner.report import RunReport
 
 

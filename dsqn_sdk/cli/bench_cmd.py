@@ -40,8 +40,8 @@ def bench_cmd(model: str, backends: str, episodes: int, seed: int, warmup: int, 
     sustained replay minus an idle baseline), modelled (CPU seconds x --core-power; the SpiNNaker2
     chip model) or unavailable with the reason.
     """
-    from ..platform_table import BenchInputError, check_bench_inputs, plot_bench, run_bench
     from ..experiments import check_writable_folder
+    from ..platform_table import BenchInputError, check_bench_inputs, plot_bench, run_bench
 
     style = output_style(as_json, markdown, as_csv)
     names = [b.strip() for b in backends.split(",") if b.strip()]
