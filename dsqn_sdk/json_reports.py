@@ -16,11 +16,11 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from dsqn_converters.report import ConvertReport, ExportNirReport, ImportNirReport
 
-from .bench.report import BenchReport
 from .experiments.sweep import SweepResult
 from .finetune import FinetuneReport, FinetuneSelection
 from .format.model import TuningRecord
 from .format.report import CheckReport, InspectReport, Issue
+from .platform_table.report import BenchReport
 from .registry import BackendEntry, BackendsReport
 from .runner.report import RunAllReport, RunReport
 from .training.report import EvaluationRecord, TrainReport

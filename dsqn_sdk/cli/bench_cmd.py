@@ -1,4 +1,4 @@
-"""``qsnn bench``: a thin shell over :func:`dsqn_sdk.bench.run_bench` (the platform table)."""
+"""``qsnn bench``: a thin shell over :func:`dsqn_sdk.platform_table.run_bench` (the platform table)."""
 
 from __future__ import annotations
 
@@ -41,7 +41,7 @@ def bench_cmd(model: str, backends: str, episodes: int, seed: int, warmup: int, 
     chip model) or unavailable with the reason.
     """
     from ..atomic_write import check_writable_folder
-    from ..bench import BenchInputError, check_bench_inputs, plot_bench, run_bench
+    from ..platform_table import BenchInputError, check_bench_inputs, plot_bench, run_bench
 
     style = output_style(as_json, markdown, as_csv)
     names = [b.strip() for b in backends.split(",") if b.strip()]
