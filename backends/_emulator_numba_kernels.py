@@ -32,11 +32,11 @@ spikes of the previous tick (one tick per projection).
 from __future__ import annotations
 
 import numpy as np
+from llvmlite import binding as llvm_binding
+from llvmlite import ir
 from numba import njit, prange, types, uint64
 from numba.core import cgutils
 from numba.extending import intrinsic
-from llvmlite import binding as llvm_binding
-from llvmlite import ir
 
 INPUT_OK = 0
 INPUT_NOT_FINITE = 1

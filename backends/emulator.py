@@ -39,6 +39,7 @@ from dsqn_sdk.backend import (
     check_record,
 )
 from dsqn_sdk.decoding import decode_action
+from dsqn_sdk.encoding import raster_rule
 from dsqn_sdk.energy import (
     RAPL_UPDATE_PERIOD_S,
     EnergyEstimate,
@@ -47,7 +48,7 @@ from dsqn_sdk.energy import (
     spinnaker2_model_energy,
 )
 from dsqn_sdk.env_vars import env_value
-from dsqn_sdk.format.model import QSNNModel
+from dsqn_sdk.format.model import GENERATORS, QSNNModel
 from dsqn_sdk.neurons import RESET_KINDS, TIMING_MODES, lif_step_snntorch, lif_step_spinnaker2, readout_step
 from dsqn_sdk.spikes import InputLike, SpikeInputError, check_raster_values, spike_lists_to_raster
 
@@ -212,7 +213,7 @@ def make_plan(model: QSNNModel) -> EmulatorPlan:
         last = k == n_layers - 1
         resets.append(RESET_CODES["none"] if last else RESET_CODES[layer.meta.reset])
     return EmulatorPlan(mode=mode, reset_delay=bool(timing.reset_delay),
-                        analog_input=model.metadata.encoding.generator == "current",
+                        analog_input=raster_rule(model.metadata.encoding.generator).analog,
                         T_sim=timing.T_sim, ticks=ticks, tick_s=float(timing.tick_s), sizes=sizes,
                         weights=tuple(w), weights_t=tuple(wt), thresholds=tuple(thr), betas=tuple(beta),
                         biases=tuple(bias), has_bias=tuple(has_bias), resets=tuple(resets))
@@ -451,7 +452,7 @@ class EmulatorBackend(Backend):
     @property
     def capabilities(self) -> Capabilities:
         return Capabilities(
-            timing_modes=frozenset(MODE_CODES), generators=frozenset({"poisson", "regular", "current"}),
+            timing_modes=frozenset(MODE_CODES), generators=frozenset(GENERATORS),
             batch=True, probes=frozenset({"latency", "energy-model", "spikes"}),
             max_neurons_per_layer=MAX_NEURONS_PER_LAYER)
 

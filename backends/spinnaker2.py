@@ -89,6 +89,7 @@ from dsqn_sdk.backend import (
     per_item_thresholds,
 )
 from dsqn_sdk.decoding import decode_action
+from dsqn_sdk.encoding import SPIKE_GENERATORS
 from dsqn_sdk.energy import EnergyEstimate, spinnaker2_model_energy
 from dsqn_sdk.env_vars import env_value
 from dsqn_sdk.format.model import QSNNModel
@@ -281,7 +282,7 @@ class SpiNNaker2Backend(Backend):
     @property
     def capabilities(self) -> Capabilities:
         return Capabilities(
-            timing_modes=frozenset({"spinnaker2"}), generators=frozenset({"poisson", "regular"}),
+            timing_modes=frozenset({"spinnaker2"}), generators=SPIKE_GENERATORS,
             batch=True, probes=frozenset({"latency", "energy-model"}),
             max_neurons_per_layer=USABLE_PES * self.max_atoms_per_core, weight_range=WEIGHT_RANGE,
             deterministic=True, device_energy=True)

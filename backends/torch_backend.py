@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Collection
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -44,10 +45,14 @@ from dsqn_sdk.backend import (
     check_record,
 )
 from dsqn_sdk.decoding import decode_action
+from dsqn_sdk.encoding import raster_rule
 from dsqn_sdk.energy import EnergyCounter, EnergyWindow, NvmlCounter, RaplCounter
-from dsqn_sdk.format.model import QSNNModel
+from dsqn_sdk.format.model import GENERATORS, QSNNModel
 from dsqn_sdk.neurons import TIMING_MODES, lif_step_snntorch, lif_step_spinnaker2, readout_step
 from dsqn_sdk.spikes import InputLike, SpikeInputError, as_raster, check_raster_values
+
+if TYPE_CHECKING:
+    import torch
 
 MAX_NEURONS_PER_LAYER = 4096
 """Keeps integer weight sums (<= 127 x 4096 < 2**24) exact in float32."""
@@ -91,7 +96,7 @@ class TorchBackend(Backend):
     def capabilities(self) -> Capabilities:
         return Capabilities(
             timing_modes=frozenset(TIMING_MODES),
-            generators=frozenset({"poisson", "regular", "current"}),
+            generators=frozenset(GENERATORS),
             batch=True, probes=frozenset({"latency", "energy-measured"}),
             max_neurons_per_layer=MAX_NEURONS_PER_LAYER, deterministic=self.device.type == "cpu")
 
@@ -124,7 +129,7 @@ class TorchBackend(Backend):
         self._T = timing.T_sim
         self._ticks = self._T if self._mode == "snntorch" else self._T + len(self._layers)
         self._sizes = model.layer_sizes
-        self._analog = model.metadata.encoding.generator == "current"
+        self._analog = raster_rule(model.metadata.encoding.generator).analog
 
     # ---------------------------------------------------------------- inputs
 

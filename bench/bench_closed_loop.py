@@ -27,7 +27,6 @@ from dsqn_sdk.format.build import build_model  # noqa: E402
 from dsqn_sdk.models import shipped_model_path  # noqa: E402
 from dsqn_sdk.runner import run_model  # noqa: E402
 
-
 SINGLE_TARGET = 30_000
 VECTOR_TARGET = 250_000   # with 256 envs
 

@@ -116,10 +116,9 @@ def load_model(name: str, shape: dict, rasters_for_calibration):
 def snntorch_batched_network(model):
     """nn.Linear + snn.Leaky with the model's weights, thresholds, betas, resets and reset_delay:
     forward(rasters (T, B, n_in) tensor) -> readout membrane (B, n_actions), tick by tick."""
+    import snntorch as snn
     import torch
     import torch.nn as nn
-
-    import snntorch as snn
 
     fcs, lifs = nn.ModuleList(), nn.ModuleList()
     last = len(model.layers) - 1

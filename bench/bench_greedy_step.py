@@ -14,10 +14,10 @@ import time
 
 import torch
 
+from dsqn_sdk.tasks import make_env
 from dsqn_sdk.training.agent import DQNAgent, encode_one
 from dsqn_sdk.training.batch_encoding import encoder_for
 from dsqn_sdk.training.budget import MIN_TICK_SECONDS
-from dsqn_sdk.tasks import make_env
 from dsqn_sdk.training.config import TrainConfig, resolve_config
 
 

@@ -29,7 +29,6 @@ def main() -> None:
 
     fake_spinnaker2.install(None)
     from dsqn_converters import convert_checkpoint
-
     from dsqn_sdk.format import write_qsnn
     from dsqn_sdk.models import shipped_model_path
     from dsqn_sdk.platform_table import run_bench

@@ -21,20 +21,27 @@ import json
 import pickle
 import re
 import struct
-import tomllib
 import zipfile
 from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
+import tomllib
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from dsqn_sdk.format.errors import validation_summary
 from dsqn_sdk.format.model import Generator
 from dsqn_sdk.format.safety import MODEL_FILE_KINDS, check_json_text, model_file_kind
 from dsqn_sdk.format.validate import MAX_T_SIM
-from dsqn_sdk.input_files import (MAX_SOURCE_BYTES, MAX_TENSOR_ELEMENTS, UnsafeInputError, check_tensor,
-                                  check_zip_members, file_sha256, torch_container_problem)
+from dsqn_sdk.input_files import (
+    MAX_SOURCE_BYTES,
+    MAX_TENSOR_ELEMENTS,
+    UnsafeInputError,
+    check_tensor,
+    check_zip_members,
+    file_sha256,
+    torch_container_problem,
+)
 from dsqn_sdk.input_files import regular_file as _regular_file
 from dsqn_sdk.neurons import HiddenResetKind, TimingMode
 

@@ -31,10 +31,10 @@ def _cell(text: str) -> str:
 
 
 def options_page() -> str:
+    import click
+
     from dsqn_sdk.cli.main import COMMANDS, cli
     from dsqn_sdk.cli.shared_options import ANY, FROM_INPUT, OLD_SPELLINGS, SHARED
-
-    import click
 
     ctx = click.Context(cli)
     users: dict[str, list[str]] = {}

@@ -7,8 +7,15 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
 
-from .backend import (Backend, BackendError, BackendOptionError, BackendUnavailable, Capabilities, InferResult,
-                      UnsupportedModel)
+from .backend import (
+    Backend,
+    BackendError,
+    BackendOptionError,
+    BackendUnavailable,
+    Capabilities,
+    InferResult,
+    UnsupportedModel,
+)
 from .decoding import decode_action
 from .encoding import Encoder
 from .energy import EnergyEstimate

@@ -44,7 +44,7 @@ class Capabilities:
 
     timing_modes: frozenset[str]
     generators: frozenset[str]
-    """encodings it accepts: 'poisson', 'regular' (spikes), 'current' (analog)"""
+    """encodings it accepts, of the format's GENERATORS (dsqn_sdk.encoding.SPIKE_GENERATORS are those given as spikes)"""
     resets: frozenset[str] = frozenset(RESET_KINDS)
     batch: bool = False
     probes: frozenset[str] = frozenset({"latency"})

@@ -15,12 +15,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+import snntorch as snn
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 from pydantic import BaseModel, ConfigDict, Field
-
-import snntorch as snn
 
 from .format.model import Generator
 from .neurons import HiddenResetKind, TimingMode

@@ -254,6 +254,7 @@ def check_against_snntorch(case: Case, ref: dict[str, np.ndarray]) -> str:
 def check_against_spinnaker2_double(case: Case, ref: dict[str, np.ndarray]) -> str:
     sys.path.insert(0, str(ROOT / "tests"))
     import fake_spinnaker2
+
     from dsqn_backends.spinnaker2 import SpiNNaker2Backend
 
     saved = {k: v for k, v in sys.modules.items() if k == "spinnaker2" or k.startswith("spinnaker2.")}

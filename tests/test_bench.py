@@ -5,10 +5,10 @@ from __future__ import annotations
 import dataclasses
 import json
 
+import fake_spinnaker2
 import pytest
 from click.testing import CliRunner
 
-import fake_spinnaker2
 from dsqn_backends.emulator import EmulatorBackend
 from dsqn_sdk.cli.main import cli
 from dsqn_sdk.energy import EnergyCounter, RaplCounter

@@ -9,10 +9,10 @@ import warnings
 
 import numpy as np
 import pytest
+import snntorch as snn
 import torch
 from click.testing import CliRunner
 
-import snntorch as snn
 from dsqn_converters import Architecture, ConversionError, convert_checkpoint, load_float_network
 from dsqn_sdk.cli.main import cli
 from dsqn_sdk.format import read_qsnn

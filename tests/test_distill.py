@@ -12,12 +12,12 @@ import torch
 from click.testing import CliRunner
 
 from dsqn_sdk.cli.main import cli
-from dsqn_sdk.training.report import TrainReport
 from dsqn_sdk.torch_dsqn import DSQN, DSQNConfig, load_checkpoint
 from dsqn_sdk.training.agent import init_weights
 from dsqn_sdk.training.batch_encoding import batch_rasters, encoder_for
 from dsqn_sdk.training.distill import DistillConfig, distill, distillation_loss
 from dsqn_sdk.training.lookahead import SimulatorLookahead
+from dsqn_sdk.training.report import TrainReport
 from dsqn_sdk.training.teacher import NStepReplay
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")

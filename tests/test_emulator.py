@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import snntorch as snn
 import torch
 import torch.nn as nn
-
-import snntorch as snn
 from conftest import random_model
-from dsqn_backends.emulator import EmulatorBackend, MAX_NEURONS_PER_LAYER
+
+from dsqn_backends.emulator import MAX_NEURONS_PER_LAYER, EmulatorBackend
 from dsqn_sdk.backend import UnsupportedModel
 from dsqn_sdk.energy import spinnaker2_model_energy
 from dsqn_sdk.format.build import build_model

@@ -6,8 +6,8 @@ import itertools
 
 import numpy as np
 import pytest
-
 from conftest import random_model
+
 from dsqn_backends.emulator import EmulatorBackend
 from dsqn_sdk.format.build import build_model
 from dsqn_sdk.spikes import SpikeInputError, spike_lists_to_raster

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from fake_dist import QSNN_CLI, ROOT, make_dist, run_python
 
 tomllib = pytest.importorskip("tomllib")  # Python >= 3.11

@@ -13,11 +13,10 @@ import h5py
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from conftest import random_model
 
 from dsqn_sdk.cli.main import cli
 from dsqn_sdk.format import check_file, read_qsnn, write_qsnn
-
-from conftest import random_model
 
 FIXTURES = Path(__file__).parent / "fixtures" / "v1.0"
 ACROBOT = FIXTURES / "valid" / "acrobot_per_neuron_bias.qsnn"

@@ -8,10 +8,9 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from conftest import random_model
 
 from dsqn_sdk.format import FORMAT_VERSION, QSNNFormatError, read_qsnn, write_qsnn
-
-from conftest import random_model
 
 FIXTURE_1_7 = Path(__file__).parent / "fixtures" / "v1.0" / "valid" / "cartpole_minor_1_7_unknown_items.qsnn"
 

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import h5py
 import numpy as np
+from conftest import random_model
 
 from dsqn_sdk.format import read_qsnn, write_qsnn
-
-from conftest import random_model
 
 
 def test_round_trip_is_lossless(tmp_path):

@@ -8,12 +8,10 @@ import os
 import h5py
 import numpy as np
 import pytest
-
-from dsqn_sdk.format import QSNNFormatError, read_qsnn, write_qsnn
-from dsqn_sdk.format import io as qio
-from dsqn_sdk.format import safety
-
 from conftest import random_model
+
+from dsqn_sdk.format import QSNNFormatError, read_qsnn, safety, write_qsnn
+from dsqn_sdk.format import io as qio
 
 
 @pytest.fixture

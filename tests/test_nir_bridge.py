@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import snntorch as snn
 import torch
 from click.testing import CliRunner
 from convert_helpers import exact_float_network
 
-import snntorch as snn
 from dsqn_converters import ConversionError, quantize_network
 from dsqn_converters.nir_export import export_nir, write_nir_atomic
 from dsqn_converters.nir_import import import_nir, read_nir

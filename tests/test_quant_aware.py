@@ -15,8 +15,8 @@ from dsqn_converters.float_reference import float_q_values
 from dsqn_sdk.cli.main import cli
 from dsqn_sdk.registry import get_backend
 from dsqn_sdk.torch_dsqn import DSQN, DSQNConfig, deployable_state_dict, load_checkpoint, save_checkpoint
-from dsqn_sdk.training.fast_forward import fast_q_values
 from dsqn_sdk.training.config import TrainConfig
+from dsqn_sdk.training.fast_forward import fast_q_values
 from dsqn_sdk.training.loop import train
 from dsqn_sdk.training.quant_aware import FINE_TUNED_FOR_KEY, FakeQuantizer, QuantAwareSettings
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import json
 
 import pytest
+from fake_dist import QSNN_CLI, make_dist, run_python
 
 from dsqn_sdk.backend import BackendUnavailable
 from dsqn_sdk.registry import UnknownBackend, backend_names, get_backend, get_backend_class, list_backends
-from fake_dist import QSNN_CLI, make_dist, run_python
 
 GOOD = '''
 from dsqn_sdk.backend import Backend, Capabilities

@@ -9,12 +9,12 @@ import math
 import time
 from pathlib import Path
 
+import fake_spinnaker2
 import numpy as np
 import pytest
 from click.testing import CliRunner
-
-import fake_spinnaker2
 from conftest import random_model
+
 from dsqn_sdk.backend import BackendError, BackendUnavailable, UnsupportedModel
 from dsqn_sdk.cli.main import cli
 from dsqn_sdk.conformance import run_conformance

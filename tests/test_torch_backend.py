@@ -8,8 +8,8 @@ import sys
 import numpy as np
 import pytest
 import torch
-
 from conftest import random_model
+
 from dsqn_backends.torch_backend import TorchBackend
 from dsqn_sdk.backend import UnsupportedModel
 from dsqn_sdk.conformance import run_conformance

@@ -13,10 +13,10 @@ from click.testing import CliRunner
 
 from dsqn_sdk.cli.main import cli
 from dsqn_sdk.models import shipped_model_path
+from dsqn_sdk.tasks import make_env
 from dsqn_sdk.training import loop
 from dsqn_sdk.training.budget import check_budget
 from dsqn_sdk.training.config import TrainConfig, TrainingInputError, resolve_config
-from dsqn_sdk.tasks import make_env
 from dsqn_sdk.training.recipes import RECIPES, apply_recipe, get_recipe, recipe_names, recipes_markdown
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -252,8 +252,8 @@ def test_cli_resume_checks(tmp_path):
 
 
 def test_presets_paper_defaults_and_overrides():
-    from dsqn_sdk.training.config import resolve_config
     from dsqn_sdk.tasks import make_env
+    from dsqn_sdk.training.config import resolve_config
 
     env = make_env("CartPole-v0")
     cfg, net_cfg = resolve_config(TrainConfig(env_id="CartPole-v0"), env)

@@ -14,8 +14,13 @@ from dsqn_sdk.format import read_qsnn, write_qsnn
 from dsqn_sdk.models import shipped_model_path
 from dsqn_sdk.registry import get_backend
 from dsqn_sdk.runner import run_model
-from dsqn_sdk.tuning import (HOLDOUT_SEED_OFFSET, TuningInputError, holdout_returns, tune_thresholds,
-                             with_threshold_scale)
+from dsqn_sdk.tuning import (
+    HOLDOUT_SEED_OFFSET,
+    TuningInputError,
+    holdout_returns,
+    tune_thresholds,
+    with_threshold_scale,
+)
 
 
 @pytest.fixture(scope="module")

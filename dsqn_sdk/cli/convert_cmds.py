@@ -285,8 +285,9 @@ def import_nir_cmd(source: str, output_arg: str | None, output: str | None, T_si
     size caps) and read in a child process with a time limit.
     """
     from dsqn_converters.nir_import import import_nir, read_nir
-    from ..input_files import file_sha256
     from dsqn_sdk.format import write_qsnn
+
+    from ..input_files import file_sha256
 
     output = output_path(output_arg, output, str(Path(source).with_suffix(".qsnn")))
     with _one_line_errors(output, "the imported model is invalid, nothing written: "):

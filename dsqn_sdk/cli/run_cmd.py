@@ -11,8 +11,8 @@ from pathlib import Path
 import click
 
 from ..energy import EnergyEstimate
-from ..units import si as _si
 from ..env_vars import env_value
+from ..units import si as _si
 from .errors import EXIT_INVALID, EXIT_USAGE, fail
 from .params import ENV_ID, backend_options_option, episode_count, figure_formats
 

@@ -238,9 +238,9 @@ def _check_outputs_and_budget(cfg: TrainConfig, output, seed_list: list[int], sa
                               resume) -> None:
     """Exit 2 before training when an output cannot be written or would overwrite an input, or when a new
     run would exceed the training budget."""
+    from ..tasks import TaskError, make_env
     from ..training.budget import check_budget
     from ..training.checkpoints import check_run_outputs, check_writable
-    from ..tasks import TaskError, make_env
     from ..training.config import TrainingInputError, resolve_config
     from ..training.loop import load_init_from
     from ..training.parallel import seed_output

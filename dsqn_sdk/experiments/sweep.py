@@ -27,9 +27,9 @@ from typing import Any
 from pydantic import BaseModel
 
 from ..atomic_write import check_writable_folder, write_text_atomic
+from ..input_files import file_sha256
 from .engine import JOURNAL_NAME, backend_problem, run_grid
 from .executors import Executor
-from ..input_files import file_sha256
 from .jobs import Job, canonical_json
 from .tables import Table, fmt
 

@@ -31,8 +31,14 @@ from typing import Any
 
 from ..format import QSNNModel, TuningRecord, read_qsnn, write_qsnn
 from ..input_files import file_sha256
-from ..tuning import (DEFAULT_SCALES, TuningInputError, lockstep_mean_returns, sequential_search, tuning_request,
-                      with_threshold_scale)
+from ..tuning import (
+    DEFAULT_SCALES,
+    TuningInputError,
+    lockstep_mean_returns,
+    sequential_search,
+    tuning_request,
+    with_threshold_scale,
+)
 from .engine import run_grid
 from .executors import Executor
 from .jobs import Job, JobRecord, canonical_json

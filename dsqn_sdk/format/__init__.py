@@ -1,11 +1,10 @@
 """The .qsnn v1 format core: models, reader, writer, checks. Imports no backend, torch or gymnasium."""
 
 from .check import check_file
-from .errors import ERROR_CODES, FormatIssue, QSNNFormatError
 from .content_hash import content_sha256
+from .errors import ERROR_CODES, FormatIssue, QSNNFormatError
 from .io import read_qsnn, write_qsnn
 from .isolation import read_qsnn_isolated
-from .safety import MODEL_FILE_KINDS, model_file_kind
 from .model import (
     FORMAT_VERSION,
     SUPPORTED_MAJOR,
@@ -23,6 +22,7 @@ from .model import (
     TuningRecord,
     utc_now,
 )
+from .safety import MODEL_FILE_KINDS, model_file_kind
 
 __all__ = [
     "ERROR_CODES", "FORMAT_VERSION", "MODEL_FILE_KINDS", "SUPPORTED_MAJOR", "Decoding", "Encoding", "FormatIssue",

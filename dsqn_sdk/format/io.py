@@ -37,8 +37,15 @@ from .model import (
     Task,
     Timing,
 )
-from .safety import (HDF5_SIGNATURE, MAX_FILE_BYTES, ZIP_SIGNATURE, check_json_text, check_string, is_nir_layout,
-                     scan_container)
+from .safety import (
+    HDF5_SIGNATURE,
+    MAX_FILE_BYTES,
+    ZIP_SIGNATURE,
+    check_json_text,
+    check_string,
+    is_nir_layout,
+    scan_container,
+)
 from .validate import validate_model
 
 # group path -> pydantic model of its attributes

@@ -10,7 +10,6 @@ import numpy as np
 
 from ..tasks import EnvMismatch, vector_start
 
-
 VECTOR_MODES = ("auto", "native", "sync", "async")
 """How ``run_model`` steps several environments: 'native' is the task's own vectorised implementation
 (gymnasium ``make_vec(..., vectorization_mode="vector_entry_point")``), usable when the runner knows how

@@ -42,19 +42,19 @@ from ..registry import get_backend
 from ..tasks import EnvMismatch, check_env_matches, env_factory
 from .environment import VECTOR_MODES, VectorTask, make_vector_task
 from .pacing import RealtimePacer
-from .video import check_video_support, first_episode_video
 from .report import (
+    EnergyTally,
     EpisodeReport,
     ModelInfo,
     RunReport,
-    EnergyTally,
+    Summary,
     deadline_stats,
     latency_stats,
-    Summary,
     spike_stats_from_total,
     summarise,
 )
 from .traces import EpisodeTrace, RunTraces, TraceWriter, check_record_budget, layer_names
+from .video import check_video_support, first_episode_video
 
 RECORD_ITEMS = ("spikes", "output_trace")
 MAX_NUM_ENVS = 1024

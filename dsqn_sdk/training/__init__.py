@@ -9,8 +9,8 @@ modules), ``batch_encoding`` (training rasters, equal to dsqn_sdk.encoding.Encod
 ``checkpoints`` (atomic model.pt / safetensors writes), ``parallel`` (several seeds).
 """
 
-from .evaluation import evaluate_checkpoint
 from .config import TrainConfig, TrainResult
+from .evaluation import evaluate_checkpoint
 from .loop import train
 
 __all__ = ["TrainConfig", "TrainResult", "train", "evaluate_checkpoint"]

@@ -6,8 +6,13 @@ import json
 from pathlib import Path
 from typing import Any
 
-from ..atomic_write import (OutputPathError, check_output_path, refuse_overwriting_inputs, write_bytes_atomic,
-                            write_via_buffer)
+from ..atomic_write import (
+    OutputPathError,
+    check_output_path,
+    refuse_overwriting_inputs,
+    write_bytes_atomic,
+    write_via_buffer,
+)
 from ..torch_dsqn import DSQN, deployable_state_dict, save_checkpoint
 
 

@@ -20,8 +20,8 @@ from .agent import init_weights
 from .batch_encoding import encoder_for
 from .budget import Deadline, check_budget
 from .checkpoints import write_checkpoint, write_safetensors
-from .distill import DistillConfig, distill
 from .config import TrainingInputError, TrainResult, eval_seeds, resolve_config
+from .distill import DistillConfig, distill
 from .teacher import TeacherConfig, load_teacher, save_teacher, train_teacher
 
 

@@ -8,10 +8,10 @@ import numpy as np
 import torch
 
 from ..encoding import Encoder
+from ..tasks import make_env
 from ..torch_dsqn import DSQN, load_checkpoint
 from .batch_encoding import encoder_for
 from .fast_forward import fast_q_values, supports_fast_path
-from ..tasks import make_env
 
 FINAL_EVAL_SEED_BASE = 2 * 10**9  # disjoint from training (seed * 1e6 + episode) and periodic evaluation (1e9 + ...)
 

@@ -42,12 +42,21 @@ from .agent import DQNAgent, encode_one
 from .batch_encoding import encoder_for
 from .budget import check_budget
 from .checkpoints import last_checkpoint_path, write_checkpoint, write_safetensors
-from .config import (INIT_FROM_FIELDS, RESUME_OVERRIDABLE, TRAIN_SEED_STRIDE, TrainConfig, TrainingInputError,
-                     TrainResult, eval_seeds, resolve_config)
+from .config import (
+    INIT_FROM_FIELDS,
+    RESUME_OVERRIDABLE,
+    TRAIN_SEED_STRIDE,
+    TrainConfig,
+    TrainingInputError,
+    TrainResult,
+    eval_seeds,
+    resolve_config,
+)
 from .distilled_run import train_distilled
 from .evaluation import greedy_returns
 from .replay import ReplayMemory
 from .report import EvaluationRecord as Evaluation
+
 
 @dataclass
 class _Progress:

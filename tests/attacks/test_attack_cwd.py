@@ -11,7 +11,6 @@ import subprocess
 import sys
 
 import pytest
-
 from hostile import CHECKPOINT, VALID, env_without_safe_path, plant_modules, qsnn
 
 

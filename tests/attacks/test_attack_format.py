@@ -9,13 +9,11 @@ from __future__ import annotations
 import h5py
 import numpy as np
 import pytest
+from hostile import HANG, PEAK_RSS_LIMIT_MB, QSNN_BOMBS, copy_valid, escape_name, long_string, partial_files, qsnn
 
 from dsqn_sdk.format import QSNNFormatError, read_qsnn
 from dsqn_sdk.format import io as qio
 from dsqn_sdk.format.isolation import run_isolated_read
-
-from hostile import (HANG, PEAK_RSS_LIMIT_MB, QSNN_BOMBS, copy_valid, escape_name, long_string, partial_files,
-                     qsnn)
 
 
 def _codes(path) -> list[str]:

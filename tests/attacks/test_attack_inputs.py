@@ -9,10 +9,9 @@ import zipfile
 import h5py
 import numpy as np
 import pytest
+from hostile import CHECKPOINT, PEAK_RSS_LIMIT_MB, VALID, qsnn, qsnn_inprocess
 
 from dsqn_sdk.spikes import SpikeInputError
-
-from hostile import CHECKPOINT, PEAK_RSS_LIMIT_MB, VALID, qsnn, qsnn_inprocess
 
 torch = pytest.importorskip("torch")
 
@@ -163,6 +162,7 @@ def test_convert_T_zero_is_refused_not_replaced_by_a_default(tmp_path):
 def test_rasters_must_be_exact_spikes_on_every_builtin_backend(monkeypatch, name):
     import fake_spinnaker2
     from conftest import random_model
+
     from dsqn_sdk.registry import get_backend
 
     fake_spinnaker2.install(monkeypatch)
@@ -217,6 +217,7 @@ def test_nan_weight_in_a_nir_file_is_refused(tmp_path):
 
 def test_record_memory_is_estimated_before_the_run(tmp_path):
     from conftest import random_model
+
     from dsqn_sdk.format import write_qsnn
     from dsqn_sdk.runner import run_model
 

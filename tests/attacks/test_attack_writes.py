@@ -11,11 +11,10 @@ import time
 import h5py
 import numpy as np
 import pytest
+from hostile import CHECKPOINT, QSNN, REPO, VALID, partial_files, qsnn, qsnn_inprocess, sha
 
 from dsqn_sdk.atomic_write import remove_stale_temps, write_bytes_atomic
 from dsqn_sdk.format import QSNNFormatError, read_qsnn, write_qsnn
-
-from hostile import CHECKPOINT, QSNN, REPO, VALID, partial_files, qsnn, qsnn_inprocess, sha
 
 UNKNOWN = REPO / "tests" / "fixtures" / "v1.0" / "valid" / "cartpole_minor_1_7_unknown_items.qsnn"
 OLD = b"the previous output, which must survive\n"

@@ -23,8 +23,9 @@ import numpy as np
 
 from dsqn_sdk.backend import Backend, Capabilities, InferResult, OpCounts, check_record
 from dsqn_sdk.decoding import decode_action
+from dsqn_sdk.encoding import raster_rule
 from dsqn_sdk.energy import EnergyEstimate
-from dsqn_sdk.format.model import QSNNModel
+from dsqn_sdk.format.model import GENERATORS, QSNNModel
 from dsqn_sdk.neurons import lif_step_snntorch, lif_step_spinnaker2, readout_step
 from dsqn_sdk.spikes import InputLike, SpikeInputError, as_raster
 
@@ -41,13 +42,13 @@ class ExampleBackend(Backend):
     @property
     def capabilities(self) -> Capabilities:
         return Capabilities(timing_modes=frozenset({"snntorch", "spinnaker2"}),
-                            generators=frozenset({"poisson", "regular", "current"}),
+                            generators=frozenset(GENERATORS),
                             max_neurons_per_layer=4096)
 
     def _prepare(self, model: QSNNModel) -> None:
         timing = model.metadata.timing
         self.mode, self.reset_delay, self.T = timing.mode, timing.reset_delay, timing.T_sim
-        self.analog = model.metadata.encoding.generator == "current"
+        self.analog = raster_rule(model.metadata.encoding.generator).analog
         self.layers = []
         for k, layer in enumerate(model.layers):
             n = layer.n_out
