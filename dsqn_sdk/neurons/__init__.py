@@ -52,8 +52,8 @@ Adding a neuron model (a new layer ``op``, or a new ``op_version`` of one):
    ``LayerMeta`` in ``dsqn_sdk/format/model.py`` (a ``Literal``: a file with another op fails to
    load, ``QSNN-E022`` via ``dsqn_sdk/format/io.py``); the ``op``/``op_version`` check of
    ``dsqn_sdk/format/validate.py`` (``QSNN-E022``); the mutation values of
-   ``dsqn_sdk/format/mutations.py`` (the format fuzz tests); the layer mapping of
-   ``converters/nir_bridge.py``; a ``Capabilities`` entry in ``dsqn_sdk/backend.py`` so that a backend
+   ``tests/support/format_mutations.py`` (the format fuzz tests); the layer mapping of
+   ``converters/nir_export.py`` and ``converters/nir_import.py``; a ``Capabilities`` entry in ``dsqn_sdk/backend.py`` so that a backend
    refuses an op it does not implement (today every backend implements ``lif`` v1 and
    ``Capabilities`` has no such field); conformance vectors (``scripts/make_conformance.py``); the
    format version (a minor version for an added op, see CONTRIBUTING.md, "Changing the format"). The
