@@ -4,14 +4,12 @@ from __future__ import annotations
 
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
+
+from dsqn_sdk.format.report import ReportModel
 
 
-class _Report(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-
-class ConvertReport(_Report):
+class ConvertReport(ReportModel):
     """``qsnn convert --json``."""
 
     source: str
@@ -29,7 +27,7 @@ class ConvertReport(_Report):
     plots: list[str] | None = Field(None, description="with --plot: the figure files written")
 
 
-class ExportNirReport(_Report):
+class ExportNirReport(ReportModel):
     """``qsnn export-nir --json``."""
 
     source: str
@@ -40,7 +38,7 @@ class ExportNirReport(_Report):
     corrections: list[str] = Field(description="the --reader library's documented corrections applied to the graph")
 
 
-class ImportNirReport(_Report):
+class ImportNirReport(ReportModel):
     """``qsnn import-nir --json``."""
 
     source: str

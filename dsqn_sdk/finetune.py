@@ -38,10 +38,11 @@ import dataclasses
 from collections.abc import Callable, Sequence
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from .backend import Backend
 from .format import QSNNModel, TuningRecord, utc_now
+from .format.report import ReportModel
 from .registry import get_backend
 from .runner import resolve_model
 from .runner.lockstep import lockstep_episodes
@@ -265,16 +266,12 @@ def _record(layers: tuple[int, ...], selections: list[Selection], best: Selectio
 
 
 # ----------------------------------------------------------------------------- qsnn finetune --json
-class _Report(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-
-class FinetuneSelection(_Report):
+class FinetuneSelection(ReportModel):
     iteration: int = Field(description="evolution-strategy iteration (0: the input)")
     mean_return: float = Field(description="mean return of that iteration's network over the selection set")
 
 
-class FinetuneReport(_Report):
+class FinetuneReport(ReportModel):
     """``qsnn finetune --json``."""
 
     model: str

@@ -12,25 +12,21 @@ the version policy).
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, Field
 
 from dsqn_converters.report import ConvertReport, ExportNirReport, ImportNirReport
 
 from .experiments.sweep import SweepResult
 from .finetune import FinetuneReport, FinetuneSelection
 from .format.model import TuningRecord
-from .format.report import CheckReport, InspectReport, Issue
+from .format.report import CheckReport, InspectReport, Issue, ReportModel
 from .platform_table.report import BenchReport
 from .registry import BackendEntry, BackendsReport
 from .runner.report import RunAllReport, RunReport
 from .training.report import EvaluationRecord, TrainReport
 
 
-class _Doc(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-
-class ConformanceCase(_Doc):
+class ConformanceCase(ReportModel):
     name: str
     status: str = Field(description="pass, fail, error or skip")
     max_abs_error: float | None
@@ -39,7 +35,7 @@ class ConformanceCase(_Doc):
     paths: list[str] = Field(description="the call paths exercised: infer(spike_lists), infer(raster), infer_batch")
 
 
-class ConformanceReport(_Doc):
+class ConformanceReport(ReportModel):
     """``qsnn conformance --json``."""
 
     backend: str
@@ -50,13 +46,13 @@ class ConformanceReport(_Doc):
     results: list[ConformanceCase]
 
 
-class TuneValidation(_Doc):
+class TuneValidation(ReportModel):
     episodes: int
     input_mean_return: float
     tuned_mean_return: float
 
 
-class TuneReport(_Doc):
+class TuneReport(ReportModel):
     """``qsnn tune --json``."""
 
     model: str

@@ -14,10 +14,11 @@ import typing
 from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
 
-from pydantic import BaseModel, ConfigDict, Field, RootModel, TypeAdapter, ValidationError
+from pydantic import ConfigDict, Field, RootModel, TypeAdapter, ValidationError
 
 from .backend import Backend, BackendError, BackendOptionError, BackendUnavailable
 from .env_vars import env_value
+from .format.report import ReportModel
 
 GROUP = "dsqn_sdk.backends"
 _OWN_DISTRIBUTION = "dsqn-sdk"
@@ -232,11 +233,7 @@ def get_backend(name: str, **options: object) -> Backend:
 
 
 # ----------------------------------------------------------------------------- qsnn backends --json
-class _Report(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-
-class BackendEntry(_Report):
+class BackendEntry(ReportModel):
     """One registered backend."""
 
     name: str

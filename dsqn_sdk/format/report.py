@@ -7,11 +7,14 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field
 
 
-class _Report(BaseModel):
+class ReportModel(BaseModel):
+    """The base of every ``--json`` document: its top-level fields are closed (``extra="forbid"``), so a
+    renamed or removed field fails the test that loads each command's output into its model."""
+
     model_config = ConfigDict(extra="forbid")
 
 
-class Issue(_Report):
+class Issue(ReportModel):
     """One problem found in a .qsnn file."""
 
     code: str = Field(description="error code, QSNN-E001 ... QSNN-E026 (see the format specification)")
@@ -20,7 +23,7 @@ class Issue(_Report):
     hint: str = Field(description="what to do about it")
 
 
-class CheckReport(_Report):
+class CheckReport(ReportModel):
     """``qsnn check --json`` (and ``qsnn inspect --json`` for an invalid file)."""
 
     file: str
@@ -28,7 +31,7 @@ class CheckReport(_Report):
     issues: list[Issue]
 
 
-class InspectReport(_Report):
+class InspectReport(ReportModel):
     """``qsnn inspect --json`` for a valid file: the file's summary (``dsqn_sdk.format.summary.summarize``)."""
 
     file: str

@@ -14,18 +14,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from ..energy import EnergyEstimate
+from ..format.report import ReportModel
 
 _KIND_RANK = {"measured": 0, "modelled": 1, "unavailable": 2}
 
 
-class _Report(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-
-class LatencyStats(_Report):
+class LatencyStats(ReportModel):
     """Latency of one inference as the backend reports it, in seconds."""
 
     median: float
@@ -34,14 +31,14 @@ class LatencyStats(_Report):
     max: float
 
 
-class SpikeStats(_Report):
+class SpikeStats(ReportModel):
     """Spikes per inference: mean total, and mean per layer (input first, then each spiking layer)."""
 
     total: float
     per_layer: list[float]
 
 
-class DeadlineStats(_Report):
+class DeadlineStats(ReportModel):
     """Real-time pacing: how many control steps missed T_ctrl and by how much."""
 
     control_interval_s: float
@@ -59,7 +56,7 @@ class DeadlineStats(_Report):
     wait (summary only)"""
 
 
-class EpisodeReport(_Report):
+class EpisodeReport(ReportModel):
     """One episode: episode i ran with env seed ``seed + i`` and encoding keys (seed, i, step)."""
 
     index: int
@@ -78,7 +75,7 @@ class EpisodeReport(_Report):
     deadline: DeadlineStats | None = None
 
 
-class Summary(_Report):
+class Summary(ReportModel):
     """Aggregates over every episode."""
 
     episodes: int
@@ -99,7 +96,7 @@ class Summary(_Report):
     env_steps_per_s: float
 
 
-class ModelInfo(_Report):
+class ModelInfo(ReportModel):
     """Which model ran."""
 
     path: str | None
@@ -113,7 +110,7 @@ class ModelInfo(_Report):
     layer_sizes: list[int]
 
 
-class RunReport(_Report):
+class RunReport(ReportModel):
     """Everything ``run_model`` measured; ``qsnn run --json`` prints exactly this."""
 
     model: ModelInfo
@@ -328,7 +325,7 @@ def summarise(episodes: Sequence[EpisodeReport], *, latencies: Sequence[float],
         env_steps_per_s=total_steps / wall_time_s if wall_time_s > 0 else 0.0)
 
 
-class RunAllReport(_Report):
+class RunAllReport(ReportModel):
     """``qsnn run --json`` without a MODEL: every shipped model."""
 
     runs: list[RunReport]

@@ -4,14 +4,12 @@ from __future__ import annotations
 
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
+
+from ..format.report import ReportModel
 
 
-class _Report(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-
-class EvaluationRecord(_Report):
+class EvaluationRecord(ReportModel):
     """One greedy evaluation round during training (also how checkpoints store their evaluation history)."""
 
     episode: int = Field(description="training episodes finished before it")
@@ -32,7 +30,7 @@ class EvaluationRecord(_Report):
         return cls.model_validate(dict(zip(("episode", "step", "mean", "std", "wall_s", "cpu_s"), row)))
 
 
-class TrainReport(_Report):
+class TrainReport(ReportModel):
     """``qsnn train --json`` (a list of these with ``--seeds``)."""
 
     env_id: str
